@@ -1,0 +1,122 @@
+"""Noisy visual input (paper eq. 1) and gaze-dependent acuity (paper eq. 2).
+
+The ego agent perceives the other agent's position from the visual angle below
+the horizon, corrupted by a constant Gaussian angular noise of sd ``nu`` (rad).
+Mapped back to distance, that angular noise gives a position sd that grows
+steeply with distance (eq. 1). For the pedestrian the sd is further scaled by
+the inverse of the relative acuity at the vehicle's eccentricity from the gaze
+direction (Watson 2014 midget-RGC density), so peripheral vision is almost
+blind and where the pedestrian looks matters.
+
+All functions are pure and vectorised: inputs are scalars or numpy arrays that
+broadcast together (typically shape ``(N,)`` for ``N`` environments).
+
+Frame: origin at the crossing point, ``x`` along the road, ``y`` across it.
+Headings are measured from ``+y``, positive towards ``+x``, so heading
+``theta`` has direction ``(sin theta, cos theta)``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
+
+ArrayLike = npt.ArrayLike
+FloatArray = npt.NDArray[np.float64]
+
+PED_EYE_HEIGHT = 1.6  # m, pedestrian eye height over the ground (paper, eq. 1)
+DRIVER_EYE_HEIGHT = 1.2  # m, driver eye height over the ground (paper, eq. 1)
+
+MIN_DISTANCE = 0.1  # m; inter-agent distance d is clipped to this before eq. (1)
+"""Eq. (1) has h/d -> inf as d -> 0; below 10 cm the agents overlap anyway."""
+
+MAX_ANGLE_BELOW_HORIZON = np.pi / 2 - 1e-6  # rad
+"""atan(h/d) + nu is clipped below pi/2: beyond it tan() changes sign and eq. (1)
+would give sd > |d_l|. At the clip, tan is huge and sd -> |d_l| (no information)."""
+
+# Watson (2014) midget-RGC density, temporal meridian parameters used by the paper.
+WATSON_A_K = 0.9729  # dimensionless weight of the inverse-square term
+WATSON_R2_K = 1.084  # deg
+WATSON_RE_K = 7.633  # deg
+WATSON_DGF0 = 33163.2  # deg^-2, peak density; cancels in the relative acuity
+ACUITY_DELTA = 1e-5  # paper's delta in eq. (2), numerical safeguard only
+
+
+def position_noise_sd(d_long: ArrayLike, d: ArrayLike, eye_height: ArrayLike,
+                      nu: ArrayLike) -> FloatArray:
+    """Position-noise sd (m) of the other agent along its line of approach, eq. (1).
+
+    sigma = |d_l| * (1 - h / (d * tan(atan(h/d) + nu)))
+
+    Args:
+        d_long: other agent's longitudinal distance to the crossing point (m).
+        d: distance between the two agents (m); clipped to ``MIN_DISTANCE``.
+        eye_height: ego eye height h (m).
+        nu: angular noise sd (rad) of the visual angle below the horizon.
+
+    The angle ``atan(h/d) + nu`` is clipped below pi/2 so that the result stays in
+    ``[0, |d_l|]`` for any nu >= 0.
+    """
+    d_arr = np.maximum(np.asarray(d, dtype=float), MIN_DISTANCE)
+    h = np.asarray(eye_height, dtype=float)
+    angle = np.minimum(np.arctan(h / d_arr) + np.asarray(nu, dtype=float),
+                       MAX_ANGLE_BELOW_HORIZON)  # rad below the horizon
+    return np.abs(np.asarray(d_long, dtype=float)) * (1.0 - h / (d_arr * np.tan(angle)))
+
+
+def watson_relative_acuity(ecc_deg: ArrayLike) -> FloatArray:
+    """Relative acuity alpha(e) = sqrt(d_gf(e) / d_gf(0)), 1 at the fovea.
+
+    Acuity is taken as proportional to the square root of midget-RGC density
+    (Watson 2014), so d_gf0 cancels. ``ecc_deg`` in degrees; its sign is ignored.
+    About 0.129 at 10 deg and 0.0117 at 90 deg.
+    """
+    e = np.abs(np.asarray(ecc_deg, dtype=float))
+    rel_density = (WATSON_A_K * (1.0 + e / WATSON_R2_K) ** -2
+                   + (1.0 - WATSON_A_K) * np.exp(-e / WATSON_RE_K))
+    return np.sqrt(rel_density)
+
+
+def acuity_noise_factor(ecc_deg: ArrayLike, delta: float = ACUITY_DELTA) -> FloatArray:
+    """Factor multiplying the eq. (1) sd at eccentricity ``ecc_deg``: 1/alpha + delta (eq. 2).
+
+    About 1 at the fovea, 7.8 at 10 deg, 85 at 90 deg.
+    """
+    return 1.0 / watson_relative_acuity(ecc_deg) + delta
+
+
+def eccentricity_deg(eye_x: ArrayLike, eye_y: ArrayLike, gaze_heading: ArrayLike,
+                     target_x: ArrayLike, target_y: ArrayLike) -> FloatArray:
+    """Absolute angle (deg, in [0, 180]) between the gaze direction and the eye->target line.
+
+    ``gaze_heading`` (rad) is measured from +y, positive towards +x (world frame,
+    i.e. body heading plus gaze-in-body angle). A target at the eye position
+    gets eccentricity 0 (atan2(0, 0) = 0), the harmless choice.
+    """
+    dx = np.asarray(target_x, dtype=float) - np.asarray(eye_x, dtype=float)
+    dy = np.asarray(target_y, dtype=float) - np.asarray(eye_y, dtype=float)
+    g = np.asarray(gaze_heading, dtype=float)
+    gx, gy = np.sin(g), np.cos(g)
+    cross = gx * dy - gy * dx
+    dot = gx * dx + gy * dy
+    return np.degrees(np.abs(np.arctan2(cross, dot)))
+
+
+class VisualNoise:
+    """Visual noise of one kind of observer: fixed angular noise ``nu`` and eye height.
+
+    ``sd(d_long, d)`` is eq. (1); with ``ecc_deg`` it is eq. (2) (the pedestrian);
+    without it, eq. (1) alone (the driver, as in the paper).
+    """
+
+    def __init__(self, nu: ArrayLike, eye_height: float) -> None:
+        self.nu = np.asarray(nu, dtype=float)  # rad, may be per-env (N,)
+        self.eye_height = float(eye_height)  # m
+
+    def sd(self, d_long: ArrayLike, d: ArrayLike,
+           ecc_deg: ArrayLike | None = None) -> FloatArray:
+        """Position-noise sd (m); scaled by the acuity factor when ``ecc_deg`` is given."""
+        sigma = position_noise_sd(d_long, d, self.eye_height, self.nu)
+        if ecc_deg is None:
+            return sigma
+        return sigma * acuity_noise_factor(ecc_deg)
