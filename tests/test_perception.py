@@ -1,0 +1,117 @@
+"""Tests of the Kalman perception: filterpy reference vs the batched numpy copy."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pedmujoco.perception import (
+    BatchKalman,
+    KalmanBelief,
+    cv_process_noise,
+    draw_initial_belief,
+)
+from pedmujoco.vision import acuity_noise_factor, position_noise_sd
+
+DT = 0.1  # s
+
+
+def test_process_noise_is_white_noise_acceleration() -> None:
+    # Q for [x, v] with accel sd 2 m/s^2, dt 0.1 s: var 4 times
+    # [[dt^4/4, dt^3/2], [dt^3/2, dt^2]] = 4 * [[2.5e-5, 5e-4], [5e-4, 1e-2]]
+    np.testing.assert_allclose(cv_process_noise(1, DT, 2.0),
+                               [[1e-4, 2e-3], [2e-3, 4e-2]], rtol=1e-12)
+    # 2-D: the same blocks per axis, order [x, y, vx, vy], no cross-axis terms
+    q2 = cv_process_noise(2, DT, 2.0)
+    assert q2[0, 2] == pytest.approx(2e-3) and q2[0, 1] == 0.0 and q2[0, 3] == 0.0
+
+
+@pytest.mark.parametrize("dim_pos", [1, 2])
+def test_batch_matches_filterpy(dim_pos: int) -> None:
+    rng = np.random.default_rng(0)
+    n_envs, n = 6, 2 * dim_pos
+    accel_sd = 1.5
+    mean = rng.normal(size=(n_envs, n)) * 5.0
+    a = rng.normal(size=(n_envs, n, n))
+    cov = a @ np.swapaxes(a, 1, 2) + 0.5 * np.eye(n)
+    batch = BatchKalman(n_envs, dim_pos, DT, accel_sd)
+    batch.reset(np.arange(n_envs), mean, cov)
+    refs = [KalmanBelief(dim_pos, DT, accel_sd, mean[i], cov[i]) for i in range(n_envs)]
+    for _ in range(150):
+        z = rng.normal(size=(n_envs, dim_pos)) * 3.0
+        sd = rng.uniform(0.05, 5.0, size=n_envs)  # varying observation noise
+        batch.predict()
+        batch.update(z, sd)
+        for i, ref in enumerate(refs):
+            ref.predict()
+            ref.update(z[i], sd[i])
+    for i, ref in enumerate(refs):
+        np.testing.assert_allclose(batch.x[i], ref.x, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(batch.P[i], ref.P, rtol=1e-9, atol=1e-15)
+
+
+def test_masked_update_leaves_other_envs_untouched() -> None:
+    bk = BatchKalman(3, 1, DT, 1.0)
+    bk.reset(np.ones(3, dtype=bool), [0.0, 1.0], np.diag([4.0, 1.0]))
+    before_x, before_p = bk.x.copy(), bk.P.copy()
+    bk.update(np.array([1.0, 1.0, 1.0]), np.ones(3), mask=np.array([False, True, False]))
+    np.testing.assert_array_equal(bk.x[[0, 2]], before_x[[0, 2]])
+    np.testing.assert_array_equal(bk.P[[0, 2]], before_p[[0, 2]])
+    # env 1: prior var 4, obs var 1 -> gain 4/5, x = 0 + 0.8 * 1 = 0.8, var = 4*1/5 = 0.8
+    assert bk.x[1, 0] == pytest.approx(0.8)
+    assert bk.pos_var[1] == pytest.approx(0.8)
+
+
+def test_constant_speed_target_converges_and_variance_shrinks() -> None:
+    rng = np.random.default_rng(1)
+    n_envs = 4
+    x_true = np.full(n_envs, 30.0)  # m, vehicle position
+    v_true = -10.0  # m/s, approaching along -x
+    obs_sd = np.full(n_envs, 1.0)  # m
+    mean, cov = draw_initial_belief(x_true, np.full(n_envs, v_true), np.full(n_envs, 3.0),
+                                    np.full(n_envs, 3.0), rng)
+    bk = BatchKalman(n_envs, 1, DT, accel_sd=0.2)
+    bk.reset(np.arange(n_envs), mean, cov)
+    var0_pos, var0_vel = bk.pos_var.copy(), bk.vel_var.copy()
+    for _ in range(100):  # 10 s
+        x_true = x_true + v_true * DT
+        bk.predict()
+        bk.update(x_true + obs_sd * rng.standard_normal(n_envs), obs_sd)
+    assert np.all(bk.pos_var < var0_pos / 10)
+    assert np.all(bk.vel_var < var0_vel / 10)
+    # estimates within 4 posterior sd of the truth (and within 0.5 m/s)
+    assert np.all(np.abs(bk.vel - v_true) < 4 * np.sqrt(bk.vel_var))
+    assert np.all(np.abs(bk.vel - v_true) < 0.5)
+    assert np.all(np.abs(bk.pos - x_true) < 4 * np.sqrt(bk.pos_var))
+
+
+def test_looking_at_the_vehicle_lowers_uncertainty_about_it() -> None:
+    # Two pedestrians, same vehicle 25 m away (d_l = 25 m along x), nu = 0.005 rad;
+    # env 0 looks at it (ecc 0), env 1 looks 90 deg away.
+    base_sd = position_noise_sd(25.0, 25.0, 1.6, 0.005)
+    sd = base_sd * acuity_noise_factor(np.array([0.0, 90.0]))
+    bk = BatchKalman(2, 1, DT, accel_sd=2.0)
+    bk.reset(np.arange(2), [25.0, -10.0], np.diag([base_sd**2, 4.0]))
+    rng = np.random.default_rng(2)
+    for _ in range(20):
+        bk.predict()
+        bk.update(25.0 + sd * rng.standard_normal(2), sd)
+    assert bk.pos_var[0] < bk.pos_var[1] / 10
+    assert bk.vel_var[0] < bk.vel_var[1]
+
+
+def test_draw_initial_belief_centred_at_truth() -> None:
+    rng = np.random.default_rng(3)
+    k = 20000
+    pos = np.tile([[5.0, -3.0]], (k, 1))
+    vel = np.tile([[0.0, 1.4]], (k, 1))
+    mean, cov = draw_initial_belief(pos, vel, np.full(k, 0.5), np.full(k, 0.2), rng)
+    assert mean.shape == (k, 4) and cov.shape == (k, 4, 4)
+    # sample mean within 5 standard errors (0.5/sqrt(20000) = 0.0035 m)
+    np.testing.assert_allclose(mean.mean(axis=0), [5.0, -3.0, 0.0, 1.4], atol=5 * 0.5 / k**0.5)
+    np.testing.assert_allclose(mean.std(axis=0), [0.5, 0.5, 0.2, 0.2], rtol=0.03)
+    np.testing.assert_allclose(cov[0], np.diag([0.25, 0.25, 0.04, 0.04]))
+    # same seed, same draw: no hidden global random state
+    m2, _ = draw_initial_belief(pos, vel, np.full(k, 0.5), np.full(k, 0.2),
+                                np.random.default_rng(3))
+    np.testing.assert_array_equal(mean, m2)
