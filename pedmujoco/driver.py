@@ -1,0 +1,63 @@
+"""Driver acceleration control: a first-order low-pass on the policy's target
+(paper, "Acceleration control of the driver"), and vehicle kinematics.
+
+a_t = a_{t-1} + (a_target - a_{t-1}) / w_veh, applied once per control step;
+``w_veh >= 1`` is dimensionless (w_veh = 1: instantaneous; larger: more sluggish).
+After n steps with a constant target the filter has covered 1 - (1 - 1/w)^n of
+the gap, so it models neuromuscular and vehicle lag without a delay buffer.
+
+The vehicle drives along y = 0 towards -x with speed v >= 0 (m/s).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
+
+FloatArray = npt.NDArray[np.float64]
+
+
+def lowpass_accel(a_prev: npt.ArrayLike, a_target: npt.ArrayLike,
+                  w_veh: npt.ArrayLike) -> FloatArray:
+    """One control step of the low-pass: a_prev + (a_target - a_prev) / w_veh (m/s^2)."""
+    w = np.asarray(w_veh, dtype=float)
+    if np.any(w < 1.0):
+        raise ValueError("w_veh must be >= 1 (1 = instantaneous)")
+    a0 = np.asarray(a_prev, dtype=float)
+    return a0 + (np.asarray(a_target, dtype=float) - a0) / w
+
+
+class DriverLowPass:
+    """Actual vehicle acceleration (m/s^2) of N environments, lagging the policy target."""
+
+    def __init__(self, n_envs: int) -> None:
+        self.n_envs = int(n_envs)
+        self.accel: FloatArray = np.zeros(self.n_envs)  # m/s^2
+
+    def reset(self, idx: npt.ArrayLike, accel: npt.ArrayLike = 0.0) -> None:
+        """Set the actual acceleration of the selected envs (bool mask or indices)."""
+        self.accel[idx] = accel
+
+    def step(self, a_target: npt.ArrayLike, w_veh: npt.ArrayLike) -> FloatArray:
+        """Advance one control step towards ``a_target``; return the new acceleration (copy)."""
+        self.accel = np.broadcast_to(lowpass_accel(self.accel, a_target, w_veh),
+                                     (self.n_envs,)).copy()
+        return self.accel.copy()
+
+
+def integrate_vehicle(x: npt.ArrayLike, v: npt.ArrayLike, a: npt.ArrayLike,
+                      dt: float) -> tuple[FloatArray, FloatArray]:
+    """Move the vehicle towards -x for ``dt`` s at constant acceleration ``a`` (m/s^2).
+
+    Speed ``v`` (m/s, >= 0) never goes below 0: no reversing. If the vehicle would
+    stop within dt it stops exactly, having travelled v^2 / (2|a|).
+    Returns (x_new (m), v_new (m/s)).
+    """
+    x0 = np.asarray(x, dtype=float)
+    v0 = np.maximum(np.asarray(v, dtype=float), 0.0)
+    acc = np.asarray(a, dtype=float)
+    v1 = v0 + acc * dt
+    stops = v1 < 0.0  # implies a < 0
+    safe_a = np.where(stops, acc, -1.0)
+    dist = np.where(stops, v0**2 / (-2.0 * safe_a), v0 * dt + 0.5 * acc * dt**2)
+    return x0 - dist, np.maximum(v1, 0.0)
