@@ -1,0 +1,175 @@
+"""``CrossingEnv``: the two-agent PettingZoo ``ParallelEnv`` (paper, "Reinforcement learning problem").
+
+A thin dict-API wrapper over :class:`pedmujoco.sim.BatchSim` with one episode.
+Actions are physical and clipped to their Box (documented in docs/environment.md):
+
+- pedestrian: ``[speed (m/s), heading change (rad)]`` and, in variants with gaze,
+  ``gaze (rad, relative to the body)``;
+- vehicle: ``[target acceleration (m/s^2)]``.
+
+An agent that reaches its goal leaves ``env.agents``; the episode ends when both have
+left, on a collision (both terminate) or at the time limit (both truncate).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+
+from pedmujoco.params import Population
+from pedmujoco.scene import CrossingScene
+from pedmujoco.sim import BatchSim, SimConfig, draw_episode
+from pedmujoco.start_states import EmbeddedStartSampler, StartSampler, StartState
+from pedmujoco.variants import Variant, get_variant
+
+PED, VEH = "pedestrian", "vehicle"
+
+
+def action_spaces(variant: Variant, cfg: SimConfig) -> dict[str, spaces.Box]:
+    ped_low = [0.0, -cfg.ped_turn_max] + ([-cfg.gaze_max] if variant.acuity else [])
+    ped_high = [cfg.ped_speed_max, cfg.ped_turn_max] + ([cfg.gaze_max] if variant.acuity else [])
+    return {
+        PED: spaces.Box(np.array(ped_low, np.float32), np.array(ped_high, np.float32)),
+        VEH: spaces.Box(np.array([cfg.veh_accel_min], np.float32),
+                        np.array([cfg.veh_accel_max], np.float32)),
+    }
+
+
+def validate_action(agent: str, action: Any, space: spaces.Box) -> np.ndarray:
+    """Check one agent's action; out-of-range values are clipped later, bad ones raise."""
+    try:
+        a = np.asarray(action, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"action for agent {agent!r} is not numeric: {e}") from None
+    if a.shape != space.shape:
+        raise ValueError(
+            f"action for agent {agent!r} has shape {np.shape(action)}, expected {space.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"action for agent {agent!r} contains NaN or inf: {a.tolist()}")
+    return a
+
+
+class CrossingEnv(ParallelEnv):
+    """Pedestrian and vehicle at a zebra crossing, under the variant's human constraints.
+
+    Args:
+        variant: "NC", "MC", "VC", "VMC" or an ablation in ``pedmujoco.variants.VARIANTS``.
+        config: simulation settings (geometry, dt, ranges, rewards).
+        start_sampler: source of start states (default: the embedded generator; a data
+            set's ``StartStateKDE`` also fits).
+        population: fix the population (mu, sigma) instead of drawing it per episode.
+    """
+
+    metadata = {"name": "pedmujoco_crossing_v0", "render_modes": []}
+
+    def __init__(
+        self,
+        variant: str | Variant = "VMC",
+        config: SimConfig | None = None,
+        start_sampler: StartSampler | None = None,
+        population: Population | None = None,
+        scene: CrossingScene | None = None,
+    ) -> None:
+        self.variant = get_variant(variant)
+        self.config = config or SimConfig()
+        self.sim = BatchSim(1, self.variant, self.config, scene)
+        self.start_sampler = start_sampler or EmbeddedStartSampler(self.config.geometry)
+        self.population = population
+        self.possible_agents = [PED, VEH]
+        self.agents: list[str] = []
+        self._action_spaces = action_spaces(self.variant, self.config)
+        self._observation_spaces = {
+            PED: spaces.Box(0.0, 1.0, (len(self.sim.ped_norm.names),), np.float32),
+            VEH: spaces.Box(0.0, 1.0, (len(self.sim.veh_norm.names),), np.float32),
+        }
+        self.rng: np.random.Generator = np.random.default_rng()
+        self.draws = None
+
+    def observation_space(self, agent: str) -> spaces.Box:
+        return self._observation_spaces[agent]
+
+    def action_space(self, agent: str) -> spaces.Box:
+        return self._action_spaces[agent]
+
+    # ------------------------------------------------------------------------------
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        """Options: ``start_state`` (a StartState) and ``population`` (a Population)."""
+        options = options or {}
+        unknown = set(options) - {"start_state", "population"}
+        if unknown:
+            raise ValueError(f"unknown reset option(s) {sorted(unknown)}")
+        if seed is not None or self.draws is None:
+            self.rng = np.random.default_rng(seed)
+        start = options.get("start_state")
+        if start is not None and not isinstance(start, StartState):
+            start = StartState(*start)
+        self.draws = draw_episode(self.rng, self.start_sampler, self.config.max_steps,
+                                  population=options.get("population", self.population),
+                                  start=start)
+        self.sim.reset_one(0, self.draws)
+        self.agents = list(self.possible_agents)
+        return self._observations(), self._infos(None)
+
+    def step(self, actions: dict[str, Any]):
+        for agent in actions:
+            if agent not in self.possible_agents:
+                raise ValueError(f"unknown agent {agent!r} in actions; agents: {self.possible_agents}")
+        live = list(self.agents)
+        if not live:
+            raise RuntimeError("step() called after the episode ended; call reset()")
+        a_ped = np.zeros((1, self._action_spaces[PED].shape[0]))
+        a_veh = np.zeros((1, 1))
+        for agent in live:
+            if agent not in actions:
+                raise ValueError(f"missing action for live agent {agent!r}")
+            a = validate_action(agent, actions[agent], self._action_spaces[agent])
+            (a_ped if agent == PED else a_veh)[0] = a
+        info = self.sim.step(a_ped, a_veh)
+        obs = self._observations()
+        rewards = {PED: float(info.ped_reward[0]), VEH: float(info.veh_reward[0])}
+        trunc = bool(info.truncated[0])
+        done = {PED: bool(info.ped_done[0]), VEH: bool(info.veh_done[0])}
+        infos = self._infos(info)
+        out_obs = {a: obs[a] for a in live}
+        out_rew = {a: rewards[a] for a in live}
+        out_term = {a: done[a] and not trunc for a in live}
+        out_trunc = {a: trunc for a in live}
+        out_info = {a: infos[a] for a in live}
+        self.agents = [a for a in live if not done[a]]
+        return out_obs, out_rew, out_term, out_trunc, out_info
+
+    # ------------------------------------------------------------------------------
+    def _observations(self) -> dict[str, np.ndarray]:
+        o_ped, o_veh = self.sim.observe()
+        return {PED: o_ped[0].astype(np.float32), VEH: o_veh[0].astype(np.float32)}
+
+    def _infos(self, info) -> dict[str, dict]:
+        s = self.sim
+        common = {
+            "t": float(s.t[0]),
+            "collision": bool(s.collided[0]),
+            "ped_at_goal": bool(s.ped_done[0] and not s.collided[0]),
+            "veh_at_goal": bool(s.veh_done[0] and not s.collided[0]),
+        }
+        ped = dict(common, params={"nu_ped": float(s.params["nu_ped"][0]),
+                                   "w_ped": float(s.params["w_ped"][0])})
+        veh = dict(common, params={"nu_veh": float(s.params["nu_veh"][0]),
+                                   "w_veh": float(s.params["w_veh"][0])})
+        if info is not None:
+            ped["reward_terms"] = {k: float(v[0]) for k, v in info.ped_terms.items()}
+            veh["reward_terms"] = {k: float(v[0]) for k, v in info.veh_terms.items()}
+        return {PED: ped, VEH: veh}
+
+    def state(self) -> np.ndarray:
+        s = self.sim
+        return np.array([s.ped_x[0], s.ped_y[0], s.gait.speed[0], s.ped_heading[0], s.gaze[0],
+                         s.veh_x[0], s.veh_y[0], s.veh_speed[0], s.veh_accel[0], s.t[0]])
+
+    def render(self) -> None:
+        return None
+
+    def close(self) -> None:
+        return None

@@ -1,0 +1,135 @@
+"""Observation features and their normalisation tables (paper, "Observation space").
+
+Each agent's observation is a vector of named features, scaled linearly from
+[low, high] to [0, 1] and clipped there, so every observation lies in its Box.
+The table depends on the variant: a feature exists only where its constraint is
+on (e.g. Kalman variances only with visual noise, step time only with ballistic
+steps, a non-policy parameter only if the variant uses it).
+
+``python -m pedmujoco.observations`` prints every table.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from pedmujoco.variants import VARIANTS, Variant
+
+
+class Feature(NamedTuple):
+    name: str
+    low: float
+    high: float
+    unit: str
+
+
+_T = Feature("t", 0.0, 20.0, "s")
+_PED_X = Feature("ped_x", -20.0, 20.0, "m")
+_PED_Y = Feature("ped_y", -12.0, 8.0, "m")
+_HEADING = Feature("ped_heading", -math.pi, math.pi, "rad")
+
+
+def pedestrian_features(v: Variant) -> list[Feature]:
+    """Own x, y, speed, heading, (gaze); the vehicle's x and speed, (their variances);
+    (step time left); own parameters; the vehicle population's (mu, sigma)."""
+    f = [
+        _T,
+        _PED_X,
+        _PED_Y,
+        Feature("ped_speed", 0.0, 2.5, "m/s"),
+        _HEADING,
+    ]
+    if v.acuity:
+        f.append(Feature("gaze", -math.pi / 2, math.pi / 2, "rad, relative to body"))
+    f += [Feature("veh_x_est", -10.0, 40.0, "m"), Feature("veh_speed_est", 0.0, 15.0, "m/s")]
+    if v.noise:
+        f += [
+            Feature("veh_x_var", 0.0, 25.0, "m^2"),
+            Feature("veh_speed_var", 0.0, 25.0, "(m/s)^2"),
+        ]
+    if v.ped_ballistic:
+        f.append(Feature("step_time_left", 0.0, 2.0, "s"))
+    if v.noise:
+        f.append(Feature("nu_ped", 0.0, 0.15, "rad"))
+    if v.ped_effort:
+        f.append(Feature("w_ped", 0.0, 0.7, "-"))
+    if v.noise:
+        f += [Feature("mu_nu_veh", 0.0, 0.1, "rad"), Feature("sigma_nu_veh", 0.0, 0.01, "rad")]
+    if v.veh_lowpass:
+        f += [Feature("mu_w_veh", 0.0, 10.0, "-"), Feature("sigma_w_veh", 0.0, 1.0, "-")]
+    return f
+
+
+def vehicle_features(v: Variant) -> list[Feature]:
+    """Own x, speed, acceleration, (target); the pedestrian's x, y, vx, vy, (variances),
+    heading; own parameters; the pedestrian population's (mu, sigma)."""
+    f = [
+        _T,
+        Feature("veh_x", -10.0, 40.0, "m"),
+        Feature("veh_speed", 0.0, 15.0, "m/s"),
+        Feature("veh_accel", -5.0, 3.0, "m/s^2"),
+    ]
+    if v.veh_lowpass:
+        f.append(Feature("veh_target_accel", -5.0, 3.0, "m/s^2"))
+    f += [
+        Feature("ped_x_est", -20.0, 20.0, "m"),
+        Feature("ped_y_est", -12.0, 8.0, "m"),
+        Feature("ped_vx_est", -2.5, 2.5, "m/s"),
+        Feature("ped_vy_est", -2.5, 2.5, "m/s"),
+    ]
+    if v.noise:
+        f += [
+            Feature("ped_x_var", 0.0, 4.0, "m^2"),
+            Feature("ped_y_var", 0.0, 4.0, "m^2"),
+            Feature("ped_vx_var", 0.0, 4.0, "(m/s)^2"),
+            Feature("ped_vy_var", 0.0, 4.0, "(m/s)^2"),
+        ]
+    f.append(_HEADING)
+    if v.noise:
+        f.append(Feature("nu_veh", 0.0, 0.15, "rad"))
+    if v.veh_lowpass:
+        f.append(Feature("w_veh", 0.0, 12.0, "-"))
+    if v.noise:
+        f += [Feature("mu_nu_ped", 0.0, 0.1, "rad"), Feature("sigma_nu_ped", 0.0, 0.01, "rad")]
+    if v.ped_effort:
+        f += [Feature("mu_w_ped", 0.0, 0.5, "-"), Feature("sigma_w_ped", 0.0, 0.05, "-")]
+    return f
+
+
+class Normaliser:
+    """Maps a dict of raw feature arrays (N,) to a (N, k) array in [0, 1]."""
+
+    def __init__(self, features: list[Feature]) -> None:
+        self.features = features
+        self.names = [f.name for f in features]
+        self.low = np.array([f.low for f in features])
+        self.span = np.array([f.high - f.low for f in features])
+
+    def __call__(self, raw: dict[str, np.ndarray]) -> np.ndarray:
+        x = np.stack([raw[n] for n in self.names], axis=-1)
+        return np.clip((x - self.low) / self.span, 0.0, 1.0)
+
+    def denormalise(self, obs: np.ndarray) -> np.ndarray:
+        return self.low + np.asarray(obs) * self.span
+
+    def index(self, name: str) -> int:
+        return self.names.index(name)
+
+
+def format_tables() -> str:
+    lines = []
+    for v in VARIANTS.values():
+        for agent, fn in (("pedestrian", pedestrian_features), ("vehicle", vehicle_features)):
+            lines.append(f"## {v.name} / {agent}")
+            lines.append(f"{'feature':<18}{'low':>9}{'high':>9}  unit")
+            for f in fn(v):
+                lines.append(f"{f.name:<18}{f.low:>9.3g}{f.high:>9.3g}  {f.unit}")
+            lines.append("")
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    print(format_tables())

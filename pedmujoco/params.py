@@ -1,0 +1,101 @@
+"""Non-policy parameters (paper, "Non-policy parameters of human constraints").
+
+Two-stage sampling: a population (mu, sigma) per parameter, then one individual
+value per episode from N(mu, sigma), kept in its physical range. Fitting and
+evaluation fix the population; training draws it from the paper's ranges.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+
+PARAM_NAMES = ("nu_ped", "nu_veh", "w_ped", "w_veh")
+
+# Paper ranges: ((mu_low, mu_high), (sigma_low, sigma_high)).
+PARAM_RANGES: dict[str, tuple[tuple[float, float], tuple[float, float]]] = {
+    "nu_ped": ((0.01, 0.1), (0.001, 0.01)),  # rad
+    "nu_veh": ((0.01, 0.1), (0.001, 0.01)),  # rad
+    "w_ped": ((0.05, 0.5), (0.005, 0.05)),  # dimensionless effort weight
+    "w_veh": ((1.0, 10.0), (0.1, 1.0)),  # dimensionless low-pass constant
+}
+
+# Individual values are kept at or above these floors ("kept positive"); w_veh >= 1
+# because a low-pass constant below 1 would overshoot its target.
+PARAM_FLOORS = {"nu_ped": 1e-4, "nu_veh": 1e-4, "w_ped": 1e-4, "w_veh": 1.0}
+
+
+def population_keys(params: tuple[str, ...] = PARAM_NAMES) -> list[str]:
+    """Flat names used by fitting: mu_nu_ped, sigma_nu_ped, ..."""
+    return [f"{s}_{p}" for p in params for s in ("mu", "sigma")]
+
+
+@dataclass(frozen=True)
+class Population:
+    """Population (mu, sigma) of each of the four non-policy parameters."""
+
+    mu: Mapping[str, float] = field(default_factory=dict)
+    sigma: Mapping[str, float] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        for p in PARAM_NAMES:
+            if p not in self.mu or p not in self.sigma:
+                raise ValueError(f"Population needs mu and sigma for {p}")
+            if not (self.sigma[p] >= 0) or not np.isfinite(self.mu[p]):
+                raise ValueError(f"Population {p}: need finite mu and sigma >= 0")
+
+    @classmethod
+    def midpoint(cls) -> Population:
+        """The centre of the paper's ranges: the default when nothing is fitted."""
+        return cls(
+            mu={p: float(np.mean(r[0])) for p, r in PARAM_RANGES.items()},
+            sigma={p: float(np.mean(r[1])) for p, r in PARAM_RANGES.items()},
+        )
+
+    @classmethod
+    def sample(cls, rng: np.random.Generator) -> Population:
+        """Uniform draws from the paper's ranges (training)."""
+        mu, sigma = {}, {}
+        for p in PARAM_NAMES:
+            (ml, mh), (sl, sh) = PARAM_RANGES[p]
+            mu[p] = float(rng.uniform(ml, mh))
+            sigma[p] = float(rng.uniform(sl, sh))
+        return cls(mu=mu, sigma=sigma)
+
+    @classmethod
+    def from_flat(cls, values: Mapping[str, float], base: Population | None = None) -> Population:
+        """From ``{"mu_nu_ped": .., "sigma_nu_ped": ..}``; missing keys come from ``base``."""
+        b = base or cls.midpoint()
+        mu, sigma = dict(b.mu), dict(b.sigma)
+        known = set(population_keys())
+        for k, v in values.items():
+            if k not in known:
+                raise ValueError(f"unknown population parameter {k!r}; known: {sorted(known)}")
+            kind, name = k.split("_", 1)
+            (mu if kind == "mu" else sigma)[name] = float(v)
+        return cls(mu=mu, sigma=sigma)
+
+    def to_flat(self) -> dict[str, float]:
+        out = {}
+        for p in PARAM_NAMES:
+            out[f"mu_{p}"] = float(self.mu[p])
+            out[f"sigma_{p}"] = float(self.sigma[p])
+        return out
+
+    def draw_individual(self, rng: np.random.Generator) -> dict[str, float]:
+        """One individual per agent from N(mu, sigma), kept above the floors.
+
+        Values below the floor are redrawn (truncated normal) a few times, then clipped,
+        so a population centred near the floor still gives a valid individual.
+        """
+        out = {}
+        for p in PARAM_NAMES:
+            v = rng.normal(self.mu[p], self.sigma[p])
+            for _ in range(20):
+                if v >= PARAM_FLOORS[p]:
+                    break
+                v = rng.normal(self.mu[p], self.sigma[p])
+            out[p] = float(max(v, PARAM_FLOORS[p]))
+        return out

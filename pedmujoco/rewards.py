@@ -1,0 +1,61 @@
+"""Both reward functions as sums of named terms (paper, "Reward function").
+
+Every term is returned, also when it is zero, so ``infos`` always holds the same
+keys and a test can check that the terms add up to the reward.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+PED_TERMS = ("arrive", "move", "walk", "off", "collision")
+VEH_TERMS = ("arrive", "nonyield", "collision")
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    arrive_base: float = 40.0  # reward on reaching the goal
+    arrive_time_cost: float = 0.5  # per second of simulation time at arrival
+    collision: float = -40.0
+    nonyield: float = -30.0  # once, entering the zone while a pedestrian is near
+    off_crossing: float = -0.2  # per step on the road outside the zebra
+
+
+def pedestrian_terms(
+    cfg: RewardConfig,
+    t: np.ndarray,
+    arrived: np.ndarray,
+    dy: np.ndarray,
+    effort_weighted: np.ndarray,
+    off_crossing: np.ndarray,
+    collided: np.ndarray,
+) -> dict[str, np.ndarray]:
+    """r_ped = arrive + move + walk + off + collision; ``effort_weighted`` is w_ped * U (J/kg)."""
+    return {
+        "arrive": np.where(arrived, cfg.arrive_base - cfg.arrive_time_cost * t, 0.0),
+        "move": dy,
+        "walk": -effort_weighted,
+        "off": np.where(off_crossing, cfg.off_crossing, 0.0),
+        "collision": np.where(collided, cfg.collision, 0.0),
+    }
+
+
+def vehicle_terms(
+    cfg: RewardConfig,
+    t: np.ndarray,
+    arrived: np.ndarray,
+    nonyield: np.ndarray,
+    collided: np.ndarray,
+) -> dict[str, np.ndarray]:
+    """r_veh = arrive + nonyield + collision."""
+    return {
+        "arrive": np.where(arrived, cfg.arrive_base - cfg.arrive_time_cost * t, 0.0),
+        "nonyield": np.where(nonyield, cfg.nonyield, 0.0),
+        "collision": np.where(collided, cfg.collision, 0.0),
+    }
+
+
+def total(terms: dict[str, np.ndarray]) -> np.ndarray:
+    return np.sum(np.stack(list(terms.values())), axis=0)
