@@ -1,0 +1,372 @@
+"""The paper's extraction pipeline (Methods, "Dataset"), as one parameterised function.
+
+Input: clips of resampled tracks in a site frame, and for each (vehicle, pedestrian)
+a map into the crossing frame (DESIGN.md section 1). Output: canonical pairs and the
+number of candidates surviving each stage (the paper reports 311 -> 77 -> 34).
+
+Stages, with the paper's thresholds as defaults (every one a keyword argument):
+
+1. links: a vehicle within ``veh_upstream`` m upstream (0 <= x <= 25) while the
+   pedestrian is within ``ped_max_dx`` m of the crossing along x (|x| <= 20) and at
+   most ``ped_max_behind_kerb`` m behind the near kerb (or on the road), at a common time;
+2. matching: strict (the paper) keeps a pedestrian with exactly one linked vehicle,
+   then a vehicle with exactly one such pedestrian. Relaxed (for crowds, e.g. DUT)
+   keeps a link when the pedestrian crosses the vehicle's path (its lane centre,
+   near the crossing) while the vehicle is still upstream, whoever else is around,
+   and records the crowd size;
+3. truncation to |ped x| <= ``truncate_dx`` (10 m) and the vehicle's zone
+   |veh x| <= ``veh_zone_half_length``; the synchronised window runs from the later
+   entry to the earlier exit; pairs shorter than ``window_s`` (6 s) are dropped, the
+   first 6 s are kept. Added here (named, on by default): at the window start the
+   vehicle is upstream (x > 0) and the pedestrian on the near side (y < 0), so every
+   pair starts as an approach;
+4. relaxed only: per vehicle the ``per_vehicle`` pedestrians whose lane crossing is
+   closest in time to the vehicle's (smallest |PET|) are kept, so that a crowd does not
+   multiply one vehicle trajectory.
+
+CLI: ``python -m data.extract --source dut [--root PATH] [--window 6] [--strict] --out X.csv``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from data.canonical import InteractionSet, Pair, make_set, write_set
+from pedmujoco.geometry import SiteGeometry
+
+
+class Track(NamedTuple):
+    """One road user's track on a clip-wide time grid ``t = k * dt`` (site frame)."""
+
+    kind: str  # "ped" or "veh"
+    track_id: int | str
+    k: np.ndarray  # integer time index; t = k * dt (s)
+    x: np.ndarray  # m
+    y: np.ndarray  # m
+    speed: np.ndarray  # m/s, >= 0
+    heading: np.ndarray  # rad, math convention in the site frame
+
+
+@dataclass(frozen=True)
+class FrameMap:
+    """Site frame -> crossing frame: ``p_f = A (p - origin)``, A orthonormal (det +-1)."""
+
+    origin: tuple[float, float]
+    A: tuple[tuple[float, float], tuple[float, float]]
+
+    def positions(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        a = self.A
+        dx, dy = x - self.origin[0], y - self.origin[1]
+        return a[0][0] * dx + a[0][1] * dy, a[1][0] * dx + a[1][1] * dy
+
+    def headings(self, h: np.ndarray) -> np.ndarray:
+        """Math-convention heading in the crossing frame."""
+        a = self.A
+        c, s = np.cos(h), np.sin(h)
+        return np.arctan2(a[1][0] * c + a[1][1] * s, a[0][0] * c + a[0][1] * s)
+
+    @property
+    def reflected(self) -> bool:
+        a = self.A
+        return a[0][0] * a[1][1] - a[0][1] * a[1][0] < 0
+
+
+IDENTITY = FrameMap((0.0, 0.0), ((1.0, 0.0), (0.0, 1.0)))
+
+FrameFor = Callable[[Track, Track], "tuple[FrameMap, SiteGeometry, dict[str, Any]] | None"]
+
+
+@dataclass
+class Clip:
+    """Tracks of one recording. ``frame_for(veh, ped)`` returns the crossing frame of
+    that pair, its site and extra metadata, or None when the two cannot form a pair
+    (e.g. the vehicle never drives through the crossing)."""
+
+    clip: str
+    source: str
+    dt: float  # s
+    peds: list[Track]
+    vehs: list[Track]
+    frame_for: FrameFor
+    others: list[Track] = field(default_factory=list)
+    """Road users that cannot be paired but count as 'others within 10 m'."""
+
+
+class ExtractionResult(NamedTuple):
+    set: InteractionSet
+    stages: dict[str, int]
+    settings: dict[str, Any]
+
+
+@dataclass
+class _Link:
+    clip: Clip
+    veh: Track
+    ped: Track
+    fmap: FrameMap
+    site: SiteGeometry
+    extra: dict[str, Any]
+    k: np.ndarray  # common time indices
+    vx: np.ndarray
+    vy: np.ndarray
+    px: np.ndarray
+    py: np.ndarray
+    iv: np.ndarray  # indices into veh arrays
+    ip: np.ndarray  # indices into ped arrays
+    crowd_size: int = 0
+    pet: float = np.inf
+
+
+def _common(a: Track, b: Track) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    k = np.intersect1d(a.k, b.k)
+    return k, np.searchsorted(a.k, k), np.searchsorted(b.k, k)
+
+
+def _crossing_time(k: np.ndarray, v: np.ndarray, dt: float) -> float:
+    """First time (s) ``v`` changes sign from negative to non-negative, interpolated."""
+    idx = np.flatnonzero((v[:-1] < 0) & (v[1:] >= 0))
+    if len(idx) == 0:
+        return np.nan
+    i = idx[0]
+    f = -v[i] / (v[i + 1] - v[i])
+    return float((k[i] + f * (k[i + 1] - k[i])) * dt)
+
+
+def _link(clip: Clip, veh: Track, ped: Track) -> _Link | None:
+    got = clip.frame_for(veh, ped)
+    if got is None:
+        return None
+    fmap, site, extra = got
+    k, iv, ip = _common(veh, ped)
+    if len(k) == 0:
+        return None
+    vx, vy = fmap.positions(veh.x[iv], veh.y[iv])
+    px, py = fmap.positions(ped.x[ip], ped.y[ip])
+    return _Link(clip, veh, ped, fmap, site, extra, k, vx, vy, px, py, iv, ip)
+
+
+def _pair_from_window(ln: _Link, sl: slice, pair_id: str) -> Pair:
+    dt = ln.clip.dt
+    iv, ip = ln.iv[sl], ln.ip[sl]
+    veh_h = np.mod(ln.fmap.headings(ln.veh.heading[iv]), 2 * np.pi)
+    ped_hm = ln.fmap.headings(ln.ped.heading[ip])
+    ped_h = np.arctan2(np.cos(ped_hm), np.sin(ped_hm))  # from +y, positive towards +x
+    n = len(iv)
+    others = [tr for tr in (*ln.clip.peds, *ln.clip.vehs, *ln.clip.others)
+              if tr is not ln.ped and tr is not ln.veh]
+    counts = np.zeros(n, dtype=int)
+    kk = ln.k[sl]
+    for tr in others:
+        _, a, b = np.intersect1d(kk, tr.k, return_indices=True)
+        if len(a):
+            d = np.hypot(ln.ped.x[ip][a] - tr.x[b], ln.ped.y[ip][a] - tr.y[b])
+            counts[a] += d <= 10.0
+    meta = {
+        "clip": ln.clip.clip,
+        "ped_track_id": ln.ped.track_id,
+        "veh_track_id": ln.veh.track_id,
+        "time_offset_s": round(float(kk[0] * dt), 6),
+        "n_others_within_10m": int(counts.max()) if n else 0,
+        "crowd_size": int(ln.crowd_size),
+        "reflected": bool(ln.fmap.reflected),
+        **ln.extra,
+    }
+    return Pair(
+        pair_id=pair_id,
+        source=ln.clip.source,
+        dt=dt,
+        site=ln.site,
+        t=np.round(np.arange(n) * dt, 9),
+        ped_x=ln.px[sl],
+        ped_y=ln.py[sl],
+        ped_speed=ln.ped.speed[ip],
+        ped_heading=ped_h,
+        veh_x=ln.vx[sl],
+        veh_y=ln.vy[sl],
+        veh_speed=ln.veh.speed[iv],
+        veh_heading=veh_h,
+        meta=meta,
+    )
+
+
+def extract_pairs(
+    clips: Sequence[Clip],
+    *,
+    strict: bool = True,
+    veh_upstream: float = 25.0,  # m, vehicle within this far upstream of the crossing
+    ped_max_dx: float = 20.0,  # m, pedestrian |x| from the crossing point
+    ped_max_behind_kerb: float = 5.0,  # m, pedestrian at most this far behind the near kerb
+    truncate_dx: float = 10.0,  # m, pedestrian zone |x| <= this
+    veh_zone_half_length: float = 25.0,  # m, vehicle zone |x| <= this
+    window_s: float = 6.0,  # s, synchronised window kept; shorter overlaps dropped
+    parked_speed: float = 0.5,  # m/s, a vehicle never faster than this is parked
+    veh_upstream_at_start: bool = True,
+    ped_near_side_at_start: bool = True,
+    per_vehicle: int | None = 1,  # relaxed only; None keeps every crossing pedestrian
+    source: str | None = None,
+) -> ExtractionResult:
+    """Run the paper's pipeline over ``clips``; see the module docstring for the stages."""
+    settings = {k: v for k, v in locals().items() if k not in ("clips",)}
+    stages = {"pedestrians": 0, "vehicles_moving": 0, "links": 0, "matched": 0, "windowed": 0}
+    matched: list[_Link] = []
+    for clip in clips:
+        vehs = [v for v in clip.vehs if v.speed.max(initial=0.0) >= parked_speed]
+        stages["pedestrians"] += len(clip.peds)
+        stages["vehicles_moving"] += len(vehs)
+        links: list[_Link] = []
+        for veh in vehs:
+            for ped in clip.peds:
+                ln = _link(clip, veh, ped)
+                if ln is None:
+                    continue
+                s = ln.site
+                ok = (
+                    (ln.vx >= 0)
+                    & (ln.vx <= veh_upstream)
+                    & (np.abs(ln.px) <= ped_max_dx)
+                    & (ln.py >= s.kerb_near_y - ped_max_behind_kerb)
+                    & (ln.py <= s.kerb_far_y)
+                )
+                if ok.any():
+                    links.append(ln)
+        stages["links"] += len(links)
+        per_veh: dict[int, list[_Link]] = {}
+        per_ped: dict[int, list[_Link]] = {}
+        for ln in links:
+            per_veh.setdefault(id(ln.veh), []).append(ln)
+            per_ped.setdefault(id(ln.ped), []).append(ln)
+        for ln in links:
+            ln.crowd_size = len(per_veh[id(ln.veh)])
+        if strict:
+            one_veh = [lns[0] for lns in per_ped.values() if len(lns) == 1]
+            cnt: dict[int, int] = {}
+            for ln in one_veh:
+                cnt[id(ln.veh)] = cnt.get(id(ln.veh), 0) + 1
+            matched += [ln for ln in one_veh if cnt[id(ln.veh)] == 1]
+        else:
+            for ln in links:
+                tp = _crossing_time(ln.k, ln.py, clip.dt)
+                if np.isnan(tp):
+                    continue
+                i = int(np.clip(np.searchsorted(ln.k * clip.dt, tp), 0, len(ln.k) - 1))
+                if abs(ln.px[i]) > truncate_dx or not (0.0 <= ln.vx[i] <= veh_upstream):
+                    continue
+                tv = _crossing_time(ln.k, -ln.vx, clip.dt)
+                ln.pet = abs(tp - tv) if not np.isnan(tv) else 1e6 + tp
+                matched.append(ln)
+    stages["matched"] = len(matched)
+
+    n_win = int(round(window_s / clips[0].dt)) if clips else 0
+    windowed: list[tuple[_Link, slice]] = []
+    for ln in matched:
+        ped_in = np.flatnonzero(np.abs(ln.px) <= truncate_dx)
+        veh_in = np.flatnonzero(np.abs(ln.vx) <= veh_zone_half_length)
+        if len(ped_in) == 0 or len(veh_in) == 0:
+            continue
+        start, stop = max(ped_in[0], veh_in[0]), min(ped_in[-1], veh_in[-1])
+        if (ln.k[stop] - ln.k[start]) < n_win or stop - start < n_win:
+            continue
+        if veh_upstream_at_start and not ln.vx[start] > 0:
+            continue
+        if ped_near_side_at_start and not ln.py[start] < 0:
+            continue
+        windowed.append((ln, slice(start, start + n_win + 1)))
+    stages["windowed"] = len(windowed)
+
+    if not strict and per_vehicle is not None:
+        groups: dict[int, list[tuple[_Link, slice]]] = {}
+        for item in windowed:
+            groups.setdefault(id(item[0].veh), []).append(item)
+        windowed = [
+            it for g in groups.values() for it in sorted(g, key=lambda it: it[0].pet)[:per_vehicle]
+        ]
+    stages["pairs"] = len(windowed)
+
+    pairs = [
+        _pair_from_window(ln, sl, f"{ln.clip.clip}_v{ln.veh.track_id}_p{ln.ped.track_id}")
+        for ln, sl in windowed
+    ]
+    pairs.sort(key=lambda p: p.pair_id)
+    src = source or (clips[0].source if clips else "unknown")
+    dt = clips[0].dt if clips else 0.1
+    extra = {"extraction": {"settings": settings, "stages": stages}}
+    return ExtractionResult(make_set(pairs, src, dt, extra=extra), stages, settings)
+
+
+# --------------------------------------------------------------------------- canonical input
+
+
+def clips_from_set(s: InteractionSet) -> list[Clip]:
+    """Treat each canonical pair as a clip in the crossing frame, so the pipeline can
+    re-window a converted data set (e.g. Leeds) with other thresholds."""
+    clips = []
+    for p in s.pairs:
+        k = np.round(p.t / p.dt).astype(int)
+        ped = Track("ped", p.meta.get("ped_track_id", 0), k, p.ped_x, p.ped_y, p.ped_speed,
+                    np.pi / 2 - p.ped_heading)
+        veh = Track("veh", p.meta.get("veh_track_id", 0), k, p.veh_x, p.veh_y, p.veh_speed,
+                    p.veh_heading)
+        site = p.site
+        extra = {k2: v for k2, v in p.meta.items()
+                 if k2 not in ("clip", "ped_track_id", "veh_track_id", "time_offset_s",
+                               "n_others_within_10m", "crowd_size", "reflected")}
+
+        def frame_for(v: Track, q: Track, site: SiteGeometry = site,
+                      extra: dict[str, Any] = extra) -> tuple[FrameMap, SiteGeometry, dict]:
+            return IDENTITY, site, dict(extra)
+
+        clips.append(Clip(p.pair_id, p.source, p.dt, [ped], [veh], frame_for))
+    return clips
+
+
+# --------------------------------------------------------------------------- CLI
+
+
+def format_stages(stages: dict[str, int]) -> str:
+    return " -> ".join(f"{k} {v}" for k, v in stages.items())
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m data.extract", description=__doc__.split("\n")[0])
+    ap.add_argument("--source", required=True, choices=["dut", "canonical"])
+    ap.add_argument("--root", default=None,
+                    help="DUT folder (default $PEDMUJOCO_DUT or ../shared/data/dut), "
+                         "or the canonical CSV for --source canonical")
+    ap.add_argument("--window", type=float, default=6.0, help="synchronised window kept (s)")
+    ap.add_argument("--strict", action="store_true",
+                    help="the paper's one-to-one matching (default: relaxed crowd matching)")
+    ap.add_argument("--per-vehicle", type=int, default=1,
+                    help="relaxed: pedestrians kept per vehicle (0 = all)")
+    ap.add_argument("--out", required=True, help="canonical CSV to write (meta.json beside it)")
+    args = ap.parse_args(argv)
+    try:
+        if args.source == "dut":
+            from data import dut
+
+            clips = dut.load_clips(args.root)
+        else:
+            from data.canonical import load_set
+
+            if not args.root:
+                ap.error("--source canonical needs --root PATH.csv")
+            clips = clips_from_set(load_set(args.root))
+        res = extract_pairs(clips, strict=args.strict, window_s=args.window,
+                            per_vehicle=args.per_vehicle or None)
+        write_set(res.set, args.out)
+    except (ValueError, FileNotFoundError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    mode = "strict" if args.strict else "relaxed"
+    print(f"{args.source} ({mode}, window {args.window} s): {format_stages(res.stages)}")
+    print(f"wrote {len(res.set)} pairs to {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
