@@ -218,6 +218,29 @@ def _is_crosser(site: DutSite, tr: Track) -> bool:
     return bool(np.any((tr.y[idx] >= lo) & (tr.y[idx] <= hi)))
 
 
+def pair_frame(site: DutSite, southbound: bool, east: bool) -> tuple[FrameMap, SiteGeometry]:
+    """Crossing frame and site of a pair whose vehicle drives south (image-down) or
+    north and whose pedestrian walks east (image-right) or west."""
+    c = site.lane_centre_x(southbound)
+    s_ped = 1.0 if east else -1.0
+    d = -1.0 if southbound else 1.0
+    fmap = FrameMap((c, site.crossing_y), ((0.0, d), (s_ped, 0.0)))
+    kerbs = sorted((s_ped * (site.west_kerb_x - c), s_ped * (site.east_kerb_x - c)))
+    geo = SiteGeometry(
+        lane_width=site.lane_width(southbound),
+        crossing_width=site.zebra_y_max - site.zebra_y_min,
+        kerb_near_y=kerbs[0],
+        kerb_far_y=kerbs[1],
+        stripe_width=site.stripe_width,
+    )
+    return fmap, geo
+
+
+def frame_from_meta(site: DutSite, meta: dict[str, Any]) -> FrameMap:
+    """The frame of an extracted pair, rebuilt from its metadata (for plotting)."""
+    return pair_frame(site, meta["veh_direction"] == "south", meta["ped_direction"] == "east")[0]
+
+
 def make_frame_for(site: DutSite):  # type: ignore[no-untyped-def]
     """Build the per-pair crossing frame (see module docstring)."""
 
@@ -228,21 +251,11 @@ def make_frame_for(site: DutSite):  # type: ignore[no-untyped-def]
         if not sel.any():
             return None
         southbound = bool(np.mean(np.sin(veh.heading[sel])) > 0)  # image y points south
-        c = site.lane_centre_x(southbound)
-        s_ped = 1.0 if ped.x[-1] > ped.x[0] else -1.0  # +1: walks east (image right)
-        d = -1.0 if southbound else 1.0
-        fmap = FrameMap((c, site.crossing_y), ((0.0, d), (s_ped, 0.0)))
-        kerbs = sorted((s_ped * (site.west_kerb_x - c), s_ped * (site.east_kerb_x - c)))
-        geo = SiteGeometry(
-            lane_width=site.lane_width(southbound),
-            crossing_width=site.zebra_y_max - site.zebra_y_min,
-            kerb_near_y=kerbs[0],
-            kerb_far_y=kerbs[1],
-            stripe_width=site.stripe_width,
-        )
+        east = bool(ped.x[-1] > ped.x[0])
+        fmap, geo = pair_frame(site, southbound, east)
         extra = {
             "veh_direction": "south" if southbound else "north",
-            "ped_direction": "east" if s_ped > 0 else "west",
+            "ped_direction": "east" if east else "west",
         }
         return fmap, geo, extra
 
