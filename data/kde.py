@@ -1,0 +1,116 @@
+"""Start-state model: a Gaussian KDE (Scott's rule) over the pairs' start states.
+
+The paper (Methods, "State space") trains from a KDE fitted to the start states of
+the real interactions, so that training covers the situations the model is later
+judged on. A KDE spills over physical limits (negative speeds, a pedestrian already
+past the lane, a vehicle downstream), so samples outside the bounds are rejected
+and redrawn; the bounds are named arguments. The object satisfies
+``pedmujoco.start_states.StartSampler`` and can be handed to ``CrossingEnv``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.stats import gaussian_kde
+
+from data.canonical import InteractionSet, Pair
+from pedmujoco.start_states import StartState
+
+DEFAULT_FEATURES: tuple[str, ...] = ("ped_x", "ped_y", "ped_speed", "veh_x", "veh_speed")
+OPTIONAL_FEATURES: tuple[str, ...] = ("ped_heading", "veh_accel")
+
+
+@dataclass(frozen=True)
+class PhysicalBounds:
+    """Closed bounds a start state must satisfy (crossing frame, SI units)."""
+
+    ped_speed: tuple[float, float] = (0.0, 2.5)  # m/s, the pedestrian action range
+    veh_speed: tuple[float, float] = (0.0, 20.0)  # m/s
+    veh_x: tuple[float, float] = (0.0, 30.0)  # m, vehicle upstream of the crossing
+    ped_x: tuple[float, float] = (-20.0, 20.0)  # m, the paper's 20 m pedestrian zone
+    ped_y_max: float = 0.0  # m, pedestrian on the near side of the vehicle's lane centre
+    ped_heading: tuple[float, float] = (-np.pi / 2, np.pi / 2)  # rad, moving towards +y
+    veh_accel: tuple[float, float] = (-5.0, 3.0)  # m/s^2, the driver's action range
+
+    def valid(self, s: StartState) -> bool:
+        return bool(
+            self.ped_speed[0] <= s.ped_speed <= self.ped_speed[1]
+            and self.veh_speed[0] <= s.veh_speed <= self.veh_speed[1]
+            and self.veh_x[0] < s.veh_x <= self.veh_x[1]
+            and self.ped_x[0] <= s.ped_x <= self.ped_x[1]
+            and s.ped_y <= self.ped_y_max
+            and self.ped_heading[0] < s.ped_heading < self.ped_heading[1]
+            and self.veh_accel[0] <= s.veh_accel <= self.veh_accel[1]
+        )
+
+
+class StartStateKDE:
+    """KDE over start states; ``sample(rng)`` returns a physically valid StartState.
+
+    Features not modelled take a fixed value: the pedestrian heads towards the
+    crossing point (as the embedded sampler does) and the vehicle's acceleration is 0.
+    """
+
+    def __init__(
+        self,
+        states: Sequence[StartState],
+        features: Sequence[str] = DEFAULT_FEATURES,
+        bounds: PhysicalBounds | None = None,
+        max_tries: int = 10_000,
+    ) -> None:
+        unknown = set(features) - set(DEFAULT_FEATURES) - set(OPTIONAL_FEATURES)
+        if unknown:
+            raise ValueError(f"unknown KDE feature(s) {sorted(unknown)}")
+        self.features = tuple(features)
+        self.bounds = bounds or PhysicalBounds()
+        self.max_tries = max_tries
+        data = np.array([[getattr(s, f) for f in self.features] for s in states], dtype=float)
+        if len(data) <= len(self.features):
+            raise ValueError(
+                f"KDE over {len(self.features)} features needs more than {len(self.features)} "
+                f"start states, got {len(data)}"
+            )
+        self.data = data
+        self.kde = gaussian_kde(data.T, bw_method="scott")
+
+    @classmethod
+    def from_pairs(cls, pairs: Iterable[Pair], index: int = 0, **kw) -> StartStateKDE:  # type: ignore[no-untyped-def]
+        return cls([p.start_state(index) for p in pairs], **kw)
+
+    @classmethod
+    def from_set(cls, s: InteractionSet, index: int = 0, **kw) -> StartStateKDE:  # type: ignore[no-untyped-def]
+        """KDE over the start state (sample ``index``) of every pair in ``s``."""
+        return cls.from_pairs(s.pairs, index=index, **kw)
+
+    def _state(self, row: np.ndarray) -> StartState:
+        v = dict(zip(self.features, (float(x) for x in row), strict=True))
+        if "ped_heading" not in v:
+            v["ped_heading"] = float(np.arctan2(-v["ped_x"], max(-v["ped_y"], 1e-6)))
+        v.setdefault("veh_accel", 0.0)
+        return StartState(**v)
+
+    def sample(self, rng: np.random.Generator) -> StartState:
+        """One valid start state (rejection sampling from the KDE)."""
+        return self.sample_n(rng, 1)[0]
+
+    def sample_n(self, rng: np.random.Generator, n: int) -> list[StartState]:
+        out: list[StartState] = []
+        tries = 0
+        while len(out) < n:
+            batch = max(16, 2 * (n - len(out)))
+            tries += batch
+            for row in self.kde.resample(batch, seed=rng).T:
+                s = self._state(row)
+                if self.bounds.valid(s):
+                    out.append(s)
+                    if len(out) == n:
+                        break
+            if tries > self.max_tries * max(n, 1) and len(out) < n:
+                raise RuntimeError(
+                    f"KDE rejection sampling: only {len(out)} of {n} valid states in {tries} "
+                    "draws; the data lie outside the physical bounds?"
+                )
+        return out
