@@ -1,0 +1,1 @@
+"""Realism metrics, the batched rollout evaluator, fitting and the paper's evaluation report."""

@@ -1,0 +1,329 @@
+"""Batched rollout evaluator: every rollout of every real pair (or 2 s segment) in lockstep.
+
+API (stable; ``fitting/fit.py`` builds on it)
+---------------------------------------------
+- ``full_segments(data) -> list[Segment]``: one segment per real pair, whole length
+  (the paper's evaluation).
+- ``split_segments(data, seg_s=2.0) -> list[Segment]``: each pair cut into
+  consecutive ``seg_s`` segments (the paper's fitting: a 6 s pair gives three 2 s
+  segments); a segment starts from the real state at its first sample.
+- ``rollout(policy, variant, population, segments, repeats=5, seed=0, ...) -> Rollouts``:
+  simulate ``repeats`` rollouts per segment with the population fixed, all in one
+  :class:`pedmujoco.sim.BatchSim`, with one batched ``policy.act`` per step.
+- ``replay(segments, repeats)``: the real data as if it were a model (ADE = FDE = 0).
+- ``Objective(policy, data, repeats=5, seed=0, seg_s=2.0)``: ``objective(population)``
+  returns the composite NLL on the 2 s segments; ``objective.details(population)``
+  returns the per-feature scores too. The KDEs of the real data and the seeds are
+  built once, so one call is one batched rollout plus scoring (see bench/eval_speed.py).
+
+Seeding contract: rollout ``m`` (segment ``m // repeats``, repeat ``m % repeats``) is
+started from ``draw_episode(np.random.default_rng(seeds[m]), ..., population, start)``,
+which is exactly what ``CrossingEnv.reset(seed=seeds[m], options={"start_state": ...,
+"population": ...})`` does, so the batch reproduces single episodes (tests/test_rollout.py).
+``seeds`` derive from ``seed`` alone, so an objective compares populations under
+common random numbers (the same belief and observation noise for every candidate).
+
+Each rollout starts from its observed state: positions, speeds, heading and the
+vehicle's acceleration from the data (``Pair.start_state``), a belief drawn around
+the truth and a fresh ballistic step (both done by ``BatchSim.reset_one``). The
+simulated site is the data set's geometry (``InteractionSet.site``).
+
+After an agent reaches its goal the simulator stops moving it; the real agent keeps
+going. So that both cover the real horizon, a finished agent is continued at its
+last velocity (``continue_after_goal``); a collision freezes both. The flags
+``ped_live``/``veh_live`` say which samples were simulated.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from fitting.features import States, states_from_pairs
+from pedmujoco.params import Population
+from pedmujoco.policy import JointPolicy
+from pedmujoco.sim import BatchSim, SimConfig, draw_episode
+from pedmujoco.start_states import EmbeddedStartSampler, StartState
+from pedmujoco.variants import Variant, get_variant
+
+_DT_TOL = 1e-9  # s
+
+
+class Segment(NamedTuple):
+    """One real stretch of a pair that a rollout reproduces."""
+
+    pair_id: str
+    index: int  # segment number within its pair (0 for a full-length pair)
+    pair: Any  # data.canonical.Pair, time re-based to 0 at the segment start
+
+    @property
+    def start(self) -> StartState:
+        return self.pair.start_state(0)
+
+    @property
+    def n_steps(self) -> int:
+        """Control steps to simulate: the segment's samples minus its start."""
+        return len(self.pair.t) - 1
+
+
+def full_segments(data: Any) -> list[Segment]:
+    """One full-length segment per pair of an ``InteractionSet`` (or a list of pairs)."""
+    pairs = list(data)
+    return [Segment(p.pair_id, 0, p) for p in pairs]
+
+
+def split_segments(data: Any, seg_s: float = 2.0) -> list[Segment]:
+    """Consecutive ``seg_s`` segments of every pair, sharing their boundary samples
+    (a 6 s pair at 0.1 s = samples 0..60 -> 0..20, 20..40, 40..60). A trailing stretch
+    shorter than ``seg_s`` is dropped, so all segments of a set have the same length."""
+    out = []
+    for p in data:
+        k = int(round(seg_s / p.dt))
+        if k < 1:
+            raise ValueError(f"split_segments: seg_s={seg_s} s is shorter than pair {p.pair_id} dt={p.dt} s")
+        n = (len(p.t) - 1) // k
+        for j in range(n):
+            out.append(Segment(p.pair_id, j, p.slice(j * k, j * k + k + 1)))
+    if not out:
+        raise ValueError(f"split_segments: no pair is at least {seg_s} s long")
+    return out
+
+
+@dataclass(frozen=True)
+class Rollouts:
+    """Simulated (or replayed) trajectories, row m = segment ``segment[m]``, repeat ``repeat[m]``."""
+
+    states: States  # (M, T) trajectories, NaN past each row's length
+    segment: np.ndarray  # (M,) int, index into ``segments``
+    repeat: np.ndarray  # (M,) int
+    segments: list[Segment]
+    gaze: np.ndarray  # (M, T) rad, relative to the body (0 without acuity)
+    veh_target: np.ndarray  # (M, T) m/s^2, the driver's target acceleration
+    veh_accel_sim: np.ndarray  # (M, T) m/s^2, the vehicle's actual acceleration
+    ped_live: np.ndarray  # (M, T) bool, the pedestrian was simulated (not yet at goal)
+    veh_live: np.ndarray  # (M, T) bool
+    collided: np.ndarray  # (M,) bool
+    seeds: np.ndarray  # (M,) episode seeds (replay: -1)
+    population: Population | None
+    variant: str
+
+    @property
+    def n(self) -> int:
+        return len(self.segment)
+
+    def real_states(self) -> States:
+        """The real trajectories, one row per segment."""
+        return states_from_pairs([s.pair for s in self.segments])
+
+
+def episode_seeds(seed: int, n: int) -> np.ndarray:
+    """``n`` independent 32-bit episode seeds derived from one seed."""
+    return np.random.SeedSequence(seed).generate_state(n).astype(np.int64)
+
+
+def check_dt(policy: JointPolicy, segments: Sequence[Segment], what: str = "policy") -> float:
+    """The pairs' sampling step must equal the policy's control step; raise otherwise."""
+    dt = float(policy.dt)
+    for s in segments:
+        if abs(float(s.pair.dt) - dt) > _DT_TOL:
+            raise ValueError(
+                f"pair {s.pair_id}: dt {s.pair.dt} s differs from the {what}'s control step "
+                f"{dt} s; resample the data or use a policy trained at this dt")
+    return dt
+
+
+def sim_config_for(data: Any, dt: float, horizon_steps: int, base: SimConfig | None = None) -> SimConfig:
+    """A SimConfig at the data's site and ``dt``, long enough for ``horizon_steps``."""
+    cfg = base or SimConfig()
+    site = getattr(data, "site", None)
+    if site is not None:
+        cfg = dataclasses.replace(cfg, geometry=site)
+    cfg = dataclasses.replace(cfg, dt=dt)
+    if cfg.max_steps < horizon_steps:
+        cfg = dataclasses.replace(cfg, max_time=horizon_steps * dt)
+    return cfg
+
+
+def _continue_at_constant_velocity(x: np.ndarray, y: np.ndarray, speed: np.ndarray,
+                                   heading: np.ndarray | None, live: np.ndarray, frozen: np.ndarray,
+                                   dt: float) -> None:
+    """In place: samples after the agent's last live sample move at its last velocity.
+
+    ``heading=None`` means the agent moves along -x (the vehicle)."""
+    m, t = x.shape
+    done = ~live & ~frozen
+    rows = np.nonzero(done.any(axis=1))[0]
+    for r in rows:
+        k0 = max(int(np.argmax(~live[r])) - 1, 0)  # last live sample
+        ks = np.nonzero(done[r])[0]
+        tau = (ks - k0) * dt
+        if heading is None:
+            x[r, ks] = x[r, k0] - speed[r, k0] * tau
+        else:
+            x[r, ks] = x[r, k0] + speed[r, k0] * np.sin(heading[r, k0]) * tau
+            y[r, ks] = y[r, k0] + speed[r, k0] * np.cos(heading[r, k0]) * tau
+            heading[r, ks] = heading[r, k0]
+        speed[r, ks] = speed[r, k0]
+
+
+def rollout(
+    policy: JointPolicy,
+    variant: str | Variant,
+    population: Population,
+    segments: Sequence[Segment],
+    repeats: int = 5,
+    seed: int = 0,
+    config: SimConfig | None = None,
+    data: Any = None,
+    deterministic: bool = False,
+    continue_after_goal: bool = True,
+) -> Rollouts:
+    """Simulate ``repeats`` rollouts of every segment in lockstep; see the module doc.
+
+    Args:
+        policy: any :class:`pedmujoco.policy.JointPolicy`; its ``variant`` must be ``variant``.
+        population: the fixed (mu, sigma) every rollout draws its individuals from.
+        segments: from :func:`full_segments` or :func:`split_segments`.
+        config: simulation settings; default = SimConfig at ``data.site`` and the policy's dt.
+        data: the InteractionSet (for its site) when ``config`` is not given.
+        deterministic: passed to ``policy.act``; False samples the policy, as the paper does.
+    """
+    v = get_variant(variant)
+    pv = get_variant(policy.variant)
+    if pv.name != v.name:
+        raise ValueError(f"policy is variant {pv.name!r} but the rollout was asked for {v.name!r}")
+    if repeats < 1:
+        raise ValueError(f"repeats must be >= 1, got {repeats}")
+    if not segments:
+        raise ValueError("rollout: no segments given")
+    dt = check_dt(policy, segments)
+    n_steps = np.array([s.n_steps for s in segments], dtype=np.int64)
+    horizon = int(n_steps.max())
+    cfg = config or sim_config_for(data, dt, horizon)
+    if abs(cfg.dt - dt) > _DT_TOL:
+        raise ValueError(f"config dt {cfg.dt} s differs from the policy's control step {dt} s")
+    if cfg.max_steps < horizon:
+        raise ValueError(f"config max_time {cfg.max_time} s is shorter than the longest segment "
+                         f"({horizon * dt:.2f} s)")
+
+    m = len(segments) * repeats
+    seg_idx = np.repeat(np.arange(len(segments)), repeats)
+    rep_idx = np.tile(np.arange(repeats), len(segments))
+    seeds = episode_seeds(seed, m)
+    sim = BatchSim(m, v, cfg)
+    sampler = EmbeddedStartSampler(cfg.geometry)  # unused: every start is given
+    for i in range(m):
+        d = draw_episode(np.random.default_rng(int(seeds[i])), sampler, cfg.max_steps,
+                         population=population, start=segments[seg_idx[i]].start)
+        sim.reset_one(i, d)
+
+    t = horizon + 1
+    rec = {k: np.empty((m, t)) for k in ("ped_x", "ped_y", "ped_speed", "ped_heading", "veh_x", "veh_y",
+                                         "veh_speed", "gaze", "veh_target", "veh_accel")}
+    ped_live = np.empty((m, t), dtype=bool)
+    veh_live = np.empty((m, t), dtype=bool)
+
+    def record(k: int) -> None:
+        for name, arr in (("ped_x", sim.ped_x), ("ped_y", sim.ped_y), ("ped_speed", sim.gait.speed),
+                          ("ped_heading", sim.ped_heading), ("veh_x", sim.veh_x), ("veh_y", sim.veh_y),
+                          ("veh_speed", sim.veh_speed), ("gaze", sim.gaze),
+                          ("veh_target", sim.veh_target), ("veh_accel", sim.veh_accel)):
+            rec[name][:, k] = arr
+
+    record(0)
+    ped_live[:, 0] = True
+    veh_live[:, 0] = True
+    for k in range(1, t):
+        # Sample k of an agent is simulated when the agent was still moving during step k.
+        ped_live[:, k] = ~(sim.ped_done | sim.ended)
+        veh_live[:, k] = ~(sim.veh_done | sim.ended)
+        obs_ped, obs_veh = sim.observe()
+        a_ped, a_veh = policy.act(obs_ped, obs_veh, deterministic)
+        sim.step(np.asarray(a_ped, dtype=float), np.asarray(a_veh, dtype=float))
+        record(k)
+
+    collided = sim.collided.copy()
+    if continue_after_goal:
+        frozen = np.broadcast_to(collided[:, None], (m, t))
+        _continue_at_constant_velocity(rec["ped_x"], rec["ped_y"], rec["ped_speed"], rec["ped_heading"],
+                                       ped_live, frozen, dt)
+        _continue_at_constant_velocity(rec["veh_x"], rec["veh_y"], rec["veh_speed"], None,
+                                       veh_live, frozen, dt)
+    length = n_steps[seg_idx] + 1
+    pad = np.arange(t)[None, :] >= length[:, None]
+    for a in rec.values():
+        a[pad] = np.nan
+    states = States(dt, length, rec["ped_x"], rec["ped_y"], rec["ped_speed"], rec["ped_heading"],
+                    rec["veh_x"], rec["veh_y"], rec["veh_speed"])
+    return Rollouts(states, seg_idx, rep_idx, list(segments), rec["gaze"], rec["veh_target"],
+                    rec["veh_accel"], ped_live & ~pad, veh_live & ~pad, collided, seeds, population, v.name)
+
+
+def replay(segments: Sequence[Segment], repeats: int = 5) -> Rollouts:
+    """The real data as a model: every repeat is the real trajectory (the best possible
+    scores: ADE = FDE = 0, the reverse view at its maximum)."""
+    real = states_from_pairs([s.pair for s in segments])
+    m = len(segments) * repeats
+    seg_idx = np.repeat(np.arange(len(segments)), repeats)
+    rep_idx = np.tile(np.arange(repeats), len(segments))
+    st = real.take(seg_idx)
+    nan = np.full(st.shape, np.nan)
+    valid = st.valid()
+    accel = np.full(st.shape, np.nan)
+    for i, s in enumerate(segments):
+        accel[seg_idx == i, : len(s.pair.t)] = s.pair.veh_accel
+    return Rollouts(st, seg_idx, rep_idx, list(segments), nan.copy(), nan.copy(), accel, valid, valid,
+                    np.zeros(m, dtype=bool), np.full(m, -1, dtype=np.int64), None, "human")
+
+
+class ObjectiveResult(NamedTuple):
+    nll: float  # composite NLL (nats), the value the fitter minimises
+    features: dict[str, float]  # per-feature NLL
+    rollouts: Rollouts
+
+
+class Objective:
+    """Composite NLL on the real pairs' ``seg_s`` segments for a given Population.
+
+    Built once per (policy, data): the segments, the real data's KDEs (fitted on the
+    segments' real features, the same samples the rollouts are compared with) and the
+    episode seeds are fixed, so calls differ only in the population (common random
+    numbers). ``objective(population)`` -> float; ``objective.details(population)``.
+    """
+
+    def __init__(self, policy: JointPolicy, data: Any, repeats: int = 5, seed: int = 0,
+                 seg_s: float = 2.0, features: Sequence[str] | None = None,
+                 config: SimConfig | None = None, deterministic: bool = False) -> None:
+        from fitting.features import FEATURES, compute_features
+        from fitting.metrics import RealReference
+
+        self.policy = policy
+        self.variant = get_variant(policy.variant).name
+        self.data = data
+        self.repeats = repeats
+        self.seed = seed
+        self.deterministic = deterministic
+        self.segments = split_segments(data, seg_s)
+        dt = check_dt(policy, self.segments)
+        self.config = config or sim_config_for(data, dt, max(s.n_steps for s in self.segments))
+        self.real_states = states_from_pairs([s.pair for s in self.segments])
+        self.real_features = compute_features(self.real_states)
+        self.reference = RealReference.fit(self.real_features, tuple(features or FEATURES))
+        self.n_calls = 0
+
+    def details(self, population: Population) -> ObjectiveResult:
+        from fitting.features import compute_features
+        from fitting.metrics import composite, feature_nll
+
+        r = rollout(self.policy, self.variant, population, self.segments, self.repeats, self.seed,
+                    config=self.config, deterministic=self.deterministic)
+        per = feature_nll(self.reference, compute_features(r.states), r.segment, len(self.segments))
+        self.n_calls += 1
+        return ObjectiveResult(composite(per), per, r)
+
+    def __call__(self, population: Population) -> float:
+        return self.details(population).nll
