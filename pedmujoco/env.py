@@ -96,18 +96,21 @@ class CrossingEnv(ParallelEnv):
 
     # ------------------------------------------------------------------------------
     def reset(self, seed: int | None = None, options: dict | None = None):
-        """Options: ``start_state`` (a StartState) and ``population`` (a Population)."""
+        """Options: ``start_state`` (a StartState) and ``population`` (a Population).
+
+        Other keys are ignored, as PettingZoo's API test expects of a ParallelEnv.
+        """
         options = options or {}
-        unknown = set(options) - {"start_state", "population"}
-        if unknown:
-            raise ValueError(f"unknown reset option(s) {sorted(unknown)}")
+        pop = options.get("population", self.population)
+        if pop is not None and not isinstance(pop, Population):
+            raise ValueError(f"reset option 'population' must be a Population, got {type(pop)}")
         if seed is not None or self.draws is None:
             self.rng = np.random.default_rng(seed)
         start = options.get("start_state")
         if start is not None and not isinstance(start, StartState):
             start = StartState(*start)
         self.draws = draw_episode(self.rng, self.start_sampler, self.config.max_steps,
-                                  population=options.get("population", self.population),
+                                  population=pop,
                                   start=start)
         self.sim.reset_one(0, self.draws)
         self.agents = list(self.possible_agents)

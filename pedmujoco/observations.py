@@ -109,8 +109,13 @@ class Normaliser:
         self.span = np.array([f.high - f.low for f in features])
 
     def __call__(self, raw: dict[str, np.ndarray]) -> np.ndarray:
-        x = np.stack([raw[n] for n in self.names], axis=-1)
-        return np.clip((x - self.low) / self.span, 0.0, 1.0)
+        n = len(raw["t"])
+        x = np.empty((n, len(self.names)))
+        for j, name in enumerate(self.names):
+            x[:, j] = raw[name]
+        x -= self.low
+        x /= self.span
+        return np.minimum(np.maximum(x, 0.0, out=x), 1.0, out=x)
 
     def denormalise(self, obs: np.ndarray) -> np.ndarray:
         return self.low + np.asarray(obs) * self.span

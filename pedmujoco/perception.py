@@ -97,10 +97,15 @@ class KalmanBelief:
 class BatchKalman:
     """``N`` independent constant-velocity Kalman filters, vectorised over environments.
 
-    Same equations as filterpy's ``KalmanFilter`` (including its Joseph-form
-    covariance update), so the two agree to rounding.
+    Why not matrices: F, H, Q and an isotropic (diagonal) R never couple the axes,
+    so with a block-diagonal initial covariance each axis is an independent
+    [pos, vel] filter whose update is scalar. The code runs those scalar
+    equations on (N, dim_pos) arrays (no matmul, no inverse): about 5x faster at
+    N = 1, which is what the single-episode env pays per step. The equations are
+    filterpy's ``KalmanFilter`` ones (standard covariance form, equal to its
+    Joseph form up to rounding); ``tests/test_perception.py`` checks agreement.
 
-    Attributes:
+    Attributes (read-only views assembled on demand):
         x: state means, shape (N, n), n = 2 * dim_pos, order [pos..., vel...] (m, m/s).
         P: state covariances, shape (N, n, n).
     """
@@ -116,25 +121,51 @@ class BatchKalman:
         self.F = cv_transition(self.dim_pos, self.dt)
         self.H = cv_observation(self.dim_pos)
         self.Q = cv_process_noise(self.dim_pos, self.dt, self.accel_sd)
-        self.x: FloatArray = np.zeros((self.n_envs, self.n))
-        self.P: FloatArray = np.broadcast_to(np.eye(self.n), (self.n_envs, self.n, self.n)).copy()
+        dp = self.dim_pos
+        self._q00, self._q01, self._q11 = self.Q[0, 0], self.Q[0, dp], self.Q[dp, dp]
+        shape = (self.n_envs, dp)
+        self._xp = np.zeros(shape)  # m
+        self._xv = np.zeros(shape)  # m/s
+        self._p00 = np.ones(shape)  # m^2
+        self._p01 = np.zeros(shape)  # m^2/s
+        self._p11 = np.ones(shape)  # m^2/s^2
 
     def reset(self, mask_or_indices: IndexLike, mean: npt.ArrayLike,
               cov: npt.ArrayLike) -> None:
-        """Set the belief of the selected envs; ``mean`` (k, n), ``cov`` (k, n, n) (broadcast)."""
+        """Set the belief of the selected envs; ``mean`` (k, n), ``cov`` (k, n, n) (broadcast).
+
+        ``cov`` must not couple different axes (the CV model never creates such terms).
+        """
         idx = _as_indices(mask_or_indices, self.n_envs)
-        self.x[idx] = np.broadcast_to(np.asarray(mean, dtype=float), (idx.size, self.n))
-        self.P[idx] = np.broadcast_to(np.asarray(cov, dtype=float), (idx.size, self.n, self.n))
+        dp, n = self.dim_pos, self.n
+        m = np.broadcast_to(np.asarray(mean, dtype=float), (idx.size, n))
+        c = np.broadcast_to(np.asarray(cov, dtype=float), (idx.size, n, n))
+        ia = np.arange(dp)
+        block = np.zeros((n, n), dtype=bool)
+        block[ia, ia] = block[ia, ia + dp] = block[ia + dp, ia] = block[ia + dp, ia + dp] = True
+        if np.any(c[:, ~block] != 0):
+            raise ValueError("BatchKalman.reset: cov couples different axes; not a CV-model belief")
+        self._xp[idx], self._xv[idx] = m[:, :dp], m[:, dp:]
+        self._p00[idx] = c[:, ia, ia]
+        self._p01[idx] = c[:, ia, ia + dp]
+        self._p11[idx] = c[:, ia + dp, ia + dp]
 
     def predict(self, mask: IndexLike | None = None) -> None:
-        """Propagate beliefs one dt; all envs, or only those selected by ``mask``."""
+        """Propagate beliefs one dt (x += v dt; P = F P F' + Q); all envs or a subset."""
+        dt = self.dt
         if mask is None:
-            self.x = self.x @ self.F.T
-            self.P = self.F @ self.P @ self.F.T + self.Q
+            p01, p11 = self._p01, self._p11
+            self._xp = self._xp + dt * self._xv
+            self._p00 = self._p00 + dt * (2.0 * p01 + dt * p11) + self._q00
+            self._p01 = p01 + dt * p11 + self._q01
+            self._p11 = p11 + self._q11
             return
         idx = _as_indices(mask, self.n_envs)
-        self.x[idx] = self.x[idx] @ self.F.T
-        self.P[idx] = self.F @ self.P[idx] @ self.F.T + self.Q
+        p01, p11 = self._p01[idx], self._p11[idx]
+        self._xp[idx] = self._xp[idx] + dt * self._xv[idx]
+        self._p00[idx] = self._p00[idx] + dt * (2.0 * p01 + dt * p11) + self._q00
+        self._p01[idx] = p01 + dt * p11 + self._q01
+        self._p11[idx] = p11 + self._q11
 
     def update(self, z: npt.ArrayLike, sd: npt.ArrayLike, mask: IndexLike | None = None) -> None:
         """Fuse position observations.
@@ -148,45 +179,61 @@ class BatchKalman:
         dp = self.dim_pos
         z_arr = np.asarray(z, dtype=float).reshape(self.n_envs, dp)
         sd_arr = np.asarray(sd, dtype=float)
-        if sd_arr.ndim <= 1:
-            sd_arr = np.broadcast_to(sd_arr.reshape(-1, 1), (self.n_envs, dp))
-        sd_arr = np.broadcast_to(sd_arr, (self.n_envs, dp))
-        idx = np.arange(self.n_envs) if mask is None else _as_indices(mask, self.n_envs)
-        x, p = self.x[idx], self.P[idx]
-        r = np.zeros((idx.size, dp, dp))
-        r[:, np.arange(dp), np.arange(dp)] = sd_arr[idx] ** 2
-        h = self.H
-        y = z_arr[idx] - x @ h.T  # (k, dp) innovation
-        pht = p @ h.T  # (k, n, dp)
-        s = h @ pht + r  # (k, dp, dp)
-        k_gain = pht @ np.linalg.inv(s)  # (k, n, dp)
-        x = x + (k_gain @ y[:, :, None])[:, :, 0]
-        i_kh = np.eye(self.n) - k_gain @ h
-        p = i_kh @ p @ np.swapaxes(i_kh, 1, 2) + k_gain @ r @ np.swapaxes(k_gain, 1, 2)
-        self.x[idx] = x
-        self.P[idx] = p
+        r = (sd_arr.reshape(-1, 1) if sd_arr.ndim <= 1 else sd_arr) ** 2
+        if r.shape != (self.n_envs, dp):
+            r = np.broadcast_to(r, (self.n_envs, dp))
+        if mask is None:
+            self._update(slice(None), z_arr, r)
+        else:
+            idx = _as_indices(mask, self.n_envs)
+            self._update(idx, z_arr[idx], r[idx])
+
+    def _update(self, idx: slice | npt.NDArray[np.intp], z: FloatArray, r: FloatArray) -> None:
+        p00, p01, p11 = self._p00[idx], self._p01[idx], self._p11[idx]
+        s = p00 + r  # innovation variance, m^2
+        k0, k1 = p00 / s, p01 / s  # Kalman gain for pos and vel
+        y = z - self._xp[idx]  # innovation, m
+        self._xp[idx] = self._xp[idx] + k0 * y
+        self._xv[idx] = self._xv[idx] + k1 * y
+        # New values first: with a slice, p00/p01/p11 are views of the stored arrays.
+        new00, new01, new11 = p00 * r / s, p01 * r / s, p11 - k1 * p01
+        self._p00[idx], self._p01[idx], self._p11[idx] = new00, new01, new11
+
+    @property
+    def x(self) -> FloatArray:
+        """State means (N, n), order [pos..., vel...]."""
+        return np.concatenate([self._xp, self._xv], axis=1)
+
+    @property
+    def P(self) -> FloatArray:  # noqa: N802  (Kalman notation)
+        """State covariances (N, n, n)."""
+        dp = self.dim_pos
+        out = np.zeros((self.n_envs, self.n, self.n))
+        ia = np.arange(dp)
+        out[:, ia, ia] = self._p00
+        out[:, ia, ia + dp] = out[:, ia + dp, ia] = self._p01
+        out[:, ia + dp, ia + dp] = self._p11
+        return out
 
     @property
     def pos(self) -> FloatArray:
         """Believed position (m): (N,) if dim_pos = 1 else (N, 2)."""
-        return self._squeeze(self.x[:, : self.dim_pos])
+        return self._squeeze(self._xp)
 
     @property
     def vel(self) -> FloatArray:
         """Believed velocity (m/s): (N,) if dim_pos = 1 else (N, 2)."""
-        return self._squeeze(self.x[:, self.dim_pos:])
+        return self._squeeze(self._xv)
 
     @property
     def pos_var(self) -> FloatArray:
         """Position variance (m^2): (N,) if dim_pos = 1 else (N, 2) per axis."""
-        d = np.diagonal(self.P, axis1=1, axis2=2)
-        return self._squeeze(d[:, : self.dim_pos])
+        return self._squeeze(self._p00)
 
     @property
     def vel_var(self) -> FloatArray:
         """Velocity variance (m^2/s^2): (N,) if dim_pos = 1 else (N, 2) per axis."""
-        d = np.diagonal(self.P, axis1=1, axis2=2)
-        return self._squeeze(d[:, self.dim_pos:])
+        return self._squeeze(self._p11)
 
     def _squeeze(self, a: FloatArray) -> FloatArray:
         return a[:, 0].copy() if self.dim_pos == 1 else a.copy()

@@ -58,4 +58,8 @@ def vehicle_terms(
 
 
 def total(terms: dict[str, np.ndarray]) -> np.ndarray:
-    return np.sum(np.stack(list(terms.values())), axis=0)
+    """The reward: the plain sum of its named terms."""
+    out = np.zeros_like(next(iter(terms.values())), dtype=float)
+    for v in terms.values():
+        out = out + v
+    return out

@@ -195,8 +195,8 @@ class BatchSim:
 
     def _actuate_pedestrian(self, a: np.ndarray, ped_live: np.ndarray) -> np.ndarray:
         c, v = self.cfg, self.variant
-        v_target = np.clip(a[:, 0], 0.0, c.ped_speed_max)
-        turn = np.clip(a[:, 1], -c.ped_turn_max, c.ped_turn_max)
+        v_target = np.minimum(np.maximum(a[:, 0], 0.0), c.ped_speed_max)
+        turn = np.minimum(np.maximum(a[:, 1], -c.ped_turn_max), c.ped_turn_max)
         v_target = np.where(ped_live, v_target, self.gait.speed)
         new_step, effort_u = self.gait.command(v_target, self._ballistic)
         new_step = new_step & ped_live
@@ -205,7 +205,7 @@ class BatchSim:
         turn_now = np.where(new_step if v.ped_ballistic else ped_live, turn, 0.0)
         self.ped_heading = (self.ped_heading + turn_now + np.pi) % (2 * np.pi) - np.pi
         if v.acuity:
-            self.gaze = np.where(ped_live, np.clip(a[:, 2], -c.gaze_max, c.gaze_max), self.gaze)
+            self.gaze = np.where(ped_live, np.minimum(np.maximum(a[:, 2], -c.gaze_max), c.gaze_max), self.gaze)
         self.last_new_step = new_step
         u = np.where(new_step, effort_u, 0.0) if v.ped_effort else np.zeros(self.n)
         self.last_effort = u
@@ -213,7 +213,7 @@ class BatchSim:
 
     def _actuate_vehicle(self, a: np.ndarray, veh_live: np.ndarray) -> None:
         c = self.cfg
-        target = np.clip(a[:, 0], c.veh_accel_min, c.veh_accel_max)
+        target = np.minimum(np.maximum(a[:, 0], c.veh_accel_min), c.veh_accel_max)
         self.veh_target = np.where(veh_live, target, self.veh_target)
         if self.variant.veh_lowpass:
             new = lowpass_accel(self.veh_accel, self.veh_target, self.params["w_veh"])
@@ -269,23 +269,26 @@ class BatchSim:
         if not v.noise:
             self.veh_x_est[idx], self.veh_v_est[idx] = veh_x, veh_v
             self.veh_x_var[idx], self.veh_v_var[idx] = 0.0, 0.0
-            self.ped_est[idx] = np.stack([self.ped_x[idx], self.ped_y[idx], ped_vx, ped_vy], -1)
+            self.ped_est[idx, 0], self.ped_est[idx, 1] = self.ped_x[idx], self.ped_y[idx]
+            self.ped_est[idx, 2], self.ped_est[idx, 3] = ped_vx, ped_vy
             self.ped_var[idx] = 0.0
             return
         sd_v, sd_p = self._noise_sd(idx)
         meas_v = veh_x + sd_v * z_ped
-        meas_p = np.stack([self.ped_x[idx], self.ped_y[idx]], -1) + sd_p[:, None] * z_veh
+        meas_p = np.empty((len(sd_p), 2))
+        meas_p[:, 0], meas_p[:, 1] = self.ped_x[idx], self.ped_y[idx]
+        meas_p += sd_p[:, None] * z_veh
         if v.kalman:
             if not initial:  # the initial belief is the prior; updates start at step 1
                 self.ped_kf.predict()
-                self.ped_kf.update(meas_v[:, None], sd_v)
+                self.ped_kf.update(meas_v, sd_v)
                 self.veh_kf.predict()
                 self.veh_kf.update(meas_p, sd_p)
-            px, pP = self.ped_kf.x[idx], self.ped_kf.P[idx]
-            self.veh_x_est[idx], self.veh_v_est[idx] = px[:, 0], px[:, 1]
-            self.veh_x_var[idx], self.veh_v_var[idx] = pP[:, 0, 0], pP[:, 1, 1]
-            self.ped_est[idx] = self.veh_kf.x[idx]
-            self.ped_var[idx] = np.diagonal(self.veh_kf.P[idx], axis1=1, axis2=2)
+            pk, vk = self.ped_kf, self.veh_kf
+            self.veh_x_est[idx], self.veh_v_est[idx] = pk._xp[idx, 0], pk._xv[idx, 0]
+            self.veh_x_var[idx], self.veh_v_var[idx] = pk._p00[idx, 0], pk._p11[idx, 0]
+            self.ped_est[idx, :2], self.ped_est[idx, 2:] = vk._xp[idx], vk._xv[idx]
+            self.ped_var[idx, :2], self.ped_var[idx, 2:] = vk._p00[idx], vk._p11[idx]
         else:  # noise only: the raw measurement, its variance, and the true speed
             self.veh_x_est[idx], self.veh_v_est[idx] = meas_v, veh_v
             self.veh_x_var[idx], self.veh_v_var[idx] = sd_v**2, 0.0

@@ -122,9 +122,12 @@ class BallisticGait:
             new_step: (N,) bool, envs where a new step started on this call.
             effort: (N,) J/kg, the effort U of each new step, 0 elsewhere.
         """
-        v_t = np.broadcast_to(np.maximum(np.asarray(v_target, dtype=float), 0.0),
-                              (self.n_envs,))
-        ball = np.broadcast_to(np.asarray(ballistic, dtype=bool), (self.n_envs,))
+        v_t = np.maximum(np.asarray(v_target, dtype=float), 0.0)
+        if v_t.shape != (self.n_envs,):
+            v_t = np.broadcast_to(v_t, (self.n_envs,))
+        ball = np.asarray(ballistic, dtype=bool)
+        if ball.shape != (self.n_envs,):
+            ball = np.broadcast_to(ball, (self.n_envs,))
         t_step = step_duration(v_t, self.v_min)
         u = walking_effort(self.speed, v_t, leg_angle(v_t, self.leg_length, self.v_min))
 

@@ -32,8 +32,14 @@ def test_batch_matches_filterpy(dim_pos: int) -> None:
     n_envs, n = 6, 2 * dim_pos
     accel_sd = 1.5
     mean = rng.normal(size=(n_envs, n)) * 5.0
-    a = rng.normal(size=(n_envs, n, n))
-    cov = a @ np.swapaxes(a, 1, 2) + 0.5 * np.eye(n)
+    # A random positive-definite [pos, vel] block per axis; axes uncoupled, as the
+    # CV model (F, H, Q, isotropic R) never couples them.
+    cov = np.zeros((n_envs, n, n))
+    for ax in range(dim_pos):
+        a = rng.normal(size=(n_envs, 2, 2))
+        blk = a @ np.swapaxes(a, 1, 2) + 0.5 * np.eye(2)
+        sel = np.ix_([ax, ax + dim_pos], [ax, ax + dim_pos])
+        cov[:, sel[0], sel[1]] = blk
     batch = BatchKalman(n_envs, dim_pos, DT, accel_sd)
     batch.reset(np.arange(n_envs), mean, cov)
     refs = [KalmanBelief(dim_pos, DT, accel_sd, mean[i], cov[i]) for i in range(n_envs)]
@@ -115,3 +121,11 @@ def test_draw_initial_belief_centred_at_truth() -> None:
     m2, _ = draw_initial_belief(pos, vel, np.full(k, 0.5), np.full(k, 0.2),
                                 np.random.default_rng(3))
     np.testing.assert_array_equal(mean, m2)
+
+
+def test_reset_rejects_cross_axis_covariance() -> None:
+    bk = BatchKalman(1, 2, DT, 1.0)
+    cov = np.eye(4)
+    cov[0, 1] = cov[1, 0] = 0.3  # x-y coupling
+    with pytest.raises(ValueError, match="couples different axes"):
+        bk.reset([0], np.zeros(4), cov)
