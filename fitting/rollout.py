@@ -58,11 +58,12 @@ class Segment(NamedTuple):
 
     pair_id: str
     index: int  # segment number within its pair (0 for a full-length pair)
-    pair: Any  # data.canonical.Pair, time re-based to 0 at the segment start
+    pair: Any  # data.canonical.Pair or data.splits.Segment: t from 0, state columns, dt, veh_accel
 
     @property
     def start(self) -> StartState:
-        return self.pair.start_state(0)
+        """The observed state at the first sample, the vehicle's acceleration included."""
+        return self.pair.start_state()
 
     @property
     def n_steps(self) -> int:
@@ -72,22 +73,21 @@ class Segment(NamedTuple):
 
 def full_segments(data: Any) -> list[Segment]:
     """One full-length segment per pair of an ``InteractionSet`` (or a list of pairs)."""
-    pairs = list(data)
-    return [Segment(p.pair_id, 0, p) for p in pairs]
+    return [Segment(p.pair_id, 0, p) for p in data]
 
 
 def split_segments(data: Any, seg_s: float = 2.0) -> list[Segment]:
-    """Consecutive ``seg_s`` segments of every pair, sharing their boundary samples
-    (a 6 s pair at 0.1 s = samples 0..60 -> 0..20, 20..40, 40..60). A trailing stretch
-    shorter than ``seg_s`` is dropped, so all segments of a set have the same length."""
-    out = []
-    for p in data:
-        k = int(round(seg_s / p.dt))
-        if k < 1:
-            raise ValueError(f"split_segments: seg_s={seg_s} s is shorter than pair {p.pair_id} dt={p.dt} s")
-        n = (len(p.t) - 1) // k
-        for j in range(n):
-            out.append(Segment(p.pair_id, j, p.slice(j * k, j * k + k + 1)))
+    """``data.splits.segments``: consecutive ``seg_s`` segments of every pair sharing
+    their boundary samples (a 6 s pair at 0.1 s = samples 0..60 -> 0..20, 20..40,
+    40..60), a shorter tail dropped; the start acceleration is the whole pair's central
+    difference. Segment times are re-based to 0."""
+    from data.splits import segments as data_segments
+
+    out, count = [], {}
+    for s in data_segments(data, seg_s):
+        j = count.get(s.pair_id, 0)
+        count[s.pair_id] = j + 1
+        out.append(Segment(s.pair_id, j, s._replace(t=s.t - s.t[0])))
     if not out:
         raise ValueError(f"split_segments: no pair is at least {seg_s} s long")
     return out
@@ -242,7 +242,8 @@ def rollout(
         ped_live[:, k] = ~(sim.ped_done | sim.ended)
         veh_live[:, k] = ~(sim.veh_done | sim.ended)
         obs_ped, obs_veh = sim.observe()
-        a_ped, a_veh = policy.act(obs_ped, obs_veh, deterministic)
+        # float32, as CrossingEnv hands them out (and as the networks compute).
+        a_ped, a_veh = policy.act(obs_ped.astype(np.float32), obs_veh.astype(np.float32), deterministic)
         sim.step(np.asarray(a_ped, dtype=float), np.asarray(a_veh, dtype=float))
         record(k)
 

@@ -1,0 +1,167 @@
+"""The batched rollout evaluator reproduces single CrossingEnv episodes, starts from the
+observed state, and rejects inconsistent inputs."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from data.canonical import Pair, make_set
+from fitting.rollout import Objective, full_segments, rollout, sim_config_for, split_segments
+from pedmujoco.env import PED, VEH, CrossingEnv
+from pedmujoco.geometry import SiteGeometry
+from pedmujoco.params import Population
+from pedmujoco.policy import ConstantPolicy
+from pedmujoco.variants import get_variant
+
+DT = 0.1  # s
+
+
+def _pair(pid: str, ped_x0: float, veh_x0: float, veh_v: float, veh_a: float = 0.0,
+          n: int = 61, dt: float = DT) -> Pair:
+    """Pedestrian walking straight across at 1.2 m/s from y = -4; vehicle approaching
+    at constant acceleration ``veh_a`` (m/s^2, speed floored at 0)."""
+    t = np.arange(n) * dt
+    v = np.maximum(veh_v + veh_a * t, 0.0)
+    x = veh_x0 - np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * dt)])
+    return Pair(pid, "synthetic", dt, SiteGeometry(), t, ped_x=np.full(n, ped_x0), ped_y=-4.0 + 1.2 * t,
+                ped_speed=np.full(n, 1.2), ped_heading=np.zeros(n), veh_x=x, veh_y=np.zeros(n),
+                veh_speed=v, veh_heading=np.full(n, np.pi),
+                meta={"clip": "c", "ped_track_id": 1, "veh_track_id": 2, "time_offset_s": 0.0,
+                      "n_others_within_10m": 0})
+
+
+def _set(dt: float = DT):
+    pairs = [_pair("a", 0.5, 25.0, 8.0, -1.0, dt=dt), _pair("b", -1.0, 12.0, 5.0, 0.5, dt=dt),
+             _pair("c", 2.0, 20.0, 10.0, -2.0, dt=dt)]
+    return make_set(pairs, "synthetic", dt)
+
+
+class ObsPolicy:
+    """Deterministic, observation-dependent actions: any difference in what an agent
+    perceives (noise, beliefs) changes its action, so equal trajectories mean equal
+    perception."""
+
+    def __init__(self, variant: str) -> None:
+        self.variant = get_variant(variant)
+        self.dt = DT
+        env = CrossingEnv(self.variant)
+        k_ped = env.observation_space(PED).shape[0]
+        k_veh = env.observation_space(VEH).shape[0]
+        self.a_ped = env.action_space(PED).shape[0]
+        g = np.random.default_rng(7)
+        self.w_ped = g.normal(0, 1, (k_ped, self.a_ped))
+        self.w_veh = g.normal(0, 1, (k_veh, 1))
+
+    def act(self, obs_ped, obs_veh, deterministic=True):
+        z = np.tanh(obs_ped @ self.w_ped - 0.5 * self.w_ped.sum(0))
+        ped = np.empty((len(obs_ped), self.a_ped))
+        ped[:, 0] = 1.3 + z[:, 0]  # m/s
+        ped[:, 1] = 0.2 * z[:, 1]  # rad
+        if self.a_ped > 2:
+            ped[:, 2] = 1.2 * z[:, 2]  # rad
+        veh = 3.0 * np.tanh(obs_veh @ self.w_veh - 0.5 * self.w_veh.sum(0)) - 1.0  # m/s^2
+        return ped, veh
+
+
+def _single_episode(policy, variant, pop, seg, seed, cfg):
+    """The plain loop: one CrossingEnv episode; returns (steps+1, 10) env states."""
+    env = CrossingEnv(variant, config=cfg, population=pop)
+    obs, _ = env.reset(seed=int(seed), options={"start_state": seg.start, "population": pop})
+    states = [env.state()]
+    for _ in range(seg.n_steps):
+        if not env.agents:
+            break
+        a_ped, a_veh = policy.act(obs[PED][None], obs[VEH][None])
+        acts = {PED: a_ped[0], VEH: a_veh[0]}
+        new_obs, *_ = env.step({a: acts[a] for a in env.agents})
+        obs = {**obs, **new_obs}  # a finished agent keeps its last observation (unused: the
+        # policy's actions for one agent depend only on that agent's observation)
+        states.append(env.state())
+    return np.array(states)
+
+
+@pytest.mark.parametrize("variant", ["NC", "VMC"])
+def test_batch_equals_single_crossingenv_episodes(variant: str) -> None:
+    data = _set()
+    segs = full_segments(data)
+    pop = Population.midpoint()
+    policy = ObsPolicy(variant)
+    r = rollout(policy, variant, pop, segs, repeats=3, seed=11, data=data, deterministic=True,
+                continue_after_goal=False)
+    cfg = sim_config_for(data, DT, max(s.n_steps for s in segs))
+    n_cmp = 0
+    for m in range(r.n):
+        ref = _single_episode(policy, variant, pop, segs[r.segment[m]], r.seeds[m], cfg)
+        k = len(ref)
+        np.testing.assert_allclose(r.states.ped_x[m, :k], ref[:, 0], atol=1e-9)
+        np.testing.assert_allclose(r.states.ped_y[m, :k], ref[:, 1], atol=1e-9)
+        np.testing.assert_allclose(r.states.ped_speed[m, :k], ref[:, 2], atol=1e-9)
+        np.testing.assert_allclose(r.states.ped_heading[m, :k], ref[:, 3], atol=1e-9)
+        np.testing.assert_allclose(r.gaze[m, :k], ref[:, 4], atol=1e-9)
+        np.testing.assert_allclose(r.states.veh_x[m, :k], ref[:, 5], atol=1e-9)
+        np.testing.assert_allclose(r.states.veh_speed[m, :k], ref[:, 7], atol=1e-9)
+        np.testing.assert_allclose(r.veh_accel_sim[m, :k], ref[:, 8], atol=1e-9)
+        n_cmp += k
+    assert n_cmp > r.n * 10  # the episodes ran, not just their start states
+    repeats_differ = np.ptp(r.states.ped_x.reshape(len(segs), 3, -1), axis=1).max()
+    if variant == "NC":
+        assert repeats_differ < 1e-12  # no perceptual noise: a deterministic policy repeats exactly
+    else:
+        assert repeats_differ > 1e-3  # the noise differs between seeds and changes behaviour
+
+
+def test_rollout_starts_from_the_observed_state() -> None:
+    data = _set()
+    segs = split_segments(data, 2.0)
+    assert len(segs) == 9  # three 6 s pairs -> three 2 s segments each
+    r = rollout(ConstantPolicy("MC", veh_accel=0.0), "MC", Population.midpoint(), segs, repeats=2,
+                seed=0, data=data)
+    real = r.real_states()
+    rows = r.segment
+    for f in ("ped_x", "ped_y", "ped_speed", "ped_heading", "veh_x", "veh_speed"):
+        np.testing.assert_allclose(getattr(r.states, f)[:, 0], getattr(real, f)[rows, 0], atol=1e-12)
+    # The vehicle starts with the data's acceleration (pair "a" brakes at -1 m/s^2) and
+    # the low-pass then moves it towards the policy's 0 target.
+    a0 = np.array([s.start.veh_accel for s in segs])[rows]
+    first = r.segment == 0
+    assert a0[first][0] == pytest.approx(-1.0, abs=1e-6)
+    assert np.all(r.veh_accel_sim[first, 1] < 0) and np.all(r.veh_accel_sim[first, 1] > -1.0)
+
+
+def test_finished_pedestrian_keeps_walking_at_its_last_velocity() -> None:
+    data = make_set([_pair("far", 0.0, 25.0, 1.0)], "synthetic", DT)
+    segs = full_segments(data)
+    r = rollout(ConstantPolicy("NC", ped_speed=2.0, veh_accel=0.0), "NC", Population.midpoint(),
+                segs, repeats=1, seed=0, data=data)
+    live = r.ped_live[0]
+    assert not live.all()  # it reached the far lane edge within 6 s
+    k = int(np.argmin(live))
+    y = r.states.ped_y[0]
+    np.testing.assert_allclose(np.diff(y[k - 1:]), 2.0 * DT, atol=1e-9)  # 2 m/s straight across
+    assert y[-1] > SiteGeometry().lane_far_y + 1.0
+
+
+def test_dt_mismatch_is_rejected_with_the_pair_named() -> None:
+    data = _set(dt=0.2)
+    with pytest.raises(ValueError, match=r"pair a: dt 0.2 s differs .* 0.1 s"):
+        rollout(ConstantPolicy("NC"), "NC", Population.midpoint(), full_segments(data), data=data)
+    with pytest.raises(ValueError, match="dt"):
+        Objective(ConstantPolicy("NC"), data)
+
+
+def test_variant_mismatch_is_rejected() -> None:
+    data = _set()
+    with pytest.raises(ValueError, match="variant 'NC'.*'VMC'"):
+        rollout(ConstantPolicy("NC"), "VMC", Population.midpoint(), full_segments(data), data=data)
+
+
+def test_objective_prefers_the_policy_closer_to_the_data() -> None:
+    # The real pedestrians walk at 1.2 m/s: a 1.2 m/s policy must score a lower
+    # composite NLL than a 2.4 m/s one, and repeated calls are reproducible.
+    data = _set()
+    pop = Population.midpoint()
+    near = Objective(ConstantPolicy("VMC", ped_speed=1.2), data, repeats=2)
+    far = Objective(ConstantPolicy("VMC", ped_speed=2.4), data, repeats=2)
+    assert near(pop) < far(pop)
+    assert near(pop) == near(pop)
