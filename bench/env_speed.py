@@ -1,0 +1,74 @@
+"""Joint environment steps per second, random actions, one process (issue 2 benchmark).
+
+Two figures per variant:
+- ``CrossingEnv``: the PettingZoo dict API, one episode at a time (N = 1);
+- ``BatchSim x N``: the same core stepping N episodes in lockstep (what training
+  and evaluation use), counted in joint environment steps (episodes x steps).
+
+    python bench/env_speed.py [--steps 20000] [--batch 64]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from pedmujoco import CrossingEnv, get_variant
+from pedmujoco.sim import BatchSim, draw_episode
+from pedmujoco.start_states import EmbeddedStartSampler
+
+
+def env_rate(variant: str, n_steps: int) -> float:
+    env = CrossingEnv(variant)
+    env.reset(seed=0)
+    rng = np.random.default_rng(1)
+    lo = {a: env.action_space(a).low for a in env.possible_agents}
+    hi = {a: env.action_space(a).high for a in env.possible_agents}
+    acts = {a: rng.uniform(lo[a], hi[a], size=(n_steps, len(lo[a]))) for a in env.possible_agents}
+    t0 = time.perf_counter()
+    for i in range(n_steps):
+        env.step({a: acts[a][i] for a in env.agents})
+        if not env.agents:
+            env.reset()
+    return n_steps / (time.perf_counter() - t0)
+
+
+def batch_rate(variant: str, n_steps: int, n_envs: int) -> float:
+    v = get_variant(variant)
+    sim = BatchSim(n_envs, v)
+    sampler = EmbeddedStartSampler()
+    rngs = [np.random.default_rng(i) for i in range(n_envs)]
+    for i in range(n_envs):
+        sim.reset_one(i, draw_episode(rngs[i], sampler, sim.cfg.max_steps))
+    env = CrossingEnv(v)
+    lo_p, hi_p = env.action_space("pedestrian").low, env.action_space("pedestrian").high
+    rng = np.random.default_rng(2)
+    done = 0
+    t0 = time.perf_counter()
+    while done < n_steps:
+        ap = rng.uniform(lo_p, hi_p, size=(n_envs, len(lo_p)))
+        av = rng.uniform(-5.0, 3.0, size=(n_envs, 1))
+        sim.step(ap, av)
+        sim.observe()
+        done += n_envs
+        for i in np.flatnonzero(sim.ended):
+            sim.reset_one(i, draw_episode(rngs[i], sampler, sim.cfg.max_steps))
+    return done / (time.perf_counter() - t0)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--steps", type=int, default=20000)
+    ap.add_argument("--batch", type=int, default=64)
+    ap.add_argument("--variants", default="NC,MC,VC,VMC")
+    args = ap.parse_args()
+    print(f"{'variant':<8}{'CrossingEnv steps/s':>22}{f'BatchSim x{args.batch} steps/s':>26}")
+    for v in args.variants.split(","):
+        print(f"{v:<8}{env_rate(v, args.steps):>22.0f}{batch_rate(v, 5 * args.steps, args.batch):>26.0f}",
+              flush=True)
+
+
+if __name__ == "__main__":
+    main()
