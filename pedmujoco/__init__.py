@@ -1,13 +1,30 @@
-"""pedmujoco: pedestrian-driver interaction at a zebra crossing, two RL agents under human constraints."""
+"""pedmujoco: pedestrian and driver at a zebra crossing, two RL agents under human constraints.
 
-from pedmujoco.env import CrossingEnv
-from pedmujoco.geometry import SiteGeometry
-from pedmujoco.params import Population
-from pedmujoco.sim import SimConfig
-from pedmujoco.start_states import EmbeddedStartSampler, StartState
-from pedmujoco.variants import VARIANTS, Variant, get_variant
+Names are imported lazily so that ``python -m pedmujoco.<module>`` runs each module
+once (no runpy double-import warning) and importing the package stays cheap.
+"""
 
-__all__ = [
-    "CrossingEnv", "SiteGeometry", "Population", "SimConfig", "EmbeddedStartSampler",
-    "StartState", "VARIANTS", "Variant", "get_variant",
-]
+from __future__ import annotations
+
+from importlib import import_module
+from typing import Any
+
+_EXPORTS = {
+    "CrossingEnv": "pedmujoco.env",
+    "SiteGeometry": "pedmujoco.geometry",
+    "Population": "pedmujoco.params",
+    "SimConfig": "pedmujoco.sim",
+    "EmbeddedStartSampler": "pedmujoco.start_states",
+    "StartState": "pedmujoco.start_states",
+    "VARIANTS": "pedmujoco.variants",
+    "Variant": "pedmujoco.variants",
+    "get_variant": "pedmujoco.variants",
+}
+
+__all__ = list(_EXPORTS)
+
+
+def __getattr__(name: str) -> Any:
+    if name in _EXPORTS:
+        return getattr(import_module(_EXPORTS[name]), name)
+    raise AttributeError(f"module 'pedmujoco' has no attribute {name!r}")
