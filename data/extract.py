@@ -19,7 +19,9 @@ Stages, with the paper's thresholds as defaults (every one a keyword argument):
    entry to the earlier exit; pairs shorter than ``window_s`` (6 s) are dropped, the
    first 6 s are kept. Added here (named, on by default): at the window start the
    vehicle is upstream (x > 0) and the pedestrian on the near side (y < 0), so every
-   pair starts as an approach;
+   pair starts as an approach. ``veh_max_heading_dev`` (off by default) can also drop
+   vehicles turning into the road (DUT clip 10 has one; its heading starts ~85 deg
+   off the road axis);
 4. relaxed only: per vehicle the ``per_vehicle`` pedestrians whose lane crossing is
    closest in time to the vehicle's (smallest |PET|) are kept, so that a crowd does not
    multiply one vehicle trajectory.
@@ -208,6 +210,8 @@ def extract_pairs(
     parked_speed: float = 0.5,  # m/s, a vehicle never faster than this is parked
     veh_upstream_at_start: bool = True,
     ped_near_side_at_start: bool = True,
+    veh_lane_margin: float | None = 1.0,  # m beyond the lane edge the vehicle may drift
+    veh_max_heading_dev: float | None = None,  # rad from pi over the window; None = off
     per_vehicle: int | None = 1,  # relaxed only; None keeps every crossing pedestrian
     source: str | None = None,
 ) -> ExtractionResult:
@@ -276,7 +280,17 @@ def extract_pairs(
             continue
         if ped_near_side_at_start and not ln.py[start] < 0:
             continue
-        windowed.append((ln, slice(start, start + n_win + 1)))
+        sl = slice(start, start + n_win + 1)
+        if veh_lane_margin is not None and np.any(
+            np.abs(ln.vy[sl]) > ln.site.lane_width / 2 + veh_lane_margin
+        ):
+            continue  # not driving in its lane (e.g. still turning in from a side road)
+        h = ln.fmap.headings(ln.veh.heading[ln.iv[sl]])
+        if veh_max_heading_dev is not None and np.any(
+            np.cos(h - np.pi) < np.cos(veh_max_heading_dev)
+        ):
+            continue  # turning into or out of the road: not an approach along the lane
+        windowed.append((ln, sl))
     stages["windowed"] = len(windowed)
 
     if not strict and per_vehicle is not None:
