@@ -30,7 +30,8 @@ from scipy.stats import gaussian_kde, ks_2samp
 from fitting.features import FEATURES, States, projected_pet
 
 # Kernel density: grid cache and degenerate-data fallback
-_GRID_POINTS = 4096
+_GRID_STEP_BW = 0.02  # grid spacing in bandwidths: log-density interpolation error <~ 1e-4 nats
+_GRID_POINTS = (256, 20000)  # bounds on the number of grid points
 _GRID_PAD_BW = 8.0  # bandwidths beyond the data's extremes covered by the grid
 MIN_BANDWIDTH = 1e-3  # in the feature's unit; used only when the real data is constant
 
@@ -64,8 +65,15 @@ class FeatureKDE:
             self._const = float(x[0])
         lo = x.min() - _GRID_PAD_BW * self.bandwidth
         hi = x.max() + _GRID_PAD_BW * self.bandwidth
-        self._grid = np.linspace(lo, hi, _GRID_POINTS)
-        self._grid_logpdf = self.logpdf_exact(self._grid)
+        n_grid = int(np.clip(np.ceil((hi - lo) / (_GRID_STEP_BW * self.bandwidth)), *_GRID_POINTS))
+        self._grid = np.linspace(lo, hi, n_grid)
+        if self._kde is not None:  # within 8 bandwidths of the data: no underflow, use the fast pdf
+            with np.errstate(divide="ignore"):
+                self._grid_logpdf = np.log(self._kde.evaluate(self._grid))
+            bad = ~np.isfinite(self._grid_logpdf)
+            self._grid_logpdf[bad] = self.logpdf_exact(self._grid[bad])
+        else:
+            self._grid_logpdf = self.logpdf_exact(self._grid)
 
     def logpdf_exact(self, x: np.ndarray) -> np.ndarray:
         x = np.asarray(x, dtype=float)
