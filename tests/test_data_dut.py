@@ -171,3 +171,22 @@ def test_resampling_to_dt() -> None:
     # x = 0.05 * frame, frame = 1 + t * fps: linear interpolation is exact
     np.testing.assert_allclose(tr.x, 0.05 * (1 + t * dut.FPS), atol=1e-9)
     np.testing.assert_allclose(tr.speed, 0.05 * dut.FPS)
+
+
+@needs_dut
+def test_kde_over_dut_start_states(clips) -> None:  # type: ignore[no-untyped-def]
+    from scipy.stats import ks_2samp
+
+    from data.kde import DEFAULT_FEATURES, PhysicalBounds, StartStateKDE
+
+    s = extract_pairs(clips, strict=False, per_vehicle=None).set
+    kde = StartStateKDE.from_set(s)
+    samples = kde.sample_n(np.random.default_rng(0), 2000)
+    assert all(PhysicalBounds().valid(x) for x in samples)
+    # ~90 pairs but only 6 distinct vehicles: the vehicle marginals are a few clumps
+    # that any smooth KDE spreads out (KS 0.18 / 0.16 measured), the pedestrian ones
+    # are ~90 distinct values and must match as on the synthetic data.
+    limits = {"ped_x": 0.15, "ped_y": 0.15, "ped_speed": 0.15, "veh_x": 0.22, "veh_speed": 0.22}
+    for f in DEFAULT_FEATURES:
+        d = [getattr(p.start_state(), f) for p in s]
+        assert ks_2samp(d, [getattr(x, f) for x in samples]).statistic < limits[f], f
