@@ -1,0 +1,199 @@
+"""Training settings: one dataclass, a docstring per field, parsed from the command line.
+
+Defaults are chosen for wall-clock speed on a 2-core CPU (docs/training.md has the
+measurements behind them); ``--preset paper`` gives the paper's hyper-parameter table
+(net [256, 128, 64], lr 1e-3, gamma 0.995, batch 8192). Every field is written to the
+run folder's ``config.json``, so a run can be resumed, loaded and audited.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import dataclasses
+import inspect
+from collections.abc import Sequence
+from dataclasses import dataclass, fields
+from typing import Any
+
+from pedmujoco.variants import VARIANTS, get_variant
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Settings of one SAC training run of both agents."""
+
+    variant: str = "VMC"
+    """Model variant (NC, MC, VC, VMC or an ablation in pedmujoco.variants.VARIANTS)."""
+    seed: int = 0
+    """Seed of every generator of the run (episodes, warm-up actions, SB3/torch)."""
+    steps: int = 600_000
+    """Total joint environment steps (one step of one episode = one step; both agents act in it)."""
+    n_envs: int = 16
+    """Episodes stepped in parallel through one BatchSim (batched actor calls)."""
+    net_arch: tuple[int, ...] = (64, 64)
+    """Hidden layers of actor and critics (ReLU). Small: on 2 CPU cores SB3's gradient step
+    costs about 4 ms at [64, 64] versus 10 ms at the paper's [256, 128, 64]."""
+    learning_rate: float = 1e-3
+    """Adam learning rate of actor, critics and entropy coefficient (the paper's 1e-3)."""
+    gamma: float = 0.99
+    """Discount factor per 0.1 s control step (horizon about 10 s)."""
+    batch_size: int = 256
+    """Minibatch size of one gradient step."""
+    buffer_size: int = 300_000
+    """Replay-buffer capacity per agent, transitions."""
+    learning_starts: int = 5_000
+    """Joint environment steps of uniform random actions before the first gradient step."""
+    train_every: int = 1
+    """Batched simulator steps between two training calls (train every n_envs*train_every env steps)."""
+    gradient_steps: int = 4
+    """Gradient steps per model per training call; with the defaults one gradient step per
+    4 agent transitions (gradient steps, not simulation, are what training time is made of)."""
+    tau: float = 0.005
+    """Polyak coefficient of the target critics."""
+    ent_coef: str = "auto"
+    """SAC entropy coefficient: 'auto' (learned, SB3 default) or a number."""
+    torch_threads: int = 1
+    """torch.set_num_threads: 1 measured as fast as 2 for these small nets and leaves a core free."""
+    eval_every: int = 25_000
+    """Joint environment steps between evaluations (deterministic actions, fixed fresh start states)."""
+    eval_episodes: int = 200
+    """Evaluation episodes, all stepped at once through one BatchSim."""
+    log_every: int = 5_000
+    """Joint environment steps between rows of progress.csv."""
+    checkpoint_every: int = 100_000
+    """Joint environment steps between atomic checkpoints (models, replay buffers, state)."""
+    stop_success: float = 0.0
+    """Stop early once an evaluation reaches this success rate (0 = never; bench uses 0.95)."""
+    max_minutes: float = 0.0
+    """Stop (with a checkpoint) after this many minutes of training wall-clock (0 = no limit)."""
+    rerun_every: int = 0
+    """Every this many joint environment steps, record ``rerun_rollouts`` deterministic
+    evaluation rollouts to ``rerun/step_<N>.rrd`` via pedmujoco.record (0 = off)."""
+    rerun_rollouts: int = 4
+    """Rollouts per rerun recording (fixed evaluation start states)."""
+    data: str = ""
+    """Canonical data set (CSV with meta.json): its start-state KDE and site geometry; '' = embedded."""
+
+    def __post_init__(self) -> None:
+        get_variant(self.variant)  # raises with the known names
+        positive = ("steps", "n_envs", "batch_size", "buffer_size", "train_every", "gradient_steps",
+                    "torch_threads", "eval_every", "eval_episodes", "log_every", "checkpoint_every")
+        for name in positive:
+            if int(getattr(self, name)) <= 0:
+                raise ValueError(f"setting {name} must be > 0, got {getattr(self, name)!r}")
+        if self.rerun_every < 0 or self.rerun_rollouts <= 0:
+            raise ValueError("setting rerun_every must be >= 0 and rerun_rollouts > 0")
+        if self.learning_starts < 0:
+            raise ValueError(f"setting learning_starts must be >= 0, got {self.learning_starts}")
+        if not self.net_arch or any(int(h) <= 0 for h in self.net_arch):
+            raise ValueError(f"setting net_arch needs positive layer sizes, got {self.net_arch!r}")
+        if not (0.0 < self.gamma <= 1.0):
+            raise ValueError(f"setting gamma must be in (0, 1], got {self.gamma}")
+        if not (0.0 < self.tau <= 1.0):
+            raise ValueError(f"setting tau must be in (0, 1], got {self.tau}")
+        if self.learning_rate <= 0:
+            raise ValueError(f"setting learning_rate must be > 0, got {self.learning_rate}")
+        if self.ent_coef != "auto" and not self.ent_coef.startswith("auto_"):
+            try:
+                float(self.ent_coef)
+            except ValueError:
+                raise ValueError(f"setting ent_coef must be 'auto' or a number, got "
+                                 f"{self.ent_coef!r}") from None
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["net_arch"] = list(self.net_arch)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any], where: str = "config") -> TrainConfig:
+        """Inverse of :meth:`to_dict`; unknown keys are an error naming ``where``."""
+        names = {f.name for f in fields(cls)}
+        unknown = set(d) - names
+        if unknown:
+            raise ValueError(f"{where}: unknown setting(s) {sorted(unknown)}")
+        d = dict(d)
+        if "net_arch" in d:
+            d["net_arch"] = tuple(int(h) for h in d["net_arch"])
+        return cls(**d)
+
+
+PRESETS: dict[str, dict[str, Any]] = {
+    # Paper, Table "Hyperparameters for the RL algorithm".
+    "paper": {"net_arch": (256, 128, 64), "learning_rate": 1e-3, "gamma": 0.995, "batch_size": 8192},
+    "fast": {},
+}
+
+
+def field_docs() -> dict[str, str]:
+    """The attribute docstrings of TrainConfig, used as the --help text of each option."""
+    tree = ast.parse(inspect.getsource(TrainConfig))
+    body = tree.body[0].body  # type: ignore[attr-defined]
+    docs: dict[str, str] = {}
+    for a, b in zip(body, body[1:], strict=False):
+        if (isinstance(a, ast.AnnAssign) and isinstance(a.target, ast.Name)
+                and isinstance(b, ast.Expr) and isinstance(b.value, ast.Constant)):
+            docs[a.target.id] = " ".join(str(b.value.value).split())
+    return docs
+
+
+def _arg_name(name: str) -> str:
+    return "--" + name.replace("_", "-")
+
+
+def build_parser(prog: str = "python -m training.sac") -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog=prog, description="Train pedestrian and vehicle SAC agents "
+                                "together from the same joint episodes.")
+    docs = field_docs()
+    for f in fields(TrainConfig):
+        help_ = f"{docs.get(f.name, '')} (default: {f.default!r})"
+        if f.name == "rerun_every":
+            p.add_argument("--rerun", "--rerun-every", dest="rerun_every", type=int, default=None,
+                           metavar="N", help=help_)
+        elif f.name == "net_arch":
+            p.add_argument(_arg_name(f.name), type=int, nargs="+", default=None, help=help_)
+        elif f.name == "variant":
+            p.add_argument(_arg_name(f.name), type=str, default=None, help=help_ +
+                           f"; known: {', '.join(VARIANTS)}")
+        else:
+            typ = type(f.default)
+            p.add_argument(_arg_name(f.name), type=typ, default=None, help=help_)
+    p.add_argument("--preset", choices=sorted(PRESETS), default=None,
+                   help="'paper': the paper's table (net [256,128,64], lr 1e-3, gamma 0.995, batch 8192)")
+    p.add_argument("--out", default=None, help="run folder (default runs/<variant>-<seed>-<time>); "
+                   "must be new or empty")
+    p.add_argument("--resume", default=None, metavar="DIR",
+                   help="continue the run in DIR from its last checkpoint (replay buffers included); "
+                        "only --steps and the stopping settings may change")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return p
+
+
+#: Settings that may differ on --resume (they change when to stop, not what is learned).
+RESUMABLE = ("steps", "stop_success", "max_minutes", "eval_every", "log_every", "checkpoint_every",
+             "rerun_every", "rerun_rollouts")
+
+
+def explicit_overrides(ns: argparse.Namespace) -> dict[str, Any]:
+    """The settings given on the command line (None = not given)."""
+    out: dict[str, Any] = {}
+    for f in fields(TrainConfig):
+        v = getattr(ns, f.name)
+        if v is not None:
+            out[f.name] = tuple(v) if f.name == "net_arch" else v
+    return out
+
+
+def config_from_args(ns: argparse.Namespace) -> TrainConfig:
+    """Defaults, then the preset, then the explicit options."""
+    d: dict[str, Any] = {}
+    if ns.preset:
+        d.update(PRESETS[ns.preset])
+    d.update(explicit_overrides(ns))
+    return TrainConfig(**d)
+
+
+def parse(argv: Sequence[str] | None = None) -> tuple[TrainConfig, argparse.Namespace]:
+    ns = build_parser().parse_args(argv)
+    return config_from_args(ns), ns
