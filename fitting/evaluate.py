@@ -103,7 +103,6 @@ def load_population(path: str | Path) -> Population:
 
 def load_policy(name: str, spec: str, data: Any) -> JointPolicy | None:
     """A JointPolicy for ``--model NAME=SPEC`` (None for ``replay``); see the module doc."""
-    cfg = sim_config_for(data, float(data.dt), 1)
     if spec == "replay":
         return None
     if ":" in spec and spec.split(":", 1)[0] in ("constant", "random"):
@@ -112,7 +111,9 @@ def load_policy(name: str, spec: str, data: Any) -> JointPolicy | None:
             v = get_variant(var)
         except (KeyError, ValueError) as e:
             raise EvaluationError(f"model {name}: {e}") from e
-        return ConstantPolicy(v, dt=cfg.dt) if kind == "constant" else RandomPolicy(v, seed=0, config=cfg)
+        # At the project's control step (SimConfig().dt), like a trained policy: data
+        # sampled at another dt is refused, not silently simulated at its rate.
+        return ConstantPolicy(v) if kind == "constant" else RandomPolicy(v, seed=0)
     d = Path(spec)
     if not d.is_dir():
         raise EvaluationError(f"model {name}: {d} is not a folder (nor 'replay', 'constant:V', 'random:V')")
@@ -120,7 +121,7 @@ def load_policy(name: str, spec: str, data: Any) -> JointPolicy | None:
         from training.bc import load_bc
 
         try:
-            return load_bc(d, config=cfg)
+            return load_bc(d, config=sim_config_for(data, float(data.dt), 1))
         except (OSError, ValueError) as e:
             raise EvaluationError(f"model {name}: {e}") from e
     from training.policy import load_run
