@@ -423,30 +423,43 @@ def load_policy(args: argparse.Namespace):  # -> JointPolicy
     return RandomPolicy(variant, seed=args.seed if args.seed is not None else 0)
 
 
-def start_state_from_args(args: argparse.Namespace):  # -> StartState | None
+def start_state_from_args(args: argparse.Namespace):  # -> (StartState | None, SiteGeometry | None)
+    """The start state of ``--data PATH --pair ID`` (its first sample) and the data set's site."""
     if (args.data is None) != (args.pair is None):
         raise SystemExit("--data and --pair go together")
     if args.data is None:
-        return None
+        return None, None
     from data.canonical import load_set
 
     try:
-        pair = load_set(args.data).by_id(args.pair)
-    except (KeyError, ValueError) as e:
+        s = load_set(args.data)
+        pair = s.by_id(args.pair)
+    except (KeyError, ValueError, OSError) as e:
         raise SystemExit(f"--data {args.data} --pair {args.pair}: {e}") from e
-    return pair.start_state()
+    return pair.start_state(), s.site
 
 
 def episodes_from_args(args: argparse.Namespace, n: int = 1) -> list[EpisodeTrace]:
-    """``n`` episodes (seeds seed, seed + 1, ...) of the chosen policy."""
+    """``n`` episodes (seeds seed, seed + 1, ...) of the chosen policy.
+
+    The simulation settings are the run's own (``policy.sim_config``: its dt, site,
+    rewards), so the episode is the one the policy was trained in; a demo policy on
+    ``--data`` gets the data set's site.
+    """
+    from dataclasses import replace
+
+    from pedmujoco.sim import SimConfig
     from pedmujoco.trace import run_episode
 
     policy = load_policy(args)
     if args.run is None and args.variant is not None and policy.variant.name != args.variant:
         raise SystemExit(f"--variant {args.variant} does not match the policy")
-    start = start_state_from_args(args)
+    start, site = start_state_from_args(args)
+    config = getattr(policy, "sim_config", None)
+    if config is None:
+        config = SimConfig(dt=policy.dt) if site is None else replace(SimConfig(dt=policy.dt), geometry=site)
     seed = args.seed if args.seed is not None else 0
-    return [run_episode(policy, seed=seed + i, start_state=start) for i in range(n)]
+    return [run_episode(policy, seed=seed + i, start_state=start, config=config) for i in range(n)]
 
 
 def main(argv: Sequence[str] | None = None) -> int:
