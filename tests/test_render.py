@@ -136,6 +136,7 @@ def test_segmentation_eccentricity_matches_the_environment_within_1_deg(scene_an
             errors.append(got[0] - want)
     finally:
         big.close()
+    print("max |rendered - analytic| eccentricity, deg:", max(abs(e) for e in errors))
     assert max(abs(e) for e in errors) < 1.0, errors
 
 
