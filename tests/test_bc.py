@@ -188,6 +188,15 @@ def test_cli_writes_a_folder_that_loads_to_the_same_policy(syn_path, tmp_path):
     again = bc.evaluate(syn, loaded)
     assert again["one_step_actions"] == pytest.approx(report["all_pairs"]["one_step_actions"], rel=1e-6)
     assert again["closed_loop"] == pytest.approx(report["all_pairs"]["closed_loop"], rel=1e-6)
+    # The evaluator takes the folder and, rolling the same deterministic policy out,
+    # finds the same closed-loop ADE as this report (mean of the two agents).
+    from fitting.evaluate import main as evaluate_main
+
+    assert evaluate_main(["--data", str(syn_path), "--model", f"BC={out}", "--out", str(tmp_path / "ev"),
+                          "--repeats", "1", "--no-figures"]) == 0
+    table = json.loads((tmp_path / "ev" / "table.json").read_text())
+    c = report["all_pairs"]["closed_loop"]
+    assert table["models"]["BC"]["ADE"] == pytest.approx(0.5 * (c["ped_ade_m"] + c["veh_ade_m"]), rel=1e-6)
 
 
 def test_fewer_than_two_pairs_is_a_clear_error(syn, tmp_path):

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import io
 import json
 import math
@@ -29,7 +30,7 @@ import os
 import sys
 import tempfile
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
@@ -337,15 +338,16 @@ def load_bc(path: str | os.PathLike[str], config: SimConfig | None = None) -> BC
 
 # ----------------------------------------------------------------------------- evaluation
 
-ActFn = Callable[[int, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
-
-
 def sim_config_for(s: InteractionSet) -> SimConfig:
-    """The simulator of the data set's site at the data set's dt."""
-    return SimConfig(dt=float(s.dt), geometry=s.site)
+    """The simulator of the data set's site at the data set's dt, long enough for its pairs."""
+    horizon = max(len(p) for p in s.pairs)
+    cfg = SimConfig(dt=float(s.dt), geometry=s.site)
+    if cfg.max_steps < horizon:
+        cfg = dataclasses.replace(cfg, max_time=horizon * float(s.dt))
+    return cfg
 
 
-def _new_sim(n: int, starts: Sequence[StartState], cfg: SimConfig, n_steps: int) -> BatchSim:
+def _new_sim(n: int, starts: Sequence[StartState], cfg: SimConfig) -> BatchSim:
     """BatchSim with NC, episode i started at ``starts[i]``. NC draws nothing that
     matters (no noise, no parameters), so a fixed generator and the midpoint population do."""
     sim = BatchSim(n, NC, cfg)
@@ -357,59 +359,39 @@ def _new_sim(n: int, starts: Sequence[StartState], cfg: SimConfig, n_steps: int)
     return sim
 
 
-def closed_loop(s: InteractionSet, act: ActFn, pairs: Sequence[int] | None = None,
-                cfg: SimConfig | None = None) -> dict[str, np.ndarray]:
-    """Roll ``act`` out in the NC simulator from each pair's observed start, for as many
-    steps as the pair has. Returns positions (P, T) and masks: an agent counts while
-    it is still live in the simulator (it freezes once at its goal) and the pair has data.
+class ReplayPolicy:
+    """NC joint policy that plays back fixed per-pair action sequences, one step per
+    ``act`` call (rows = pairs, as ``fitting.rollout`` orders them with repeats=1); after
+    a sequence ends its last action is held."""
 
-    This drives ``pedmujoco.sim.BatchSim`` directly (``draw_episode`` / ``reset_one``);
-    the evaluator's ``fitting.rollout`` runs the same core.
-    """
-    cfg = cfg or sim_config_for(s)
+    def __init__(self, ped: Sequence[np.ndarray], veh: Sequence[np.ndarray], dt: float) -> None:
+        self.variant, self.dt, self.k = NC, float(dt), 0
+        self._ped, self._veh = list(ped), list(veh)
+
+    def act(self, obs_ped: np.ndarray, obs_veh: np.ndarray,
+            deterministic: bool = True) -> tuple[np.ndarray, np.ndarray]:
+        k = self.k
+        self.k += 1
+        return (np.array([a[min(k, len(a) - 1)] for a in self._ped]),
+                np.array([a[min(k, len(a) - 1)] for a in self._veh]))
+
+
+def closed_loop(s: InteractionSet, policy: Any, pairs: Sequence[int] | None = None,
+                cfg: SimConfig | None = None) -> dict[str, float]:
+    """Closed-loop ADE/FDE (m) of ``policy`` rolled out from each pair's observed start
+    for the pair's whole length, with the evaluator's own code (``fitting.rollout.rollout``,
+    one deterministic rollout per pair, finished agents continued at constant velocity;
+    ``fitting.metrics.displacement_errors``), so the numbers match ``fitting.evaluate``."""
+    from fitting.metrics import displacement_errors
+    from fitting.rollout import full_segments, rollout
+
     idx = list(range(len(s.pairs))) if pairs is None else list(pairs)
-    ps = [s.pairs[i] for i in idx]
-    n, T = len(ps), max(len(p) for p in ps)
-    length = np.array([len(p) for p in ps])
-    sim = _new_sim(n, [p.start_state(0) for p in ps], cfg, T)
-    out = {k: np.full((n, T), np.nan) for k in ("ped_x", "ped_y", "veh_x")}
-    ped_ok, veh_ok = np.zeros((n, T), bool), np.zeros((n, T), bool)
-    # Sample k counts for an agent if the agent was live during the step that led to it
-    # (so the sample where it arrives at its goal, or collides, still counts).
-    ped_moved, veh_moved = np.ones(n, bool), np.ones(n, bool)
-    for k in range(T):
-        out["ped_x"][:, k], out["ped_y"][:, k], out["veh_x"][:, k] = sim.ped_x, sim.ped_y, sim.veh_x
-        ped_ok[:, k] = (k < length) & ped_moved
-        veh_ok[:, k] = (k < length) & veh_moved
-        if k == T - 1:
-            break
-        ped_moved, veh_moved = ~sim.ended & ~sim.ped_done, ~sim.ended & ~sim.veh_done
-        op, ov = sim.observe()
-        sim.step(*act(k, op, ov))
-    out["ped_ok"], out["veh_ok"] = ped_ok, veh_ok
-    return out
-
-
-def _pos_errors(s: InteractionSet, idx: Sequence[int], roll: dict[str, np.ndarray]) -> dict[str, float]:
-    """ADE (mean over pairs of the mean error over k >= 1) and FDE (error at each
-    agent's last counted sample), metres."""
-    ped_ade, ped_fde, veh_ade, veh_fde = [], [], [], []
-    for r, i in enumerate(idx):
-        p = s.pairs[i]
-        n = len(p)
-        ep = np.hypot(roll["ped_x"][r, :n] - p.ped_x, roll["ped_y"][r, :n] - p.ped_y)
-        ev = np.abs(roll["veh_x"][r, :n] - p.veh_x)
-        mp, mv = roll["ped_ok"][r, :n].copy(), roll["veh_ok"][r, :n].copy()
-        mp[0] = mv[0] = False  # k = 0 is the shared start
-        if mp.any():
-            ped_ade.append(float(ep[mp].mean()))
-            ped_fde.append(float(ep[np.flatnonzero(mp)[-1]]))
-        if mv.any():
-            veh_ade.append(float(ev[mv].mean()))
-            veh_fde.append(float(ev[np.flatnonzero(mv)[-1]]))
-    f = lambda a: float(np.mean(a)) if a else float("nan")  # noqa: E731
-    return {"ped_ade_m": f(ped_ade), "ped_fde_m": f(ped_fde), "veh_ade_m": f(veh_ade),
-            "veh_fde_m": f(veh_fde)}
+    segs = full_segments([s.pairs[i] for i in idx])
+    r = rollout(policy, "NC", Population.midpoint(), segs, repeats=1, seed=0,
+                config=cfg or sim_config_for(s), deterministic=True)
+    d = displacement_errors(r.states, r.real_states(), r.segment)
+    return {"ped_ade_m": d.ade_ped, "ped_fde_m": d.fde_ped, "veh_ade_m": d.ade_veh,
+            "veh_fde_m": d.fde_veh, "collisions": int(r.collided.sum())}
 
 
 def one_step(s: InteractionSet, samples: BCSamples, ped_a: np.ndarray, veh_a: np.ndarray,
@@ -424,7 +406,7 @@ def one_step(s: InteractionSet, samples: BCSamples, ped_a: np.ndarray, veh_a: np
         fv = pair_features(p)[1]
         starts.append(st._replace(veh_accel=float(fv["veh_accel"][k])))
         nxt.append((p.ped_x[k + 1], p.ped_y[k + 1], p.veh_x[k + 1]))
-    sim = _new_sim(len(starts), starts, cfg, 1)
+    sim = _new_sim(len(starts), starts, cfg)
     sim.step(ped_a, veh_a)
     nx = np.asarray(nxt)
     return {"ped_pos_err_m": float(np.mean(np.hypot(sim.ped_x - nx[:, 0], sim.ped_y - nx[:, 1]))),
@@ -462,19 +444,12 @@ def evaluate(s: InteractionSet, policy: BCPolicy, pairs: Sequence[int] | None = 
         "actions_clipped_fraction": smp.clipped_fraction,
     }
 
-    def bc_act(k: int, op: np.ndarray, ov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return policy.act(op, ov)
-
     inv = [invert_actions(s.pairs[i]) for i in idx]
     lo_p, hi_p, lo_v, hi_v = action_bounds(cfg)
-
-    def replay_act(k: int, op: np.ndarray, ov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        ap = np.array([a[min(k, len(a) - 1)] for a, _ in inv])
-        av = np.array([b[min(k, len(b) - 1)] for _, b in inv])
-        return np.clip(ap, lo_p, hi_p), np.clip(av, lo_v, hi_v)
-
-    res["closed_loop"] = _pos_errors(s, idx, closed_loop(s, bc_act, idx, cfg))
-    res["closed_loop_replay"] = _pos_errors(s, idx, closed_loop(s, replay_act, idx, cfg))
+    replay = ReplayPolicy([np.clip(p, lo_p, hi_p) for p, _ in inv],
+                          [np.clip(v, lo_v, hi_v) for _, v in inv], policy.dt)
+    res["closed_loop"] = closed_loop(s, policy, idx, cfg)
+    res["closed_loop_replay"] = closed_loop(s, replay, idx, cfg)
     return res
 
 
