@@ -33,6 +33,7 @@ from fitting.features import FEATURES, States, projected_pet
 _GRID_STEP_BW = 0.02  # grid spacing in bandwidths: log-density interpolation error <~ 1e-4 nats
 _GRID_POINTS = (256, 20000)  # bounds on the number of grid points
 _GRID_PAD_BW = 8.0  # bandwidths beyond the data's extremes covered by the grid
+_TAIL_BW = 6.0  # data within this many bandwidths of an extreme carry the tail beyond the grid
 MIN_BANDWIDTH = 1e-3  # in the feature's unit; used only when the real data is constant
 
 # Waymo-style histogram (reverse view)
@@ -60,6 +61,8 @@ class FeatureKDE:
         if np.ptp(x) > 0:
             self._kde = gaussian_kde(x, bw_method="scott")
             self.bandwidth = float(np.sqrt(self._kde.covariance[0, 0]))
+            self._low = x[x <= x.min() + _TAIL_BW * self.bandwidth]
+            self._high = x[x >= x.max() - _TAIL_BW * self.bandwidth]
         else:  # constant data: a single Gaussian of a small fixed width (documented)
             self.bandwidth = MIN_BANDWIDTH
             self._const = float(x[0])
@@ -82,13 +85,28 @@ class FeatureKDE:
             return -0.5 * z**2 - np.log(self.bandwidth * np.sqrt(2 * np.pi))
         return self._kde.logpdf(x.ravel()).reshape(x.shape)
 
+    def _tail_logpdf(self, x: np.ndarray, near: np.ndarray) -> np.ndarray:
+        """Exact log density beyond the grid, summing only the kernels of the data within
+        ``_TAIL_BW`` bandwidths of the nearer extreme: for a point >= 8 bandwidths
+        outside, a kernel d bandwidths further inside is smaller by exp(-8 d), so the
+        dropped terms are below double precision (relative < exp(-8 * _TAIL_BW))."""
+        h = self.bandwidth
+        z = -0.5 * ((x[:, None] - near[None, :]) / h) ** 2
+        zmax = z.max(axis=1)
+        lse = zmax + np.log(np.exp(z - zmax[:, None]).sum(axis=1))
+        return lse - np.log(self.n * h * np.sqrt(2 * np.pi))
+
     def logpdf(self, x: np.ndarray) -> np.ndarray:
-        """log density (1/unit) at ``x`` (finite values), from the grid cache."""
+        """log density (1/unit) at ``x`` (finite values): grid cache inside, exact outside."""
         x = np.asarray(x, dtype=float)
         out = np.interp(x, self._grid, self._grid_logpdf)
-        outside = (x < self._grid[0]) | (x > self._grid[-1])
-        if outside.any():
+        if self._kde is None:
+            outside = (x < self._grid[0]) | (x > self._grid[-1])
             out[outside] = self.logpdf_exact(x[outside])
+            return out
+        for mask, near in ((x < self._grid[0], self._low), (x > self._grid[-1], self._high)):
+            if mask.any():
+                out[mask] = self._tail_logpdf(x[mask], near)
         return out
 
 

@@ -86,8 +86,8 @@ def test_kde_grid_cache_matches_the_exact_kde() -> None:
     k = FeatureKDE(x)
     q = np.linspace(-1.0, 5.0, 997)
     np.testing.assert_allclose(k.logpdf(q), k.logpdf_exact(q), atol=1e-4)
-    far = np.array([-50.0, 60.0])  # outside the grid: exact log density, finite
-    np.testing.assert_allclose(k.logpdf(far), k.logpdf_exact(far))
+    far = np.array([-50.0, -3.0, 7.5, 60.0])  # outside the grid: exact log density, finite
+    np.testing.assert_allclose(k.logpdf(far), k.logpdf_exact(far), rtol=1e-12)
     assert np.all(np.isfinite(k.logpdf(far)))
 
 
