@@ -20,6 +20,7 @@ $(STAMP): pyproject.toml
 
 demo: $(STAMP)
 	$(PY) -m pedmujoco.demo
+	$(PY) -m training.demo
 
 test: $(STAMP)
 	$(PY) -m pytest -q -n 2 tests

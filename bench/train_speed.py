@@ -38,34 +38,40 @@ def profile_table(tr: Trainer) -> str:
     return "\n".join(lines)
 
 
+def loop_seconds(tr: Trainer) -> float:
+    """Wall-clock of the loop without checkpoint writing (a once-per-100k-steps cost)."""
+    return sum(v for k, v in tr.timers.t.items() if k != "checkpoint")
+
+
 def throughput(seed: int) -> None:
     base = TrainConfig(seed=seed)
     with tempfile.TemporaryDirectory() as d:
         # 1. Simulation and buffer writes only.
-        cfg = dataclasses.replace(base, steps=40_000, learning_starts=10**9, eval_every=10**9,
+        cfg = dataclasses.replace(base, steps=20_000, learning_starts=10**9, eval_every=10**9,
                                   checkpoint_every=10**9, buffer_size=50_000)
         tr = start_run(cfg, Path(d) / "collect")
-        t0 = time.perf_counter()
+        c0 = time.process_time()
         tr.run()
-        dt = time.perf_counter() - t0
-        print(f"collection only (n_envs={cfg.n_envs}): {tr.env_steps / dt:,.0f} env steps/s")
+        dt = loop_seconds(tr)
+        print(f"collection only (n_envs={cfg.n_envs}): {tr.env_steps / dt:,.0f} env steps/s "
+              f"(CPU {time.process_time() - c0:.1f} s incl. final checkpoint)")
         print(profile_table(tr))
         # 2. Gradient steps at the default net and batch.
         m = tr.models["pedestrian"]
         m.train(gradient_steps=20, batch_size=cfg.batch_size)  # warm-up (torch lazy init)
         n = 400
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         m.train(gradient_steps=n, batch_size=cfg.batch_size)
         gs = n / (time.perf_counter() - t0)
+        print(f"(CPU {1e3 * (time.process_time() - c0) / n:.1f} ms per gradient step)")
         print(f"gradient steps (net {list(cfg.net_arch)}, batch {cfg.batch_size}, "
               f"{cfg.torch_threads} torch thread(s)): {gs:,.0f} /s per model ({1e3 / gs:.1f} ms each)")
         # 3. The default schedule, learning.
-        cfg2 = dataclasses.replace(base, steps=30_000, learning_starts=5_000, eval_every=10**9,
+        cfg2 = dataclasses.replace(base, steps=15_000, learning_starts=5_000, eval_every=10**9,
                                    checkpoint_every=10**9, buffer_size=50_000)
         tr2 = start_run(cfg2, Path(d) / "learn")
-        t0 = time.perf_counter()
         tr2.run()
-        dt = time.perf_counter() - t0
+        dt = loop_seconds(tr2)
         print(f"default schedule (incl. warm-up): {tr2.env_steps / dt:,.0f} env steps/s, "
               f"{2 * tr2.grad_steps() / dt:,.0f} gradient steps/s (both models)")
         print(profile_table(tr2))
@@ -73,30 +79,33 @@ def throughput(seed: int) -> None:
 
 def quality(out: Path, minutes: float, seed: int, threshold: float) -> None:
     if (out / "checkpoint").exists():
-        tr = resume_run(out, {"stop_success": threshold, "max_minutes": minutes}, progress=False)
+        tr = resume_run(out, {"stop_success": threshold, "max_cpu_minutes": minutes}, progress=False)
     else:
         cfg = TrainConfig(variant="VMC", seed=seed, steps=10**8, stop_success=threshold,
-                          max_minutes=minutes)
+                          max_cpu_minutes=minutes)
         tr = start_run(cfg, out, progress=False)
     print(f"run folder {out}; settings: {tr.cfg}", flush=True)
     reason = tr.run()
     print(f"stopped: {reason}")
-    print(f"{'env_steps':>10}{'wall_min':>10}{'grad_steps':>11}{'success':>9}{'collision':>10}"
+    print(f"{'env_steps':>10}{'wall_min':>10}{'cpu_min':>9}{'grad_steps':>11}{'success':>9}{'collision':>10}"
           f"{'ped_goal':>9}{'veh_goal':>9}{'ped_first':>10}")
     hit = None
     for r in tr.eval_rows:
-        print(f"{r['env_steps']:>10}{r['wall_s'] / 60:>10.1f}{r['grad_steps']:>11}{r['success_rate']:>9.3f}"
+        print(f"{r['env_steps']:>10}{r['wall_s'] / 60:>10.1f}{r['cpu_s'] / 60:>9.1f}{r['grad_steps']:>11}"
+              f"{r['success_rate']:>9.3f}"
               f"{r['collision_rate']:>10.3f}{r['ped_goal_rate']:>9.3f}{r['veh_goal_rate']:>9.3f}"
               f"{r['ped_first']:>10.3f}")
         if hit is None and r["success_rate"] >= threshold:
             hit = r
     if hit:
-        print(f"time to quality ({threshold:.0%} success): {hit['wall_s'] / 60:.1f} min, "
+        print(f"time to quality ({threshold:.0%} success): {hit['cpu_s'] / 60:.1f} CPU min "
+              f"({hit['wall_s'] / 60:.1f} min wall-clock on this shared machine), "
               f"{hit['env_steps']} env steps, {hit['grad_steps']} gradient steps per model")
     else:
         best = max(tr.eval_rows, key=lambda r: r["success_rate"]) if tr.eval_rows else None
-        print(f"{threshold:.0%} success not reached in {tr.wall_s / 60:.1f} min"
-              + (f"; best {best['success_rate']:.3f} at {best['wall_s'] / 60:.1f} min" if best else ""))
+        print(f"{threshold:.0%} success not reached in {tr.cpu_s / 60:.1f} CPU min "
+              f"({tr.wall_s / 60:.1f} min wall-clock)"
+              + (f"; best {best['success_rate']:.3f} at {best['cpu_s'] / 60:.1f} CPU min" if best else ""))
     print(f"{tr.env_steps / max(tr.wall_s, 1e-9):,.0f} env steps/s overall, load average "
           f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores at the end")
     print(profile_table(tr))
@@ -106,7 +115,8 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("what", choices=("throughput", "quality"))
     p.add_argument("--out", default="runs/bench-ttq")
-    p.add_argument("--minutes", type=float, default=40.0)
+    p.add_argument("--minutes", type=float, default=40.0,
+                   help="budget in process CPU minutes (= wall-clock on an otherwise idle machine)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threshold", type=float, default=0.95)
     a = p.parse_args(argv)

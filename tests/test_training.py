@@ -179,3 +179,50 @@ def test_paper_preset_and_cli_settings() -> None:
     assert cfg.seed == 3 and cfg.steps == 1000
     with pytest.raises(ValueError, match="steps must be > 0"):
         TrainConfig(steps=0)
+
+
+def _write_data_set(path: Path, site) -> None:  # type: ignore[no-untyped-def]
+    from data.canonical import Pair, make_set, write_set
+
+    rng = np.random.default_rng(0)
+    pairs = []
+    for k in range(12):
+        n = 21
+        t = np.arange(n) * 0.1
+        v = rng.uniform(5.0, 10.0)
+        x0, px, py = rng.uniform(12.0, 25.0), rng.uniform(-4.0, 4.0), rng.uniform(-5.0, -3.0)
+        pairs.append(Pair(
+            pair_id=f"p{k}", source="synthetic", dt=0.1, site=site, t=t,
+            ped_x=np.full(n, px), ped_y=py + 1.3 * t, ped_speed=np.full(n, 1.3),
+            ped_heading=np.zeros(n), veh_x=x0 - v * t, veh_y=np.zeros(n), veh_speed=np.full(n, v),
+            veh_heading=np.full(n, np.pi),
+            meta={"clip": "c0", "ped_track_id": k, "veh_track_id": 100 + k, "time_offset_s": 0.0,
+                  "n_others_within_10m": 0}))
+    write_set(make_set(pairs, "synthetic", 0.1, site), path)
+
+
+def test_data_set_gives_its_site_and_start_states(tmp_path: Path) -> None:
+    """With --data the scene takes the data set's site (here a 6 m lane) and training
+    episodes start where the data's episodes start (vehicle 12-25 m out, below 10 m/s)."""
+    from pedmujoco.geometry import SiteGeometry
+
+    site = SiteGeometry(lane_width=6.0, crossing_width=4.0, kerb_near_y=-3.0, kerb_far_y=3.0)
+    path = tmp_path / "set.csv"
+    _write_data_set(path, site)
+    tr = start_run(tiny(steps=96, data=str(path)), tmp_path / "run")
+    assert tr.sim.cfg.geometry == site
+    pol_site = json.loads((tmp_path / "run" / "config.json").read_text())["sim"]["geometry"]
+    assert pol_site["lane_width"] == 6.0
+    starts = [d.start for d in tr._eval_draws]
+    assert all(8.0 <= s.veh_x <= 30.0 for s in starts)
+    assert np.mean([s.veh_speed for s in starts]) < 10.5
+    tr.run()
+    assert load_run(tmp_path / "run").geometry == site
+
+
+def test_rerun_option_records_evaluation_rollouts(tmp_path: Path) -> None:
+    tr = start_run(tiny(steps=96, rerun_every=48, rerun_rollouts=1), tmp_path / "run")
+    tr.run()
+    rrds = sorted((tmp_path / "run" / "rerun").glob("step_*.rrd"))
+    assert [p.name for p in rrds] == ["step_000000048.rrd", "step_000000096.rrd"]
+    assert all(p.stat().st_size > 1000 for p in rrds)

@@ -72,6 +72,9 @@ class TrainConfig:
     evaluation rollouts to ``rerun/step_<N>.rrd`` via pedmujoco.record (0 = off)."""
     rerun_rollouts: int = 4
     """Rollouts per rerun recording (fixed evaluation start states)."""
+    max_cpu_minutes: float = 0.0
+    """Stop (with a checkpoint) after this many minutes of process CPU time (0 = no limit): the
+    budget that means the same on a shared, loaded machine as on an idle one."""
     data: str = ""
     """Canonical data set (CSV with meta.json): its start-state KDE and site geometry; '' = embedded."""
 
@@ -171,8 +174,8 @@ def build_parser(prog: str = "python -m training.sac") -> argparse.ArgumentParse
 
 
 #: Settings that may differ on --resume (they change when to stop, not what is learned).
-RESUMABLE = ("steps", "stop_success", "max_minutes", "eval_every", "log_every", "checkpoint_every",
-             "rerun_every", "rerun_rollouts")
+RESUMABLE = ("steps", "stop_success", "max_minutes", "max_cpu_minutes", "eval_every", "log_every",
+             "checkpoint_every", "rerun_every", "rerun_rollouts")
 
 
 def explicit_overrides(ns: argparse.Namespace) -> dict[str, Any]:

@@ -56,9 +56,9 @@ RUN_FORMAT_VERSION = 1
 AGENTS = (PED, VEH)
 CHECKPOINT = "checkpoint"
 _RECENT = 100  # episodes in the live success/collision rates of the progress bar
-PROGRESS_FIELDS = ("env_steps", "wall_s", "episodes", "grad_steps", "ped_return", "veh_return",
+PROGRESS_FIELDS = ("env_steps", "wall_s", "cpu_s", "episodes", "grad_steps", "ped_return", "veh_return",
                    "success_rate", "collision_rate", "ped_first", "veh_first", "window_episodes")
-EVAL_FIELDS = ("env_steps", "wall_s", "grad_steps", "success_rate", "collision_rate",
+EVAL_FIELDS = ("env_steps", "wall_s", "cpu_s", "grad_steps", "success_rate", "collision_rate",
                "ped_goal_rate", "veh_goal_rate", "ped_return", "veh_return", "ped_first", "veh_first")
 
 
@@ -273,6 +273,7 @@ class Trainer:
         self.env_steps = 0
         self.episodes = 0
         self.wall_s = 0.0
+        self.cpu_s = 0.0  # process CPU seconds: the time an unloaded machine would need
         self.master = np.random.default_rng(cfg.seed)  # one seed per training episode
         self.warmup_rng = np.random.default_rng([cfg.seed, 1])  # uniform warm-up actions
         self.ret = {PED: np.zeros(n), VEH: np.zeros(n)}
@@ -287,6 +288,7 @@ class Trainer:
         self.next_rerun = cfg.rerun_every
         self.stop_reason = ""
         self._t_start = time.perf_counter()
+        self._c_start = time.process_time()
         self._eval_draws = self._make_eval_draws()
         self.eval_sim = BatchSim(cfg.eval_episodes, self.variant, sc, self.scene)
         if resume:
@@ -413,7 +415,8 @@ class Trainer:
         t0 = time.perf_counter()
         row = evaluate_policy_batch(self.eval_sim, self._eval_draws,
                                     lambda a, o: self._physical(a, self._scaled_actions(a, o, True)))
-        row.update(env_steps=self.env_steps, wall_s=self.wall_now(), grad_steps=self.grad_steps())
+        row.update(env_steps=self.env_steps, wall_s=self.wall_now(), cpu_s=self.cpu_now(),
+                   grad_steps=self.grad_steps())
         self.eval_rows.append(row)
         write_csv(self.out / "eval.csv", EVAL_FIELDS, self.eval_rows)
         self.timers.add("evaluate", time.perf_counter() - t0)
@@ -441,10 +444,14 @@ class Trainer:
     def wall_now(self) -> float:
         return self.wall_s + (time.perf_counter() - self._t_start)
 
+    def cpu_now(self) -> float:
+        return self.cpu_s + (time.process_time() - self._c_start)
+
     def log_row(self) -> None:
         w = self.window or list(self.recent)
         mean = lambda k: float(np.mean([e[k] for e in w])) if w else float("nan")  # noqa: E731
-        row = {"env_steps": self.env_steps, "wall_s": self.wall_now(), "episodes": self.episodes,
+        row = {"env_steps": self.env_steps, "wall_s": self.wall_now(), "cpu_s": self.cpu_now(),
+               "episodes": self.episodes,
                "grad_steps": self.grad_steps(), "ped_return": mean("ped_return"),
                "veh_return": mean("veh_return"), "success_rate": mean("success"),
                "collision_rate": mean("collision"), "ped_first": mean("ped_first"),
@@ -471,6 +478,7 @@ class Trainer:
         sim_state = {k: v for k, v in self.sim.__dict__.items() if k != "scene"}
         return {
             "env_steps": self.env_steps, "episodes": self.episodes, "wall_s": self.wall_now(),
+            "cpu_s": self.cpu_now(),
             "master": self.master.bit_generator.state, "warmup": self.warmup_rng.bit_generator.state,
             "sim": sim_state, "ret": self.ret, "goal_step": self.goal_step,
             "recent": list(self.recent), "window": self.window,
@@ -518,6 +526,7 @@ class Trainer:
         with open(ck / "state.pkl", "rb") as f:
             st = pickle.load(f)  # noqa: S301 - our own checkpoint
         self.env_steps, self.episodes, self.wall_s = st["env_steps"], st["episodes"], st["wall_s"]
+        self.cpu_s = st.get("cpu_s", 0.0)
         self.master.bit_generator.state = st["master"]
         self.warmup_rng.bit_generator.state = st["warmup"]
         self.sim.__dict__.update(st["sim"])
@@ -535,7 +544,7 @@ class Trainer:
     def run(self) -> str:
         """Train until ``steps`` (or a stop rule); returns why it stopped."""
         cfg = self.cfg
-        self._t_start = time.perf_counter()
+        self._t_start, self._c_start = time.perf_counter(), time.process_time()
         bar = None
         if self.progress:
             from tqdm import tqdm
@@ -573,6 +582,9 @@ class Trainer:
                 if cfg.max_minutes > 0 and self.wall_now() >= 60.0 * cfg.max_minutes:
                     self.stop_reason = f"time limit {cfg.max_minutes} min"
                     break
+                if cfg.max_cpu_minutes > 0 and self.cpu_now() >= 60.0 * cfg.max_cpu_minutes:
+                    self.stop_reason = f"CPU-time limit {cfg.max_cpu_minutes} min"
+                    break
                 if self.env_steps >= self.next_ckpt:
                     self.next_ckpt += cfg.checkpoint_every
                     self.save_checkpoint()
@@ -585,6 +597,7 @@ class Trainer:
             if bar is not None:
                 bar.close()
         self.wall_s, self._t_start = self.wall_now(), time.perf_counter()
+        self.cpu_s, self._c_start = self.cpu_now(), time.process_time()
         self.save_checkpoint()
         return self.stop_reason
 

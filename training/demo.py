@@ -1,0 +1,65 @@
+"""``make demo`` part 2: a short VMC training run, then its success rate on fresh start states.
+
+A few minutes of wall-clock are far from a trained model (see docs/training.md for
+the time to 95% success); the point is to show the whole path: training writes a run
+folder, ``training.policy.load_run`` loads it, and the batched evaluator scores it on
+start states that neither training nor its periodic evaluations used.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from pedmujoco.sim import BatchSim, draw_episode
+from training.config import TrainConfig
+from training.policy import load_run
+from training.sac import evaluate_policy_batch, load_site, start_run
+
+
+def score_on_fresh_states(run_dir: Path, episodes: int, seed: int) -> dict[str, float]:
+    """Success of the run's deterministic policies on ``episodes`` new start states."""
+    pol = load_run(run_dir)
+    cfg = TrainConfig.from_dict(pol.config["settings"])
+    site = load_site(cfg)
+    rng = np.random.default_rng([seed, 99])  # a stream the trainer never draws from
+    draws = [draw_episode(np.random.default_rng(int(rng.integers(2**63))), site.sampler,
+                          site.sim_cfg.max_steps) for _ in range(episodes)]
+    sim = BatchSim(episodes, pol.variant, pol.sim_config)
+
+    def act(agent: str, obs: np.ndarray) -> np.ndarray:
+        return pol._act(agent, obs, deterministic=True)
+
+    return evaluate_policy_batch(sim, draws, act)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--minutes", type=float, default=4.0, help="training wall-clock budget")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--episodes", type=int, default=300, help="fresh evaluation episodes")
+    p.add_argument("--out", default=None)
+    a = p.parse_args(argv)
+    out = Path(a.out) if a.out else Path("runs") / f"demo-VMC-{a.seed}-{time.strftime('%Y%m%d-%H%M%S')}"
+    cfg = TrainConfig(variant="VMC", seed=a.seed, steps=10**8, max_minutes=a.minutes)
+    print(f"training VMC (pedestrian and driver SAC together) for {a.minutes:g} min -> {out}", flush=True)
+    tr = start_run(cfg, out, progress=sys.stderr.isatty())
+    reason = tr.run()
+    print(f"stopped ({reason}) after {tr.env_steps:,} joint steps, {tr.episodes:,} episodes, "
+          f"{tr.grad_steps():,} gradient steps per agent")
+    r = score_on_fresh_states(out, a.episodes, a.seed)
+    print(f"on {a.episodes} fresh start states (deterministic policies): success "
+          f"{r['success_rate']:.1%} (both at goal, no collision), collisions {r['collision_rate']:.1%}, "
+          f"pedestrian at goal {r['ped_goal_rate']:.1%}, vehicle at goal {r['veh_goal_rate']:.1%}, "
+          f"pedestrian crossed first {r['ped_first']:.1%}")
+    print(f"reward curve: {out / 'reward_curve.png'}; continue training with: "
+          f"python -m training.sac --resume {out} --steps N")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
