@@ -3,6 +3,7 @@ has no .rrd reader, DESIGN.md section 3)."""
 
 from __future__ import annotations
 
+import math
 import re
 import shutil
 import subprocess
@@ -11,6 +12,7 @@ import warnings
 from collections import defaultdict
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import pedmujoco.render as R
@@ -112,3 +114,33 @@ def test_no_gl_still_writes_the_recording_and_warns_once(traces, tmp_path, monke
     rows = _rows_per_entity(rrd)
     assert rows[f"/{rollout_name(0)}/pedestrian/true"] == traces[0].n_steps + 1
     assert not any(e.endswith("/eye") for e in rows)
+
+
+def test_trace_rewards_are_the_env_rewards_and_nc_beliefs_are_the_truth():
+    """The trace is the env's episode: its reward terms add up to what CrossingEnv.step
+    returned to each agent, and without noise (NC) the beliefs are the true states."""
+    from pedmujoco.env import PED, VEH, CrossingEnv
+
+    policy = RandomPolicy("NC", seed=7)
+    tr = run_episode(policy, seed=7)
+    env, replay = CrossingEnv("NC"), RandomPolicy("NC", seed=7)
+    last, _ = env.reset(seed=7)
+    returns = {PED: 0.0, VEH: 0.0}
+    while env.agents:
+        a_ped, a_veh = replay.act(last[PED][None], last[VEH][None])
+        acts = {PED: a_ped[0], VEH: a_veh[0]}
+        obs, rew, *_ = env.step({a: acts[a] for a in env.agents})
+        last.update(obs)  # an agent that left keeps its last observation
+        for a, r in rew.items():
+            returns[a] += r
+    assert math.isclose(tr.ped_return(), returns[PED], abs_tol=1e-9)
+    assert math.isclose(tr.veh_return(), returns[VEH], abs_tol=1e-9)
+    assert np.allclose(tr.veh_x_est, tr.veh_x) and np.all(tr.veh_x_var == 0)
+    assert np.allclose(tr.ped_est[:, 0], tr.ped_x) and np.allclose(tr.ped_est[:, 1], tr.ped_y)
+
+
+def test_noisy_variant_has_uncertain_beliefs_and_a_mismatched_variant_is_refused():
+    tr = run_episode(ConstantPolicy("VC"), seed=2)
+    assert np.all(tr.veh_x_var > 0) and np.all(tr.ped_var[:, :2] > 0)
+    with pytest.raises(ValueError, match="does not match"):
+        run_episode(ConstantPolicy("VC"), "NC", seed=2)
