@@ -35,7 +35,7 @@ import os
 import sys
 import tempfile
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -71,6 +71,7 @@ class ModelSpec:
     policy: JointPolicy | None  # None = replay
     population: Population | None
     population_source: str
+    warnings: list[str] = field(default_factory=list)
 
 
 def _parse_pairs(items: Sequence[str], what: str) -> list[tuple[str, str]]:
@@ -263,6 +264,7 @@ def evaluate(data: Any, specs: list[ModelSpec], out: Path, repeats: int = 5, see
         s["variant"] = variant
         s["population"] = m.population.to_flat() if m.population is not None else None
         s["population_source"] = m.population_source
+        s["warnings"] = m.warnings
         models[m.name] = s
         rolls[m.name] = r
     meta = {"data": data_path, "n_pairs": len(segs), "repeats": repeats, "seed": seed,
@@ -355,9 +357,18 @@ def main(argv: Sequence[str] | None = None) -> int:
                     raise EvaluationError(f"--fit {name}: a replay has no population")
             elif name in fits:
                 pop, src = load_population(fits[name]), f"fitted: {fits[name]}"
+            elif not get_variant(policy.variant).params:
+                pop, src = Population.midpoint(), (f"n/a ({get_variant(policy.variant).name} uses no "
+                                                   "non-policy parameter)")
             else:
                 pop, src = Population.midpoint(), "midpoint of the paper's ranges (not fitted)"
-            specs.append(ModelSpec(name, spec, policy, pop, src))
+            warn = []
+            site = getattr(policy, "geometry", None)
+            if site is not None and site != data.site:
+                warn.append(f"model {name} was trained at site {site.to_dict()}, evaluated at the data's "
+                            f"site {data.site.to_dict()}")
+                print(f"warning: {warn[-1]}", file=sys.stderr)
+            specs.append(ModelSpec(name, spec, policy, pop, src, warn))
         evaluate(data, specs, Path(a.out), a.repeats, a.seed, a.deterministic, not a.no_figures, a.data)
     except (EvaluationError, ValueError, OSError) as e:
         print(f"error: {e}", file=sys.stderr)
