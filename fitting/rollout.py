@@ -12,9 +12,10 @@ API (stable; ``fitting/fit.py`` builds on it)
   :class:`pedmujoco.sim.BatchSim`, with one batched ``policy.act`` per step.
 - ``replay(segments, repeats)``: the real data as if it were a model (ADE = FDE = 0).
 - ``Objective(policy, data, repeats=5, seed=0, seg_s=2.0)``: ``objective(population)``
-  returns the composite NLL on the 2 s segments; ``objective.details(population)``
-  returns the per-feature scores too. The KDEs of the real data and the seeds are
-  built once, so one call is one batched rollout plus scoring (see bench/eval_speed.py).
+  (a Population or flat ``{"mu_nu_ped": ..}``) returns the composite NLL on the 2 s
+  segments; ``objective.details(population)`` returns the per-feature scores too.
+  The KDEs of the real data and the seeds are built once, so one call is one
+  batched rollout plus scoring (see bench/eval_speed.py).
 
 Seeding contract: rollout ``m`` (segment ``m // repeats``, repeat ``m % repeats``) is
 started from ``draw_episode(np.random.default_rng(seeds[m]), ..., population, start)``,
@@ -37,7 +38,7 @@ last velocity (``continue_after_goal``); a collision freezes both. The flags
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
@@ -316,9 +317,14 @@ class Objective:
         self.reference = RealReference.fit(self.real_features, tuple(features or FEATURES))
         self.n_calls = 0
 
-    def details(self, population: Population) -> ObjectiveResult:
+    def details(self, population: Population | Mapping[str, float]) -> ObjectiveResult:
+        """``population``: a Population, or flat ``{"mu_nu_ped": ..}`` (missing keys: the
+        midpoint of the paper's ranges), as the optimiser hands its points over."""
         from fitting.features import compute_features
         from fitting.metrics import composite, feature_nll
+
+        if not isinstance(population, Population):
+            population = Population.from_flat(population)
 
         r = rollout(self.policy, self.variant, population, self.segments, self.repeats, self.seed,
                     config=self.config, deterministic=self.deterministic)
@@ -326,5 +332,5 @@ class Objective:
         self.n_calls += 1
         return ObjectiveResult(composite(per), per, r)
 
-    def __call__(self, population: Population) -> float:
+    def __call__(self, population: Population | Mapping[str, float]) -> float:
         return self.details(population).nll

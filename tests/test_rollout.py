@@ -164,4 +164,4 @@ def test_objective_prefers_the_policy_closer_to_the_data() -> None:
     near = Objective(ConstantPolicy("VMC", ped_speed=1.2), data, repeats=2)
     far = Objective(ConstantPolicy("VMC", ped_speed=2.4), data, repeats=2)
     assert near(pop) < far(pop)
-    assert near(pop) == near(pop)
+    assert near(pop) == near(pop) == near(pop.to_flat())  # reproducible; flat dicts accepted
