@@ -18,6 +18,7 @@ continues the run as if it had not stopped.
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 import json
 import os
@@ -179,8 +180,9 @@ def load_site(cfg: TrainConfig) -> Site:
     if abs(s.dt - sim_cfg.dt) > 1e-9:
         print(f"note: data set dt {s.dt} s differs from the control step {sim_cfg.dt} s; "
               "only its start states are used", file=sys.stderr)
-    return Site(sim_cfg, kde, {"path": str(path.resolve()), "source": s.source, "pairs": len(s),
-                               "site": s.site.to_dict()})
+    digest = hashlib.sha256(path.read_bytes()).hexdigest()
+    return Site(sim_cfg, kde, {"path": str(path.resolve()), "sha256": digest, "source": s.source,
+                               "pairs": len(s), "site": s.site.to_dict()})
 
 
 # ------------------------------------------------------------------------- run folder
@@ -596,6 +598,8 @@ class Trainer:
         finally:
             if bar is not None:
                 bar.close()
+        if self.window:  # the curve ends where training stopped
+            self.log_row()
         self.wall_s, self._t_start = self.wall_now(), time.perf_counter()
         self.cpu_s, self._c_start = self.cpu_now(), time.process_time()
         self.save_checkpoint()
@@ -647,10 +651,10 @@ def plot_reward_curve(path: Path, rows: list[dict[str, Any]], eval_rows: list[di
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
     if rows:
         x = [r["env_steps"] for r in rows]
-        ax1.plot(x, [r["ped_return"] for r in rows], label="pedestrian")
-        ax1.plot(x, [r["veh_return"] for r in rows], label="vehicle")
-        ax2.plot(x, [r["success_rate"] for r in rows], label="success (training episodes)")
-        ax2.plot(x, [r["collision_rate"] for r in rows], label="collision (training episodes)")
+        ax1.plot(x, [r["ped_return"] for r in rows], ".-", label="pedestrian")
+        ax1.plot(x, [r["veh_return"] for r in rows], ".-", label="vehicle")
+        ax2.plot(x, [r["success_rate"] for r in rows], ".-", label="success (training episodes)")
+        ax2.plot(x, [r["collision_rate"] for r in rows], ".-", label="collision (training episodes)")
     if eval_rows:
         ax2.plot([r["env_steps"] for r in eval_rows], [r["success_rate"] for r in eval_rows], "o-",
                  label="success (evaluation, deterministic)")
@@ -697,6 +701,10 @@ def resume_run(run_dir: Path, overrides: dict[str, Any] | None = None,
             merged[k] = v
     cfg = TrainConfig.from_dict(merged)
     site = load_site(cfg)
+    old_sha = (d.get("data") or {}).get("sha256")
+    if old_sha and site.data_info.get("sha256") != old_sha:
+        raise RunError(f"--resume {run_dir}: data set {cfg.data} changed since the run started "
+                       "(sha256 differs); resuming would train on other start states")
     tr = Trainer(cfg, run_dir, site, resume=True, progress=progress)
     if cfg != saved:
         d["settings"] = cfg.to_dict()
