@@ -257,6 +257,12 @@ def minimise(
             raise ValueError("resume needs a checkpoint path")
         if checkpoint.exists():
             replay = load_checkpoint(checkpoint, header)[: settings.n_calls]
+    if len(replay) == settings.n_calls:
+        # Finished run: the result is a function of the evaluations alone, no replay needed.
+        i_best = int(np.argmin([e.nll for e in replay]))
+        return BOResult(names, dict(replay[i_best].params), replay[i_best].nll, replay,
+                        {"objective": 0.0, "optimiser": 0.0, "checkpoint": 0.0, "replay": 0.0,
+                         "total": 0.0})
     rec = _Recorder(objective, names, replay)
     timing = {"checkpoint": 0.0}
     bar = tqdm(total=settings.n_calls, desc=desc, disable=not progress, dynamic_ncols=True)
