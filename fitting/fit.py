@@ -190,11 +190,49 @@ def seeded(objective: Callable[[dict[str, float]], float], seed: int) -> Callabl
     return f
 
 
-def make_objective(policy: Any, data: Any, repeats: int, seed: int, segment_s: float
-                   ) -> Callable[[dict[str, float]], float]:
+OBJECTIVES = ("nll", "reverse")
+
+
+class ReverseObjective:
+    """The Waymo-style reverse composite NLL (``fitting.metrics.reverse_nll``: the real
+    values scored under each segment's histogram of model samples), on the same
+    segments, seeds and rollouts as ``fitting.rollout.Objective``.
+
+    Why it is offered: the paper's forward NLL scores model samples under a KDE of the
+    real data, so a population that makes behaviour *less variable* and nearer the real
+    mode scores better than the true one. The recovery test (docs/fitting.md) shows it:
+    the driver's low-pass w_veh, which mostly shapes how spread out the accelerations
+    are, is pulled to its lower bound by the forward NLL and recovered by this one.
+    """
+
+    def __init__(self, forward: Any) -> None:
+        self.forward = forward
+
+    def __call__(self, population: Any) -> float:
+        from fitting.features import compute_features
+        from fitting.metrics import composite, reverse_nll
+        from fitting.rollout import rollout
+        from pedmujoco.params import Population
+
+        o = self.forward
+        pop = population if isinstance(population, Population) else Population.from_flat(population)
+        r = rollout(o.policy, o.variant, pop, o.segments, o.repeats, o.seed, config=o.config,
+                    deterministic=o.deterministic)
+        per = reverse_nll(o.reference, compute_features(r.states), o.real_features, r.segment,
+                          len(o.segments))
+        return composite(per)
+
+
+def make_objective(policy: Any, data: Any, repeats: int, seed: int, segment_s: float,
+                   kind: str = "nll") -> Callable[[dict[str, float]], float]:
+    """The seeded objective: "nll" = the paper's composite NLL (``fitting.rollout.Objective``),
+    "reverse" = :class:`ReverseObjective`."""
     from fitting.rollout import Objective
 
-    return seeded(Objective(policy, data, repeats=repeats, seed=seed, seg_s=segment_s), seed)
+    if kind not in OBJECTIVES:
+        raise FitError(f"--objective must be one of {OBJECTIVES}, got {kind!r}")
+    forward = Objective(policy, data, repeats=repeats, seed=seed, seg_s=segment_s)
+    return seeded(forward if kind == "nll" else ReverseObjective(forward), seed)
 
 
 # --------------------------------------------------------------------------- outputs
@@ -290,7 +328,8 @@ def run(a: argparse.Namespace) -> dict[str, Any]:
     progress = not a.no_progress
 
     def context(label: str, fold: int | None) -> dict[str, Any]:
-        return {"run": runs[[r.label for r in runs].index(label)].spec, "data": str(a.data),
+        spec = runs[[r.label for r in runs].index(label)].spec
+        return {"objective": a.objective, "run": spec, "data": str(a.data),
                 "repeats": a.repeats, "segment_s": a.segment, "folds": a.folds, "fold": fold,
                 "fold_seed": a.fold_seed}
 
@@ -301,7 +340,7 @@ def run(a: argparse.Namespace) -> dict[str, Any]:
         scores = {}
         for r in runs:
             d = out if single else out / r.label
-            obj = make_objective(policies[r.label], data, a.repeats, a.seed, a.segment)
+            obj = make_objective(policies[r.label], data, a.repeats, a.seed, a.segment, a.objective)
             res = fit_one(obj, variants[r.label], bounds[r.label], settings, d, a.resume,
                           context(r.label, None), progress, r.label)
             scores[r.label] = res.nll
@@ -328,11 +367,11 @@ def run(a: argparse.Namespace) -> dict[str, Any]:
         entry: dict[str, Any] = {"fold": i, "test_pairs": [p.pair_id for p in fold.test],
                                  "train": {}, "test": {}}
         for r in runs:
-            obj = make_objective(policies[r.label], train, a.repeats, a.seed, a.segment)
+            obj = make_objective(policies[r.label], train, a.repeats, a.seed, a.segment, a.objective)
             res = fit_one(obj, variants[r.label], bounds[r.label], settings,
                           out / r.label / f"fold{i}", a.resume, context(r.label, i), progress,
                           f"{r.label} fold {i}")
-            score = make_objective(policies[r.label], test, a.repeats, a.seed, a.segment)
+            score = make_objective(policies[r.label], test, a.repeats, a.seed, a.segment, a.objective)
             entry["train"][r.label] = res.nll
             entry["test"][r.label] = float(score(dict(res.best)))
             entry.setdefault("best", {})[r.label] = res.best
@@ -385,6 +424,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--segment", type=float, default=2.0, help="segment length, s (paper: 2)")
     ap.add_argument("--seed", type=int, default=0,
                     help="seed of the optimiser and of the rollouts (common random numbers)")
+    ap.add_argument("--objective", default="nll", choices=OBJECTIVES,
+                    help="nll: the paper's composite NLL (model samples under the real KDE); "
+                         "reverse: real values under the model's histograms (docs/fitting.md)")
     ap.add_argument("--folds", type=int, default=None, help="K-fold check over pairs (paper: 3)")
     ap.add_argument("--fold-seed", type=int, default=0, help="seed of the fold assignment")
     ap.add_argument("--resume", action="store_true", help="continue from the checkpoints in --out")
