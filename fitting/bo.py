@@ -107,6 +107,9 @@ class BOResult:
     timing_s: dict[str, float] = field(default_factory=dict)
     """Wall time split: "objective" (rollouts + scoring), "optimiser" (GP fits and the
     acquisition, i.e. everything gp_minimize does itself), "checkpoint", "replay"."""
+    optimiser_s: list[float] = field(default_factory=list)
+    """Optimiser wall time (s) around each evaluation (replayed ones: 0): the GP's cost
+    grows with the number of points; this shows how."""
 
     def to_json(self) -> dict[str, Any]:
         """The ``result.json`` shape: {"best": .., "nll": .., "evaluations": [..]}."""
@@ -267,7 +270,8 @@ def minimise(
     timing = {"checkpoint": 0.0}
     bar = tqdm(total=settings.n_calls, desc=desc, disable=not progress, dynamic_ncols=True)
     best = [math.inf]
-    n_written = [-1]
+    per_iter: list[float] = []
+    last = {"t": 0.0, "obj": 0.0, "ck": 0.0}
 
     def on_iteration(res: Any) -> bool:
         y = rec.evaluations[-1].nll
@@ -280,8 +284,14 @@ def minimise(
             doc = dict(header)
             doc["evaluations"] = [asdict(e) for e in rec.evaluations]
             atomic_write_text(checkpoint, json.dumps(doc))
-            n_written[0] = len(rec.evaluations)
             timing["checkpoint"] += time.perf_counter() - t0
+        now = time.perf_counter()
+        if not replaying:
+            per_iter.append(now - last["t"] - (rec.objective_s - last["obj"])
+                            - (timing["checkpoint"] - last["ck"]))
+        else:
+            per_iter.append(0.0)
+        last.update(t=now, obj=rec.objective_s, ck=timing["checkpoint"])
         if len(rec.evaluations) == len(replay):
             timing["replay"] = time.perf_counter() - t_start
         return False
@@ -293,6 +303,7 @@ def minimise(
                         noise=settings.noise)
     gp.set_params(n_restarts_optimizer=settings.gp_restarts)
     t_start = time.perf_counter()
+    last["t"] = t_start
     try:
         with _one_blas_thread_quiet():
             gp_minimize(
@@ -321,4 +332,4 @@ def minimise(
     timing["total"] = total
     evals = rec.evaluations
     i_best = int(np.argmin([e.nll for e in evals]))
-    return BOResult(names, dict(evals[i_best].params), evals[i_best].nll, evals, timing)
+    return BOResult(names, dict(evals[i_best].params), evals[i_best].nll, evals, timing, per_iter)

@@ -301,6 +301,7 @@ def fit_one(objective: Callable[[dict[str, float]], float], variant: str,
         "settings": asdict(settings),
         "context": dict(context),
         "timing_s": res.timing_s,
+        "optimiser_s_per_evaluation": res.optimiser_s,
         "note": "" if bounds else f"variant {variant} has no non-policy parameter: scored once",
     })
     return res
