@@ -14,7 +14,6 @@ import json
 import math
 import os
 import re
-import tempfile
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -22,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from pedmujoco.atomic import atomic_write_text as _atomic_write_text
 from pedmujoco.geometry import SiteGeometry
 from pedmujoco.start_states import StartState
 
@@ -175,21 +175,6 @@ def meta_path(csv_path: str | os.PathLike[str]) -> Path:
 
 
 # --------------------------------------------------------------------------- writing
-
-
-def _atomic_write_text(path: Path, text: str) -> None:
-    """Write to a temporary file in the same directory, then rename: a crash or an
-    error leaves either the old file or nothing, never half a file."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def _csv_text(pairs: Iterable[Pair]) -> str:

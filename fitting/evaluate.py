@@ -31,9 +31,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
-import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -55,6 +53,7 @@ from fitting.metrics import (
     reverse_nll,
 )
 from fitting.rollout import Rollouts, Segment, full_segments, replay, rollout, sim_config_for
+from pedmujoco.atomic import atomic_write_text
 from pedmujoco.params import Population
 from pedmujoco.policy import ConstantPolicy, JointPolicy, RandomPolicy
 from pedmujoco.variants import VARIANTS, get_variant
@@ -209,19 +208,6 @@ def table_markdown(models: dict[str, dict[str, Any]], real_outcomes: dict[str, f
     return "\n".join(lines) + "\n"
 
 
-def _atomic_write(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def _representative_rows(real_classes: list[str]) -> tuple[list[int], list[str]]:
     """One pair per real outcome class (the paper's three interaction types), in rule order."""
     rows, labels = [], []
@@ -271,8 +257,8 @@ def evaluate(data: Any, specs: list[ModelSpec], out: Path, repeats: int = 5, see
             "deterministic": deterministic, "features": list(FEATURES)}
     doc = {"models": models, "real_outcomes": real_outcomes, "meta": meta}
     out.mkdir(parents=True, exist_ok=True)
-    _atomic_write(out / "table.json", json.dumps(doc, indent=2, sort_keys=False, default=float) + "\n")
-    _atomic_write(out / "table.md", table_markdown(models, real_outcomes, meta))
+    atomic_write_text(out / "table.json", json.dumps(doc, indent=2, sort_keys=False, default=float) + "\n")
+    atomic_write_text(out / "table.md", table_markdown(models, real_outcomes, meta))
     if make_figures:
         write_figures(out, models, rolls, feats_by_model, real_states, real_features, real_classes)
     return doc

@@ -35,13 +35,13 @@ import argparse
 import math
 import os
 import sys
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 import rerun as rr
 
+from pedmujoco.atomic import atomic_path
 from pedmujoco.trace import EpisodeTrace
 from pedmujoco.vision import eccentricity_deg
 
@@ -193,12 +193,9 @@ def record_rollouts(traces: Sequence[EpisodeTrace], rrd_path: str | os.PathLike[
     if not traces:
         raise ValueError("record_rollouts: no traces given")
     out = Path(rrd_path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(suffix=".rrd", dir=out.parent, prefix=".tmp_")
-    os.close(fd)
-    try:
+    with atomic_path(out) as tmp:
         rec = rr.RecordingStream(APPLICATION_ID)
-        rec.save(tmp)
+        rec.save(str(tmp))
         if recording_name:
             rec.send_recording_name(recording_name)
         _log_site(rec, traces[0])
@@ -211,10 +208,6 @@ def record_rollouts(traces: Sequence[EpisodeTrace], rrd_path: str | os.PathLike[
             _log_rollout(rec, trace, i, fr)
         rec.flush()
         rec.disconnect()
-        os.replace(tmp, out)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
     return out
 
 

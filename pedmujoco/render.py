@@ -44,6 +44,7 @@ from typing import Any, TypeVar  # noqa: E402
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
+from pedmujoco.atomic import atomic_path
 from pedmujoco.scene import CrossingScene  # noqa: E402
 from pedmujoco.trace import EpisodeTrace  # noqa: E402
 
@@ -338,21 +339,13 @@ def write_video(frames: Iterable[np.ndarray], path: str | os.PathLike[str], fps:
     """Write frames to an mp4 (H.264 via imageio-ffmpeg); returns the frame count."""
     import imageio.v2 as imageio
 
-    out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(suffix=out.suffix or ".mp4", dir=out.parent, prefix=".tmp_")
-    os.close(fd)
     n = 0
-    try:
+    with atomic_path(path) as tmp:
         with imageio.get_writer(tmp, fps=fps, codec="libx264", quality=7, macro_block_size=8,
                                 ffmpeg_log_level="error") as w:
             for f in frames:
                 w.append_data(f)
                 n += 1
-        os.replace(tmp, out)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
     return n
 
 
@@ -502,16 +495,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 def write_png(img: np.ndarray, path: str | os.PathLike[str]) -> None:
     import imageio.v3 as iio
 
-    out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(suffix=".png", dir=out.parent, prefix=".tmp_")
-    os.close(fd)
-    try:
+    with atomic_path(path) as tmp:
         iio.imwrite(tmp, img)
-        os.replace(tmp, out)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
 
 
 if __name__ == "__main__":

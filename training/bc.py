@@ -28,7 +28,6 @@ import json
 import math
 import os
 import sys
-import tempfile
 import time
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, fields
@@ -40,6 +39,7 @@ import torch
 from torch import nn
 
 from data.canonical import InteractionSet, load_set
+from pedmujoco.atomic import atomic_write_bytes, atomic_write_json
 from pedmujoco.observations import Normaliser, pedestrian_features, vehicle_features
 from pedmujoco.params import Population
 from pedmujoco.sim import BatchSim, SimConfig, draw_episode
@@ -261,22 +261,6 @@ class BCPolicy:
 # ----------------------------------------------------------------------------- save / load
 
 
-def _atomic_write(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
-def _write_json(path: Path, obj: Any) -> None:
-    _atomic_write(path, (json.dumps(obj, indent=2, sort_keys=True) + "\n").encode())
-
-
 def save_bc(out: str | os.PathLike[str], ped: TrainResult, veh: TrainResult, dt: float,
             extra: dict[str, Any] | None = None) -> Path:
     """Write ``bc_state.pt`` then ``bc.json`` (the json last: its presence marks a complete folder)."""
@@ -284,7 +268,7 @@ def save_bc(out: str | os.PathLike[str], ped: TrainResult, veh: TrainResult, dt:
     d.mkdir(parents=True, exist_ok=True)
     buf = io.BytesIO()
     torch.save({"pedestrian": ped.net.state_dict(), "vehicle": veh.net.state_dict()}, buf)
-    _atomic_write(d / STATE_FILE, buf.getvalue())
+    atomic_write_bytes(d / STATE_FILE, buf.getvalue())
     hidden = int(ped.net[0].out_features)
     meta = {
         "format": FORMAT,
@@ -299,7 +283,7 @@ def save_bc(out: str | os.PathLike[str], ped: TrainResult, veh: TrainResult, dt:
         "scaling": {"pedestrian": asdict(ped.scaling), "vehicle": asdict(veh.scaling)},
         **(extra or {}),
     }
-    _write_json(d / BC_JSON, meta)
+    atomic_write_json(d / BC_JSON, meta)
     return d
 
 
@@ -478,7 +462,7 @@ def plot_losses(results: dict[str, TrainResult], path: Path) -> None:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=130)
     plt.close(fig)
-    _atomic_write(path, buf.getvalue())
+    atomic_write_bytes(path, buf.getvalue())
 
 
 def _losses_csv(results: dict[str, TrainResult]) -> bytes:
@@ -556,13 +540,13 @@ def run(cfg: BCConfig) -> dict[str, Any]:
     save_bc(out, results["pedestrian"], results["vehicle"], policy.dt,
             extra={"settings": asdict(cfg), "split": split, "training": training,
                    "data": {"path": str(cfg.data), "source": s.source, "pairs": len(s.pairs)}})
-    _atomic_write(out / "losses.csv", _losses_csv(results))
+    atomic_write_bytes(out / "losses.csv", _losses_csv(results))
     plot_losses(results, out / "loss_curves.png")
     ids = {p.pair_id: i for i, p in enumerate(s.pairs)}
     report: dict[str, Any] = {"training": training, "all_pairs": evaluate(s, policy)}
     if split["held_out"]:
         report["held_out_pairs"] = evaluate(s, policy, [ids[p] for p in split["held_out"]])
-    _write_json(out / "report.json", report)
+    atomic_write_json(out / "report.json", report)
     return report
 
 
