@@ -741,11 +741,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ValueError as e:  # RunError, setting validation, data validation
         print(f"error: {e}", file=sys.stderr)
         return 2
-    prev = signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
+    # SIGTERM (kill) and SIGINT stop cleanly with a checkpoint; SIGINT explicitly too, because a
+    # job started in the background (nohup ... &) inherits SIGINT ignored and Python keeps that.
+    prev = {s: signal.signal(s, _raise_keyboard_interrupt) for s in (signal.SIGTERM, signal.SIGINT)}
     try:
         reason = tr.run()
     finally:
-        signal.signal(signal.SIGTERM, prev)
+        for s, h in prev.items():
+            signal.signal(s, h)
     last = tr.eval_rows[-1] if tr.eval_rows else None
     print(f"{tr.out}: stopped ({reason}) at {tr.env_steps} steps, {tr.grad_steps()} gradient steps "
           f"per agent, {tr.wall_s:.0f} s of training"
