@@ -44,6 +44,7 @@ import torch
 from stable_baselines3 import SAC
 from stable_baselines3.common.logger import configure
 
+from pedmujoco.atomic import atomic_write_bytes, atomic_write_text
 from pedmujoco.env import PED, VEH, action_spaces
 from pedmujoco.geometry import SiteGeometry
 from pedmujoco.scene import CrossingScene
@@ -68,24 +69,6 @@ class RunError(ValueError):
 
 
 # ------------------------------------------------------------------------- small helpers
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Temporary file in the same folder, then rename: a crash leaves the old file or none."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
-def atomic_write_text(path: Path, text: str) -> None:
-    atomic_write_bytes(path, text.encode("utf-8"))
-
-
 def write_csv(path: Path, fields_: Sequence[str], rows: list[dict[str, Any]]) -> None:
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=list(fields_), lineterminator="\n")
