@@ -351,7 +351,7 @@ def run(a: argparse.Namespace) -> dict[str, Any]:
             write_json(out / "summary.json", summary)
         return summary
 
-    from data.splits import kfold_pairs
+    from data.splits import kfold_pairs, segments
 
     if not 2 <= a.folds <= len(data.pairs):
         raise FitError(f"--folds must be in [2, {len(data.pairs)}] (pairs in {a.data}), got {a.folds}")
@@ -360,8 +360,6 @@ def run(a: argparse.Namespace) -> dict[str, Any]:
     for i, fold in enumerate(folds):
         train, test = subset(data, fold.train), subset(data, fold.test)
         for name, part in (("training", train), ("validation", test)):
-            from data.splits import segments
-
             if not segments(part, a.segment):
                 raise FitError(f"{a.data}: fold {i} has no usable {a.segment} s segment in its "
                                f"{name} part; use fewer --folds")
