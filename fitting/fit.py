@@ -175,21 +175,6 @@ def subset(data: Any, pairs: Sequence[Any]) -> Any:
 # --------------------------------------------------------------------------- objective
 
 
-def seeded(objective: Callable[[dict[str, float]], float], seed: int) -> Callable[[dict[str, float]], float]:
-    """Each call with torch's generator at ``seed``: SAC actors sample their actions from
-    it, so without this two calls at the same point would differ, and the fit (and a
-    resume) would depend on how many calls came before."""
-
-    def f(params: dict[str, float]) -> float:
-        import torch
-
-        with torch.random.fork_rng(devices=[]):
-            torch.manual_seed(seed)
-            return float(objective(params))
-
-    return f
-
-
 OBJECTIVES = ("nll", "reverse")
 
 
@@ -232,7 +217,8 @@ def make_objective(policy: Any, data: Any, repeats: int, seed: int, segment_s: f
     if kind not in OBJECTIVES:
         raise FitError(f"--objective must be one of {OBJECTIVES}, got {kind!r}")
     forward = Objective(policy, data, repeats=repeats, seed=seed, seg_s=segment_s)
-    return seeded(forward if kind == "nll" else ReverseObjective(forward), seed)
+    # fitting.rollout seeds the SAC actors' sampling from ``seed`` on every call.
+    return forward if kind == "nll" else ReverseObjective(forward)
 
 
 # --------------------------------------------------------------------------- outputs

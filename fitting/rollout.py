@@ -38,7 +38,8 @@ last velocity (``continue_after_goal``); a collision freezes both. The flags
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
@@ -171,6 +172,18 @@ def _continue_at_constant_velocity(x: np.ndarray, y: np.ndarray, speed: np.ndarr
         speed[r, ks] = speed[r, k0]
 
 
+@contextmanager
+def seeded_policy_sampling(seed: int) -> Iterator[None]:
+    """SB3 samples stochastic actions from torch's global generator. Fork it, seed the
+    fork from the rollout's seed, and restore the caller's state afterwards, so that a
+    stochastic evaluation is repeatable and leaves no trace in global state."""
+    import torch
+
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(int(seed))
+        yield
+
+
 def rollout(
     policy: JointPolicy,
     variant: str | Variant,
@@ -238,15 +251,17 @@ def rollout(
     record(0)
     ped_live[:, 0] = True
     veh_live[:, 0] = True
-    for k in range(1, t):
-        # Sample k of an agent is simulated when the agent was still moving during step k.
-        ped_live[:, k] = ~(sim.ped_done | sim.ended)
-        veh_live[:, k] = ~(sim.veh_done | sim.ended)
-        obs_ped, obs_veh = sim.observe()
-        # float32, as CrossingEnv hands them out (and as the networks compute).
-        a_ped, a_veh = policy.act(obs_ped.astype(np.float32), obs_veh.astype(np.float32), deterministic)
-        sim.step(np.asarray(a_ped, dtype=float), np.asarray(a_veh, dtype=float))
-        record(k)
+    with seeded_policy_sampling(seed):
+        for k in range(1, t):
+            # Sample k of an agent is simulated when the agent was still moving during step k.
+            ped_live[:, k] = ~(sim.ped_done | sim.ended)
+            veh_live[:, k] = ~(sim.veh_done | sim.ended)
+            obs_ped, obs_veh = sim.observe()
+            # float32, as CrossingEnv hands them out (and as the networks compute).
+            a_ped, a_veh = policy.act(obs_ped.astype(np.float32), obs_veh.astype(np.float32),
+                                      deterministic)
+            sim.step(np.asarray(a_ped, dtype=float), np.asarray(a_veh, dtype=float))
+            record(k)
 
     collided = sim.collided.copy()
     if continue_after_goal:

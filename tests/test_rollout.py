@@ -165,3 +165,33 @@ def test_objective_prefers_the_policy_closer_to_the_data() -> None:
     far = Objective(ConstantPolicy("VMC", ped_speed=2.4), data, repeats=2)
     assert near(pop) < far(pop)
     assert near(pop) == near(pop) == near(pop.to_flat())  # reproducible; flat dicts accepted
+
+
+class _TorchSampledPolicy:
+    """Samples its speed from torch's global generator, as SB3's SAC actors do."""
+
+    variant = get_variant("NC")
+    dt = DT
+
+    def act(self, obs_ped, obs_veh, deterministic=True):  # type: ignore[no-untyped-def]
+        import torch
+
+        n = len(obs_ped)
+        speed = 1.0 + 0.5 * torch.rand(n).numpy()
+        return np.stack([speed, np.zeros(n)], 1), np.zeros((n, 1))
+
+
+def test_stochastic_policy_rollouts_repeat_and_leave_torch_state_alone() -> None:
+    import torch
+
+    data = _set()
+    segs = split_segments(data, 2.0)
+    pol = _TorchSampledPolicy()
+    torch.manual_seed(123)
+    before = torch.get_rng_state()
+    a = rollout(pol, "NC", Population.midpoint(), segs, repeats=2, seed=5, data=data)
+    b = rollout(pol, "NC", Population.midpoint(), segs, repeats=2, seed=5, data=data)
+    c = rollout(pol, "NC", Population.midpoint(), segs, repeats=2, seed=6, data=data)
+    np.testing.assert_array_equal(a.states.ped_y, b.states.ped_y)
+    assert not np.array_equal(np.nan_to_num(a.states.ped_y), np.nan_to_num(c.states.ped_y))
+    assert torch.equal(torch.get_rng_state(), before)
