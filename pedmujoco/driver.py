@@ -21,7 +21,7 @@ def lowpass_accel(a_prev: npt.ArrayLike, a_target: npt.ArrayLike,
                   w_veh: npt.ArrayLike) -> FloatArray:
     """One control step of the low-pass: a_prev + (a_target - a_prev) / w_veh (m/s^2)."""
     w = np.asarray(w_veh, dtype=float)
-    if np.any(w < 1.0):
+    if (w < 1.0).any():
         raise ValueError("w_veh must be >= 1 (1 = instantaneous)")
     a0 = np.asarray(a_prev, dtype=float)
     return a0 + (np.asarray(a_target, dtype=float) - a0) / w

@@ -47,7 +47,7 @@ def validate_action(agent: str, action: Any, space: spaces.Box) -> np.ndarray:
     if a.shape != space.shape:
         raise ValueError(
             f"action for agent {agent!r} has shape {np.shape(action)}, expected {space.shape}")
-    if not np.all(np.isfinite(a)):
+    if not np.isfinite(a).all():
         raise ValueError(f"action for agent {agent!r} contains NaN or inf: {a.tolist()}")
     return a
 

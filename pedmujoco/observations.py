@@ -109,8 +109,7 @@ class Normaliser:
         self.span = np.array([f.high - f.low for f in features])
 
     def __call__(self, raw: dict[str, np.ndarray]) -> np.ndarray:
-        n = len(raw["t"])
-        x = np.empty((n, len(self.names)))
+        x = np.empty((len(raw["t"]), len(self.names)))
         for j, name in enumerate(self.names):
             x[:, j] = raw[name]
         x -= self.low

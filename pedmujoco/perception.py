@@ -179,9 +179,8 @@ class BatchKalman:
         dp = self.dim_pos
         z_arr = np.asarray(z, dtype=float).reshape(self.n_envs, dp)
         sd_arr = np.asarray(sd, dtype=float)
+        # (N, 1) for an isotropic sd: broadcasts over the axes in the scalar equations.
         r = (sd_arr.reshape(-1, 1) if sd_arr.ndim <= 1 else sd_arr) ** 2
-        if r.shape != (self.n_envs, dp):
-            r = np.broadcast_to(r, (self.n_envs, dp))
         if mask is None:
             self._update(slice(None), z_arr, r)
         else:

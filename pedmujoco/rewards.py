@@ -34,11 +34,11 @@ def pedestrian_terms(
 ) -> dict[str, np.ndarray]:
     """r_ped = arrive + move + walk + off + collision; ``effort_weighted`` is w_ped * U (J/kg)."""
     return {
-        "arrive": np.where(arrived, cfg.arrive_base - cfg.arrive_time_cost * t, 0.0),
+        "arrive": arrived * (cfg.arrive_base - cfg.arrive_time_cost * t),
         "move": dy,
         "walk": -effort_weighted,
-        "off": np.where(off_crossing, cfg.off_crossing, 0.0),
-        "collision": np.where(collided, cfg.collision, 0.0),
+        "off": off_crossing * cfg.off_crossing,
+        "collision": collided * cfg.collision,
     }
 
 
@@ -51,15 +51,16 @@ def vehicle_terms(
 ) -> dict[str, np.ndarray]:
     """r_veh = arrive + nonyield + collision."""
     return {
-        "arrive": np.where(arrived, cfg.arrive_base - cfg.arrive_time_cost * t, 0.0),
-        "nonyield": np.where(nonyield, cfg.nonyield, 0.0),
-        "collision": np.where(collided, cfg.collision, 0.0),
+        "arrive": arrived * (cfg.arrive_base - cfg.arrive_time_cost * t),
+        "nonyield": nonyield * cfg.nonyield,
+        "collision": collided * cfg.collision,
     }
 
 
 def total(terms: dict[str, np.ndarray]) -> np.ndarray:
     """The reward: the plain sum of its named terms."""
-    out = np.zeros_like(next(iter(terms.values())), dtype=float)
-    for v in terms.values():
-        out = out + v
+    values = iter(terms.values())
+    out = np.array(next(values), dtype=float)
+    for v in values:
+        out += v
     return out

@@ -200,10 +200,9 @@ class CrossingScene:
         A cheap numpy broad phase keeps MuJoCo's narrow phase (the decision) for the
         few environments where the bodies are close.
         """
-        ped_x, ped_y, veh_x, veh_y = np.broadcast_arrays(
-            np.asarray(ped_x, float), np.asarray(ped_y, float),
-            np.asarray(veh_x, float), np.asarray(veh_y, float),
-        )
+        args = (ped_x, ped_y, veh_x, veh_y)
+        if not all(isinstance(a, np.ndarray) and a.shape == np.shape(ped_x) for a in args):
+            ped_x, ped_y, veh_x, veh_y = np.broadcast_arrays(*(np.asarray(a, float) for a in args))
         out = np.zeros(ped_x.shape, dtype=bool)
         near = (np.abs(ped_x - veh_x) < self._reach_x) & (np.abs(ped_y - veh_y) < self._reach_y)
         for i in np.flatnonzero(near):

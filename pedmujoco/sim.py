@@ -198,7 +198,7 @@ class BatchSim:
         v_target = np.minimum(np.maximum(a[:, 0], 0.0), c.ped_speed_max)
         turn = np.minimum(np.maximum(a[:, 1], -c.ped_turn_max), c.ped_turn_max)
         v_target = np.where(ped_live, v_target, self.gait.speed)
-        new_step, effort_u = self.gait.command(v_target, self._ballistic)
+        new_step, effort_u = self.gait.command(v_target, self._ballistic, with_effort=v.ped_effort)
         new_step = new_step & ped_live
         # Heading is chosen at each decision: every step without ballistic gait,
         # at the onset of each walking step with it.
@@ -299,12 +299,15 @@ class BatchSim:
     def _reward_and_terminate(self, live: np.ndarray, ped_live: np.ndarray, veh_live: np.ndarray,
                               dy: np.ndarray, effort: np.ndarray, collided: np.ndarray) -> StepInfo:
         c, g, dims = self.cfg, self.cfg.geometry, self.cfg.dims
-        ped_arrived = ped_live & zones.ped_at_goal(self.ped_y, g) & ~collided
-        veh_arrived = veh_live & zones.veh_at_goal(self.veh_x, g, dims) & ~collided
+        no_collision = ~collided
+        ped_arrived = ped_live & zones.ped_at_goal(self.ped_y, g) & no_collision
+        veh_arrived = veh_live & zones.veh_at_goal(self.veh_x, g, dims) & no_collision
         in_zone = zones.veh_in_nonyield_zone(self.veh_x, g, dims)
-        entering = in_zone & ~self.veh_in_zone & veh_live
-        nonyield = entering & ~self.nonyield_given & zones.ped_near_crossing(
-            self.ped_x, self.ped_y, g) & ~self.ped_done
+        entering = in_zone & ~self.veh_in_zone & veh_live & ~self.nonyield_given
+        if entering.any():  # rare: only the step the vehicle enters the zone
+            nonyield = entering & zones.ped_near_crossing(self.ped_x, self.ped_y, g) & ~self.ped_done
+        else:
+            nonyield = entering
         self.nonyield_given |= nonyield
         self.veh_in_zone = in_zone
         off = ped_live & zones.ped_on_road_off_crossing(self.ped_x, self.ped_y, g)
@@ -314,8 +317,9 @@ class BatchSim:
         self.collided |= collided
         self.ped_done |= ped_arrived
         self.veh_done |= veh_arrived
-        truncated = live & ~collided & (self.steps >= c.max_steps) & ~(self.ped_done & self.veh_done)
-        ended_now = live & (collided | truncated | (self.ped_done & self.veh_done))
+        both_done = self.ped_done & self.veh_done
+        truncated = live & no_collision & (self.steps >= c.max_steps) & ~both_done
+        ended_now = live & (collided | truncated | both_done)
         self.ended |= ended_now
         return StepInfo(
             ped_reward=total(ped_terms), veh_reward=total(veh_terms),

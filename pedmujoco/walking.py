@@ -115,12 +115,14 @@ class BallisticGait:
         return self.step_time_left > END_TOL
 
     def command(self, v_target: npt.ArrayLike,
-                ballistic: npt.ArrayLike) -> tuple[BoolArray, FloatArray]:
+                ballistic: npt.ArrayLike,
+                with_effort: bool = True) -> tuple[BoolArray, FloatArray]:
         """Ask for a new speed (m/s, clipped at 0) in every env.
 
         Returns:
             new_step: (N,) bool, envs where a new step started on this call.
-            effort: (N,) J/kg, the effort U of each new step, 0 elsewhere.
+            effort: (N,) J/kg, the effort U of each new step, 0 elsewhere (all 0 when
+                ``with_effort`` is False, for variants that charge no effort).
         """
         v_t = np.maximum(np.asarray(v_target, dtype=float), 0.0)
         if v_t.shape != (self.n_envs,):
@@ -128,13 +130,17 @@ class BallisticGait:
         ball = np.asarray(ballistic, dtype=bool)
         if ball.shape != (self.n_envs,):
             ball = np.broadcast_to(ball, (self.n_envs,))
-        t_step = step_duration(v_t, self.v_min)
-        u = walking_effort(self.speed, v_t, leg_angle(v_t, self.leg_length, self.v_min))
-
         start_b = ball & ~self.in_step
         instant = ~ball
         new_step = start_b | instant
-        effort = np.where(start_b, u, 0.0) + np.where(instant, u * self.dt / t_step, 0.0)
+        if not new_step.any():  # every env mid-step: nothing changes (the common case)
+            return new_step, np.zeros(self.n_envs)
+        t_step = step_duration(v_t, self.v_min)
+        if with_effort:
+            u = walking_effort(self.speed, v_t, leg_angle(v_t, self.leg_length, self.v_min))
+            effort = np.where(start_b, u, 0.0) + np.where(instant, u * self.dt / t_step, 0.0)
+        else:
+            effort = np.zeros(self.n_envs)
 
         # ballistic start: fixed acceleration for the whole step
         self.step_accel = np.where(start_b, (v_t - self.speed) / t_step, self.step_accel)
