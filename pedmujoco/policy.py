@@ -44,7 +44,7 @@ class RandomPolicy:
 
     def act(self, obs_ped: np.ndarray, obs_veh: np.ndarray, deterministic: bool = True):
         n = len(obs_ped)
-        return tuple(self.rng.uniform(lo, hi, size=(n, len(lo))) for lo, hi in zip(self._lo, self._hi))
+        return tuple(self.rng.uniform(lo, hi, size=(n, len(lo))) for lo, hi in zip(self._lo, self._hi, strict=True))
 
 
 class ConstantPolicy:

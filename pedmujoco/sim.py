@@ -205,7 +205,8 @@ class BatchSim:
         turn_now = np.where(new_step if v.ped_ballistic else ped_live, turn, 0.0)
         self.ped_heading = (self.ped_heading + turn_now + np.pi) % (2 * np.pi) - np.pi
         if v.acuity:
-            self.gaze = np.where(ped_live, np.minimum(np.maximum(a[:, 2], -c.gaze_max), c.gaze_max), self.gaze)
+            gaze = np.minimum(np.maximum(a[:, 2], -c.gaze_max), c.gaze_max)
+            self.gaze = np.where(ped_live, gaze, self.gaze)
         self.last_new_step = new_step
         u = np.where(new_step, effort_u, 0.0) if v.ped_effort else np.zeros(self.n)
         self.last_effort = u
