@@ -44,7 +44,8 @@ class RandomPolicy:
 
     def act(self, obs_ped: np.ndarray, obs_veh: np.ndarray, deterministic: bool = True):
         n = len(obs_ped)
-        return tuple(self.rng.uniform(lo, hi, size=(n, len(lo))) for lo, hi in zip(self._lo, self._hi, strict=True))
+        bounds = zip(self._lo, self._hi, strict=True)
+        return tuple(self.rng.uniform(lo, hi, size=(n, len(lo))) for lo, hi in bounds)
 
 
 class ConstantPolicy:
