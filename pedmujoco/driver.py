@@ -58,6 +58,8 @@ def integrate_vehicle(x: npt.ArrayLike, v: npt.ArrayLike, a: npt.ArrayLike,
     acc = np.asarray(a, dtype=float)
     v1 = v0 + acc * dt
     stops = v1 < 0.0  # implies a < 0
+    if not stops.any():
+        return x0 - (v0 * dt + 0.5 * acc * dt**2), v1
     safe_a = np.where(stops, acc, -1.0)
     dist = np.where(stops, v0**2 / (-2.0 * safe_a), v0 * dt + 0.5 * acc * dt**2)
     return x0 - dist, np.maximum(v1, 0.0)

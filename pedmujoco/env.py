@@ -41,7 +41,9 @@ def action_spaces(variant: Variant, cfg: SimConfig) -> dict[str, spaces.Box]:
 def validate_action(agent: str, action: Any, space: spaces.Box) -> np.ndarray:
     """Check one agent's action; out-of-range values are clipped later, bad ones raise."""
     try:
-        a = np.asarray(action, dtype=np.float64).reshape(-1)
+        a = np.asarray(action, dtype=np.float64)
+        if a.ndim != 1:
+            a = a.reshape(-1)
     except (TypeError, ValueError) as e:
         raise ValueError(f"action for agent {agent!r} is not numeric: {e}") from None
     if a.shape != space.shape:
@@ -113,6 +115,9 @@ class CrossingEnv(ParallelEnv):
                                   population=pop,
                                   start=start)
         self.sim.reset_one(0, self.draws)
+        ind = self.draws.individual  # constant over the episode: built once for the infos
+        self._params = {PED: {"nu_ped": ind["nu_ped"], "w_ped": ind["w_ped"]},
+                        VEH: {"nu_veh": ind["nu_veh"], "w_veh": ind["w_veh"]}}
         self.agents = list(self.possible_agents)
         return self._observations(), self._infos(None)
 
@@ -157,10 +162,8 @@ class CrossingEnv(ParallelEnv):
             "ped_at_goal": bool(s.ped_done[0] and not s.collided[0]),
             "veh_at_goal": bool(s.veh_done[0] and not s.collided[0]),
         }
-        ped = dict(common, params={"nu_ped": float(s.params["nu_ped"][0]),
-                                   "w_ped": float(s.params["w_ped"][0])})
-        veh = dict(common, params={"nu_veh": float(s.params["nu_veh"][0]),
-                                   "w_veh": float(s.params["w_veh"][0])})
+        ped = dict(common, params=dict(self._params[PED]))
+        veh = dict(common, params=dict(self._params[VEH]))
         if info is not None:
             ped["reward_terms"] = {k: float(v[0]) for k, v in info.ped_terms.items()}
             veh["reward_terms"] = {k: float(v[0]) for k, v in info.veh_terms.items()}

@@ -198,6 +198,25 @@ class BatchKalman:
         new00, new01, new11 = p00 * r / s, p01 * r / s, p11 - k1 * p01
         self._p00[idx], self._p01[idx], self._p11[idx] = new00, new01, new11
 
+    def predict_update(self, z: npt.ArrayLike, sd: npt.ArrayLike) -> None:
+        """``predict()`` then ``update(z, sd)`` on every env, fused: the same equations in
+        the same order (so the same numbers), without storing the prediction in between.
+        This is the simulator's per-step call."""
+        dt, dp = self.dt, self.dim_pos
+        sd_arr = np.asarray(sd, dtype=float)
+        r = (sd_arr.reshape(-1, 1) if sd_arr.ndim <= 1 else sd_arr) ** 2
+        p01, p11 = self._p01, self._p11
+        xp = self._xp + dt * self._xv
+        p00 = self._p00 + dt * (2.0 * p01 + dt * p11) + self._q00
+        p01 = p01 + dt * p11 + self._q01
+        p11 = p11 + self._q11
+        s = p00 + r
+        k0, k1 = p00 / s, p01 / s
+        y = np.asarray(z, dtype=float).reshape(self.n_envs, dp) - xp
+        self._xp = xp + k0 * y
+        self._xv = self._xv + k1 * y
+        self._p00, self._p01, self._p11 = p00 * r / s, p01 * r / s, p11 - k1 * p01
+
     @property
     def x(self) -> FloatArray:
         """State means (N, n), order [pos..., vel...]."""
@@ -235,7 +254,10 @@ class BatchKalman:
         return self._squeeze(self._p11)
 
     def _squeeze(self, a: FloatArray) -> FloatArray:
-        return a[:, 0].copy() if self.dim_pos == 1 else a.copy()
+        """A read-only view (no copy: the simulator reads these every step)."""
+        out = a[:, 0] if self.dim_pos == 1 else a[:]
+        out.flags.writeable = False
+        return out
 
 
 def draw_initial_belief(true_pos: npt.ArrayLike, true_vel: npt.ArrayLike,

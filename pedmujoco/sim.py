@@ -202,8 +202,10 @@ class BatchSim:
         new_step = new_step & ped_live
         # Heading is chosen at each decision: every step without ballistic gait,
         # at the onset of each walking step with it.
-        turn_now = np.where(new_step if v.ped_ballistic else ped_live, turn, 0.0)
-        self.ped_heading = (self.ped_heading + turn_now + np.pi) % (2 * np.pi) - np.pi
+        decides = new_step if v.ped_ballistic else ped_live
+        if decides.any():
+            turn_now = np.where(decides, turn, 0.0)
+            self.ped_heading = (self.ped_heading + turn_now + np.pi) % (2 * np.pi) - np.pi
         if v.acuity:
             gaze = np.minimum(np.maximum(a[:, 2], -c.gaze_max), c.gaze_max)
             self.gaze = np.where(ped_live, gaze, self.gaze)
@@ -266,8 +268,8 @@ class BatchSim:
                        z_veh: np.ndarray) -> None:
         v = self.variant
         veh_x, veh_v = self.veh_x[idx], -self.veh_speed[idx]
-        ped_vx, ped_vy = self._ped_velocity(idx)
         if not v.noise:
+            ped_vx, ped_vy = self._ped_velocity(idx)
             self.veh_x_est[idx], self.veh_v_est[idx] = veh_x, veh_v
             self.veh_x_var[idx], self.veh_v_var[idx] = 0.0, 0.0
             self.ped_est[idx, 0], self.ped_est[idx, 1] = self.ped_x[idx], self.ped_y[idx]
@@ -281,16 +283,15 @@ class BatchSim:
         meas_p += sd_p[:, None] * z_veh
         if v.kalman:
             if not initial:  # the initial belief is the prior; updates start at step 1
-                self.ped_kf.predict()
-                self.ped_kf.update(meas_v, sd_v)
-                self.veh_kf.predict()
-                self.veh_kf.update(meas_p, sd_p)
+                self.ped_kf.predict_update(meas_v, sd_v)
+                self.veh_kf.predict_update(meas_p, sd_p)
             pk, vk = self.ped_kf, self.veh_kf
-            self.veh_x_est[idx], self.veh_v_est[idx] = pk._xp[idx, 0], pk._xv[idx, 0]
-            self.veh_x_var[idx], self.veh_v_var[idx] = pk._p00[idx, 0], pk._p11[idx, 0]
-            self.ped_est[idx, :2], self.ped_est[idx, 2:] = vk._xp[idx], vk._xv[idx]
-            self.ped_var[idx, :2], self.ped_var[idx, 2:] = vk._p00[idx], vk._p11[idx]
+            self.veh_x_est[idx], self.veh_v_est[idx] = pk.pos[idx], pk.vel[idx]
+            self.veh_x_var[idx], self.veh_v_var[idx] = pk.pos_var[idx], pk.vel_var[idx]
+            self.ped_est[idx, :2], self.ped_est[idx, 2:] = vk.pos[idx], vk.vel[idx]
+            self.ped_var[idx, :2], self.ped_var[idx, 2:] = vk.pos_var[idx], vk.vel_var[idx]
         else:  # noise only: the raw measurement, its variance, and the true speed
+            ped_vx, ped_vy = self._ped_velocity(idx)
             self.veh_x_est[idx], self.veh_v_est[idx] = meas_v, veh_v
             self.veh_x_var[idx], self.veh_v_var[idx] = sd_v**2, 0.0
             self.ped_est[idx] = np.concatenate([meas_p, np.stack([ped_vx, ped_vy], -1)], -1)

@@ -158,8 +158,9 @@ class BallisticGait:
         Exact for piecewise-constant acceleration: the step acceleration applies
         for min(step_time_left, dt), then the speed holds at the step target.
         """
-        t_acc = np.clip(self.step_time_left, 0.0, dt)  # s of acceleration in this interval
-        ends = self.in_step & (self.step_time_left <= dt + END_TOL)
+        left = self.step_time_left
+        t_acc = np.minimum(np.maximum(left, 0.0), dt)  # s of acceleration in this interval
+        ends = (left > END_TOL) & (left <= dt + END_TOL)  # a running step ends in this interval
         v_end_acc = self.speed + self.step_accel * t_acc
         v_end_acc = np.where(ends, self.step_target, v_end_acc)  # exact at step end
         dist = (0.5 * (self.speed + v_end_acc) * t_acc  # trapezoid during acceleration

@@ -129,3 +129,22 @@ def test_reset_rejects_cross_axis_covariance() -> None:
     cov[0, 1] = cov[1, 0] = 0.3  # x-y coupling
     with pytest.raises(ValueError, match="couples different axes"):
         bk.reset([0], np.zeros(4), cov)
+
+
+@pytest.mark.parametrize("dim_pos", [1, 2])
+def test_fused_predict_update_equals_predict_then_update(dim_pos: int) -> None:
+    rng = np.random.default_rng(3)
+    n_envs, n = 4, 2 * dim_pos
+    a, b = BatchKalman(n_envs, dim_pos, DT, 1.2), BatchKalman(n_envs, dim_pos, DT, 1.2)
+    mean = rng.normal(size=(n_envs, n))
+    cov = np.broadcast_to(np.diag(rng.uniform(0.5, 2.0, n)), (n_envs, n, n))
+    a.reset(np.arange(n_envs), mean, cov)
+    b.reset(np.arange(n_envs), mean, cov)
+    for _ in range(50):
+        z = rng.normal(size=(n_envs, dim_pos))
+        sd = rng.uniform(0.1, 3.0, n_envs)
+        a.predict()
+        a.update(z, sd)
+        b.predict_update(z, sd)
+    np.testing.assert_allclose(b.x, a.x, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(b.P, a.P, rtol=1e-12, atol=1e-14)
