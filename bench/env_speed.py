@@ -5,7 +5,10 @@ Two figures per variant:
 - ``BatchSim x N``: the same core stepping N episodes in lockstep (what training
   and evaluation use), counted in joint environment steps (episodes x steps).
 
-    python bench/env_speed.py [--steps 20000] [--batch 64]
+    python bench/env_speed.py [--steps 20000] [--batch 64] [--repeats 3]
+
+Each figure is the best of ``--repeats`` runs (as ``timeit`` reports): on a shared
+2-core machine the slower runs measure the neighbours, not the code.
 """
 
 from __future__ import annotations
@@ -63,11 +66,14 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=20000)
     ap.add_argument("--batch", type=int, default=64)
     ap.add_argument("--variants", default="NC,MC,VC,VMC")
+    ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args()
+    r = range(args.repeats)
     print(f"{'variant':<8}{'CrossingEnv steps/s':>22}{f'BatchSim x{args.batch} steps/s':>26}")
     for v in args.variants.split(","):
-        print(f"{v:<8}{env_rate(v, args.steps):>22.0f}{batch_rate(v, 5 * args.steps, args.batch):>26.0f}",
-              flush=True)
+        single = max(env_rate(v, args.steps) for _ in r)
+        batched = max(batch_rate(v, 5 * args.steps, args.batch) for _ in r)
+        print(f"{v:<8}{single:>22.0f}{batched:>26.0f}", flush=True)
 
 
 if __name__ == "__main__":

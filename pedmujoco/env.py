@@ -141,11 +141,10 @@ class CrossingEnv(ParallelEnv):
         trunc = bool(info.truncated[0])
         done = {PED: bool(info.ped_done[0]), VEH: bool(info.veh_done[0])}
         infos = self._infos(info)
-        out_obs = {a: obs[a] for a in live}
-        out_rew = {a: rewards[a] for a in live}
-        out_term = {a: done[a] and not trunc for a in live}
-        out_trunc = {a: trunc for a in live}
-        out_info = {a: infos[a] for a in live}
+        out_obs, out_rew, out_term, out_trunc, out_info = {}, {}, {}, {}, {}
+        for a in live:
+            out_obs[a], out_rew[a], out_info[a] = obs[a], rewards[a], infos[a]
+            out_term[a], out_trunc[a] = done[a] and not trunc, trunc
         self.agents = [a for a in live if not done[a]]
         return out_obs, out_rew, out_term, out_trunc, out_info
 

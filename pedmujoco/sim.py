@@ -118,6 +118,7 @@ class BatchSim:
         self.ped_kf = BatchKalman(n, 1, c.dt, c.veh_accel_sd)  # pedestrian's belief of the vehicle
         self.veh_kf = BatchKalman(n, 2, c.dt, c.ped_accel_sd)  # driver's belief of the pedestrian
         self._ballistic = np.full(n, variant.ped_ballistic)
+        self._rows = np.arange(n)
         z = lambda: np.zeros(n)  # noqa: E731
         self.t, self.ped_x, self.ped_y, self.ped_heading, self.gaze = z(), z(), z(), z(), z()
         self.veh_x, self.veh_y, self.veh_speed, self.veh_accel, self.veh_target = z(), z(), z(), z(), z()
@@ -259,9 +260,8 @@ class BatchSim:
         return np.maximum(sd_v, _MIN_SD), np.maximum(sd_p, _MIN_SD)
 
     def _perceive(self, live: np.ndarray) -> None:
-        k = self.steps
-        rows = np.arange(self.n)
-        z = self.noise_z[rows, np.minimum(k, self.noise_z.shape[1] - 1)]
+        # steps <= max_steps always (episodes end there), and noise_z has max_steps + 1 rows.
+        z = self.noise_z[self._rows, self.steps]
         self._perceive_from(slice(None), initial=False, z_ped=z[:, 0], z_veh=z[:, 1:3])
 
     def _perceive_from(self, idx: np.ndarray | slice, initial: bool, z_ped: np.ndarray,

@@ -72,8 +72,8 @@ def watson_relative_acuity(ecc_deg: ArrayLike) -> FloatArray:
     About 0.129 at 10 deg and 0.0117 at 90 deg.
     """
     e = np.abs(np.asarray(ecc_deg, dtype=float))
-    rel_density = (WATSON_A_K * (1.0 + e / WATSON_R2_K) ** -2
-                   + (1.0 - WATSON_A_K) * np.exp(-e / WATSON_RE_K))
+    q = 1.0 + e / WATSON_R2_K
+    rel_density = WATSON_A_K / (q * q) + (1.0 - WATSON_A_K) * np.exp(-e / WATSON_RE_K)
     return np.sqrt(rel_density)
 
 
