@@ -72,8 +72,8 @@ def watson_relative_acuity(ecc_deg: ArrayLike) -> FloatArray:
     About 0.129 at 10 deg and 0.0117 at 90 deg.
     """
     e = np.abs(np.asarray(ecc_deg, dtype=float))
-    q = 1.0 + e / WATSON_R2_K
-    rel_density = WATSON_A_K / (q * q) + (1.0 - WATSON_A_K) * np.exp(-e / WATSON_RE_K)
+    q = 1.0 + e * (1.0 / WATSON_R2_K)
+    rel_density = WATSON_A_K / (q * q) + (1.0 - WATSON_A_K) * np.exp(e * (-1.0 / WATSON_RE_K))
     return np.sqrt(rel_density)
 
 
@@ -90,16 +90,14 @@ def eccentricity_deg(eye_x: ArrayLike, eye_y: ArrayLike, gaze_heading: ArrayLike
     """Absolute angle (deg, in [0, 180]) between the gaze direction and the eye->target line.
 
     ``gaze_heading`` (rad) is measured from +y, positive towards +x (world frame,
-    i.e. body heading plus gaze-in-body angle). A target at the eye position
-    gets eccentricity 0 (atan2(0, 0) = 0), the harmless choice.
+    i.e. body heading plus gaze-in-body angle). The target's bearing in the same
+    convention is atan2(dx, dy); the eccentricity is the wrapped difference. (A
+    target at the eye position has bearing 0, so its eccentricity is |gaze|.)
     """
-    dx = np.asarray(target_x, dtype=float) - np.asarray(eye_x, dtype=float)
-    dy = np.asarray(target_y, dtype=float) - np.asarray(eye_y, dtype=float)
-    g = np.asarray(gaze_heading, dtype=float)
-    gx, gy = np.sin(g), np.cos(g)
-    cross = gx * dy - gy * dx
-    dot = gx * dx + gy * dy
-    return np.degrees(np.abs(np.arctan2(cross, dot)))
+    bearing = np.arctan2(np.asarray(target_x, dtype=float) - np.asarray(eye_x, dtype=float),
+                         np.asarray(target_y, dtype=float) - np.asarray(eye_y, dtype=float))
+    diff = (bearing - np.asarray(gaze_heading, dtype=float) + np.pi) % (2 * np.pi) - np.pi
+    return np.abs(diff) * (180.0 / np.pi)
 
 
 class VisualNoise:
