@@ -134,8 +134,6 @@ class BatchSim:
         self.veh_x_est, self.veh_v_est, self.veh_x_var, self.veh_v_var = z(), z(), z(), z()
         self.ped_est = np.zeros((n, 4))  # x, y, vx, vy
         self.ped_var = np.zeros((n, 4))
-        self.last_effort = z()  # J/kg, U of the step started this step (0 if none)
-        self.last_new_step = b()
 
     # --- reset ---------------------------------------------------------------------
     def reset_one(self, i: int, d: EpisodeDraws) -> None:
@@ -156,8 +154,6 @@ class BatchSim:
             self.pop_sigma[p][i] = d.population.sigma[p]
         self.noise_z[i] = d.noise_z
         self.gait.reset(np.array([i]), np.array([s.ped_speed]))
-        self.last_effort[i] = 0.0
-        self.last_new_step[i] = False
         self._reset_beliefs(i, d.belief_z)
 
     def _reset_beliefs(self, i: int, bz: np.ndarray) -> None:
@@ -210,9 +206,7 @@ class BatchSim:
         if v.acuity:
             gaze = np.minimum(np.maximum(a[:, 2], -c.gaze_max), c.gaze_max)
             self.gaze = np.where(ped_live, gaze, self.gaze)
-        self.last_new_step = new_step
         u = np.where(new_step, effort_u, 0.0) if v.ped_effort else np.zeros(self.n)
-        self.last_effort = u
         return self.params["w_ped"] * u
 
     def _actuate_vehicle(self, a: np.ndarray, veh_live: np.ndarray) -> None:
