@@ -26,7 +26,8 @@ test: $(STAMP)
 	$(PY) -m pytest -q -n 2 tests
 
 lint: $(STAMP)
-	$(PY) -m ruff check pedmujoco training fitting data tests bench
+	$(PY) -m ruff check .
+	$(PY) -m mypy pedmujoco data training fitting
 
 bench: $(STAMP)
 	$(PY) bench/env_speed.py

@@ -59,7 +59,7 @@ class Segment(NamedTuple):
     """One real stretch of a pair that a rollout reproduces."""
 
     pair_id: str
-    index: int  # segment number within its pair (0 for a full-length pair)
+    number: int  # segment number within its pair (0 for a full-length pair)
     pair: Any  # data.canonical.Pair or data.splits.Segment: t from 0, state columns, dt, veh_accel
 
     @property
@@ -85,7 +85,8 @@ def split_segments(data: Any, seg_s: float = 2.0) -> list[Segment]:
     difference. Segment times are re-based to 0."""
     from data.splits import segments as data_segments
 
-    out, count = [], {}
+    out: list[Segment] = []
+    count: dict[str, int] = {}
     for s in data_segments(data, seg_s):
         j = count.get(s.pair_id, 0)
         count[s.pair_id] = j + 1

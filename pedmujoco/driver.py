@@ -34,7 +34,8 @@ class DriverLowPass:
         self.n_envs = int(n_envs)
         self.accel: FloatArray = np.zeros(self.n_envs)  # m/s^2
 
-    def reset(self, idx: npt.ArrayLike, accel: npt.ArrayLike = 0.0) -> None:
+    def reset(self, idx: npt.NDArray[np.intp] | npt.NDArray[np.bool_] | slice,
+              accel: float | FloatArray = 0.0) -> None:
         """Set the actual acceleration of the selected envs (bool mask or indices)."""
         self.accel[idx] = accel
 

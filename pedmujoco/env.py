@@ -21,7 +21,7 @@ from pettingzoo import ParallelEnv
 
 from pedmujoco.params import Population
 from pedmujoco.scene import CrossingScene
-from pedmujoco.sim import BatchSim, SimConfig, draw_episode
+from pedmujoco.sim import BatchSim, EpisodeDraws, SimConfig, draw_episode
 from pedmujoco.start_states import EmbeddedStartSampler, StartSampler, StartState
 from pedmujoco.variants import Variant, get_variant
 
@@ -88,7 +88,7 @@ class CrossingEnv(ParallelEnv):
             VEH: spaces.Box(0.0, 1.0, (len(self.sim.veh_norm.names),), np.float32),
         }
         self.rng: np.random.Generator = np.random.default_rng()
-        self.draws = None
+        self.draws: EpisodeDraws | None = None
 
     def observation_space(self, agent: str) -> spaces.Box:
         return self._observation_spaces[agent]
@@ -111,11 +111,11 @@ class CrossingEnv(ParallelEnv):
         start = options.get("start_state")
         if start is not None and not isinstance(start, StartState):
             start = StartState(*start)
-        self.draws = draw_episode(self.rng, self.start_sampler, self.config.max_steps,
+        draws = self.draws = draw_episode(self.rng, self.start_sampler, self.config.max_steps,
                                   population=pop,
                                   start=start)
-        self.sim.reset_one(0, self.draws)
-        ind = self.draws.individual  # constant over the episode: built once for the infos
+        self.sim.reset_one(0, draws)
+        ind = draws.individual  # constant over the episode: built once for the infos
         self._params = {PED: {"nu_ped": ind["nu_ped"], "w_ped": ind["w_ped"]},
                         VEH: {"nu_veh": ind["nu_veh"], "w_veh": ind["w_veh"]}}
         self.agents = list(self.possible_agents)
@@ -142,10 +142,10 @@ class CrossingEnv(ParallelEnv):
         done = {PED: bool(info.ped_done[0]), VEH: bool(info.veh_done[0])}
         infos = self._infos(info)
         out_obs, out_rew, out_term, out_trunc, out_info = {}, {}, {}, {}, {}
-        for a in live:
-            out_obs[a], out_rew[a], out_info[a] = obs[a], rewards[a], infos[a]
-            out_term[a], out_trunc[a] = done[a] and not trunc, trunc
-        self.agents = [a for a in live if not done[a]]
+        for name in live:
+            out_obs[name], out_rew[name], out_info[name] = obs[name], rewards[name], infos[name]
+            out_term[name], out_trunc[name] = done[name] and not trunc, trunc
+        self.agents = [name for name in live if not done[name]]
         return out_obs, out_rew, out_term, out_trunc, out_info
 
     # ------------------------------------------------------------------------------

@@ -103,7 +103,7 @@ def _log_rollout(rec: rr.RecordingStream, trace: EpisodeTrace, i: int,
     values = {f"individual_{k}": v for k, v in trace.params.items()}
     values.update({f"mu_{k}": v for k, v in trace.population_mu.items()})
     values.update({f"sigma_{k}": v for k, v in trace.population_sigma.items()})
-    rec.log(f"{p}/params/values", rr.AnyValues(**values), static=True)
+    rec.log(f"{p}/params/values", rr.AnyValues(**values), static=True)  # type: ignore[arg-type]
     half_sizes = [[d.veh_length / 2, d.veh_width / 2, d.veh_height / 2]]
     ped_xy = np.stack([trace.ped_x, trace.ped_y], -1)
     veh_xy = np.stack([trace.veh_x, trace.veh_y], -1)

@@ -155,7 +155,8 @@ def place(scene: CrossingScene, trace: EpisodeTrace, k: int) -> None:
 
 
 def _add_geom(mjv_scene: mujoco.MjvScene, gtype: int, size: Sequence[float],
-              pos: Sequence[float], rgba: np.ndarray, mat: np.ndarray = _IDENTITY) -> mujoco.MjvGeom | None:
+              pos: Sequence[float] | np.ndarray, rgba: np.ndarray,
+              mat: np.ndarray = _IDENTITY) -> mujoco.MjvGeom | None:
     if mjv_scene.ngeom >= mjv_scene.maxgeom:
         return None
     g = mjv_scene.geoms[mjv_scene.ngeom]
@@ -344,7 +345,7 @@ def write_video(frames: Iterable[np.ndarray], path: str | os.PathLike[str], fps:
         with imageio.get_writer(tmp, fps=fps, codec="libx264", quality=7, macro_block_size=8,
                                 ffmpeg_log_level="error") as w:
             for f in frames:
-                w.append_data(f)
+                w.append_data(f)  # type: ignore[attr-defined]  # the ffmpeg Writer
                 n += 1
     return n
 

@@ -125,6 +125,8 @@ def run_episode(
     env = CrossingEnv(v, cfg, population=population)
     options = {"start_state": start_state} if start_state is not None else None
     obs, infos = env.reset(seed=seed, options=options)
+    draws = env.draws
+    assert draws is not None  # set by reset()
     last_obs = dict(obs)
     rows, ests, vars_ = [], [], []
     ped_actions, veh_actions = [], []
@@ -163,7 +165,7 @@ def run_episode(
         variant=v.name,
         dt=cfg.dt,
         seed=seed,
-        start=env.draws.start,
+        start=draws.start,
         config=cfg,
         states=states,
         ped_est=np.array(ests),

@@ -102,7 +102,8 @@ class BallisticGait:
         self.step_accel: FloatArray = np.zeros(self.n_envs)
         self.step_time_left: FloatArray = np.zeros(self.n_envs)
 
-    def reset(self, idx: npt.ArrayLike, speed: npt.ArrayLike) -> None:
+    def reset(self, idx: npt.NDArray[np.intp] | npt.NDArray[np.bool_] | slice,
+              speed: float | FloatArray) -> None:
         """Set the selected envs (bool mask or indices) to ``speed`` (m/s) with no step running."""
         self.speed[idx] = speed
         self.step_target[idx] = speed

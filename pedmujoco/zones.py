@@ -8,6 +8,7 @@ the numbers directly.
 from __future__ import annotations
 
 import numpy as np
+import numpy.typing as npt
 
 from pedmujoco.geometry import SiteGeometry
 from pedmujoco.scene import AgentDims
@@ -17,24 +18,24 @@ NEAR_CROSSING_X = 2.0  # m, pedestrian within this of the zebra along x
 NEAR_KERB_Y = 3.0  # m, pedestrian within this of the kerb along y
 
 
-def ped_at_goal(ped_y: np.ndarray, g: SiteGeometry) -> np.ndarray:
+def ped_at_goal(ped_y: npt.ArrayLike, g: SiteGeometry) -> np.ndarray:
     """The pedestrian has crossed the driving lane: y >= W/2."""
     return np.asarray(ped_y) >= g.lane_far_y
 
 
-def veh_at_goal(veh_x: np.ndarray, g: SiteGeometry, dims: AgentDims) -> np.ndarray:
+def veh_at_goal(veh_x: npt.ArrayLike, g: SiteGeometry, dims: AgentDims) -> np.ndarray:
     """The vehicle's rear has passed the zebra: x_centre <= -Z/2 - L/2."""
     return np.asarray(veh_x) <= -g.crossing_width / 2 - dims.veh_length / 2
 
 
-def ped_on_road_off_crossing(ped_x: np.ndarray, ped_y: np.ndarray, g: SiteGeometry) -> np.ndarray:
+def ped_on_road_off_crossing(ped_x: npt.ArrayLike, ped_y: npt.ArrayLike, g: SiteGeometry) -> np.ndarray:
     """Pedestrian on the carriageway (between the kerbs) but outside the zebra (|x| > Z/2)."""
     y = np.asarray(ped_y)
-    return (y > g.kerb_near_y) & (y < g.kerb_far_y) & (np.abs(ped_x) > g.crossing_width / 2)
+    return (y > g.kerb_near_y) & (y < g.kerb_far_y) & (np.abs(np.asarray(ped_x)) > g.crossing_width / 2)
 
 
 def veh_in_nonyield_zone(
-    veh_x: np.ndarray, g: SiteGeometry, dims: AgentDims, zone: float = NONYIELD_ZONE
+    veh_x: npt.ArrayLike, g: SiteGeometry, dims: AgentDims, zone: float = NONYIELD_ZONE
 ) -> np.ndarray:
     """Vehicle body overlaps the zone from ``zone`` m before the zebra to its far edge."""
     x = np.asarray(veh_x)
@@ -44,8 +45,8 @@ def veh_in_nonyield_zone(
 
 
 def ped_near_crossing(
-    ped_x: np.ndarray,
-    ped_y: np.ndarray,
+    ped_x: npt.ArrayLike,
+    ped_y: npt.ArrayLike,
     g: SiteGeometry,
     dx: float = NEAR_CROSSING_X,
     dy: float = NEAR_KERB_Y,

@@ -269,7 +269,7 @@ def save_bc(out: str | os.PathLike[str], ped: TrainResult, veh: TrainResult, dt:
     buf = io.BytesIO()
     torch.save({"pedestrian": ped.net.state_dict(), "vehicle": veh.net.state_dict()}, buf)
     atomic_write_bytes(d / STATE_FILE, buf.getvalue())
-    hidden = int(ped.net[0].out_features)
+    hidden = int(ped.net[0].out_features)  # type: ignore[arg-type]  # nn.Linear
     meta = {
         "format": FORMAT,
         "format_version": FORMAT_VERSION,

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 import torch
 from stable_baselines3 import SAC
@@ -20,6 +21,13 @@ from pedmujoco.sim import SimConfig
 from pedmujoco.variants import Variant, get_variant
 from training.sac import CHECKPOINT, RunError, read_run_config, sim_config_from_run
 
+
+def _width(space: gym.spaces.Space) -> int:
+    """Length of a 1-D Box observation space."""
+    shape = space.shape
+    if not shape:
+        raise ValueError(f"expected a 1-D Box space, got {space}")
+    return int(shape[0])
 
 class SACJointPolicy:
     """Both SB3 SAC actors of one run, behind the ``pedmujoco.policy.JointPolicy`` protocol."""
@@ -41,8 +49,8 @@ class SACJointPolicy:
     def _act(self, agent: str, obs: np.ndarray, deterministic: bool) -> np.ndarray:
         m = self.models[agent]
         obs = np.asarray(obs, dtype=np.float32)
-        if obs.ndim != 2 or obs.shape[1] != m.observation_space.shape[0]:
-            raise ValueError(f"{agent} observations must have shape (N, {m.observation_space.shape[0]}),"
+        if obs.ndim != 2 or obs.shape[1] != _width(m.observation_space):
+            raise ValueError(f"{agent} observations must have shape (N, {_width(m.observation_space)}),"
                              f" got {obs.shape}")
         with torch.no_grad():
             scaled = m.actor(torch.as_tensor(obs), deterministic=deterministic).numpy()
@@ -85,7 +93,7 @@ def load_run(run_dir: str | Path, variant: str | Variant | None = None,
             raise RunError(f"{run_dir}: missing {path.relative_to(run_dir)} (run not finished "
                            "or not checkpointed yet)")
         m = SAC.load(path, device="cpu")
-        k = m.observation_space.shape[0]
+        k = _width(m.observation_space)
         if k != expected[agent]:
             raise RunError(f"{path}: observation size {k} but variant {run_variant.name} has "
                            f"{expected[agent]} {agent} features (model from another code version?)")

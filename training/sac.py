@@ -105,7 +105,7 @@ class AgentSpaces(gym.Env):
         self.action_space = act_space
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):  # type: ignore[override]
-        return np.zeros(self.observation_space.shape, np.float32), {}
+        return np.zeros(self.observation_space.shape or (), np.float32), {}
 
     def step(self, action):  # type: ignore[no-untyped-def]
         raise RuntimeError("AgentSpaces is a stand-in for SB3; the trainer steps the joint episodes")
@@ -348,6 +348,7 @@ class Trainer:
             # truncation keeps bootstrapping, as SB3's TimeLimit handling does.
             terminal = dones[a] & ~info.truncated
             buf = self.models[a].replay_buffer
+            assert buf is not None  # SB3 builds it in _setup_model
             for i in np.flatnonzero(was_live[a]):
                 buf.add(self.obs[a][i], nxt[a][i], scaled[a][i], np.array([rewards[a][i]]),
                         np.array([terminal[i]]), [{}])
@@ -357,9 +358,9 @@ class Trainer:
         for a, arrived in ((PED, sim.ped_done & ~sim.collided), (VEH, sim.veh_done & ~sim.collided)):
             newly = arrived & (self.goal_step[a] < 0)
             self.goal_step[a][newly] = now[newly]
-        for i in np.flatnonzero(info.ended):
-            self._record_episode(i)
-            self._reset_slot(i)
+        for slot in np.flatnonzero(info.ended).tolist():
+            self._record_episode(slot)
+            self._reset_slot(slot)
         if info.ended.any():
             o_ped, o_veh = sim.observe()
             nxt = {PED: o_ped, VEH: o_veh}
