@@ -17,7 +17,7 @@ import numpy as np
 from scipy.stats import gaussian_kde
 
 from data.canonical import InteractionSet, Pair
-from pedmujoco.start_states import StartState
+from pedmujoco.start_states import StartState, heading_towards_crossing
 
 DEFAULT_FEATURES: tuple[str, ...] = ("ped_x", "ped_y", "ped_speed", "veh_x", "veh_speed")
 OPTIONAL_FEATURES: tuple[str, ...] = ("ped_heading", "veh_accel")
@@ -88,7 +88,7 @@ class StartStateKDE:
     def _state(self, row: np.ndarray) -> StartState:
         v = dict(zip(self.features, (float(x) for x in row), strict=True))
         if "ped_heading" not in v:
-            v["ped_heading"] = float(np.arctan2(-v["ped_x"], max(-v["ped_y"], 1e-6)))
+            v["ped_heading"] = heading_towards_crossing(v["ped_x"], v["ped_y"])
         v.setdefault("veh_accel", 0.0)
         return StartState(**v)
 

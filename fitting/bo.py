@@ -24,8 +24,6 @@ from __future__ import annotations
 import contextlib
 import json
 import math
-import os
-import tempfile
 import time
 import warnings
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -34,6 +32,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from pedmujoco.atomic import atomic_write_text
 
 CHECKPOINT_VERSION = 1
 
@@ -123,20 +123,6 @@ class BOResult:
 class CheckpointMismatch(ValueError):
     """The checkpoint does not belong to this run (other settings or objective), or the
     replay did not reproduce it; resuming would not give the uninterrupted result."""
-
-
-def atomic_write_text(path: Path, text: str) -> None:
-    """Write beside ``path`` then rename, so a kill leaves the old file or the new one."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def check_bounds(bounds: Mapping[str, tuple[float, float]]) -> None:

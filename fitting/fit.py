@@ -24,9 +24,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import sys
-import tempfile
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -34,7 +32,8 @@ from typing import Any
 
 import numpy as np
 
-from fitting.bo import BOResult, BOSettings, Evaluation, atomic_write_text, minimise
+from fitting.bo import BOResult, BOSettings, Evaluation, minimise
+from pedmujoco.atomic import atomic_path, atomic_write_text
 from pedmujoco.params import PARAM_FLOORS, PARAM_RANGES, population_keys
 from pedmujoco.variants import get_variant
 
@@ -225,16 +224,8 @@ def make_objective(policy: Any, data: Any, repeats: int, seed: int, segment_s: f
 
 
 def _atomic_savefig(fig: Any, path: Path) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
-    os.close(fd)
-    try:
+    with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=120)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def convergence_plot(result: BOResult, n_initial: int, path: Path, title: str = "") -> None:

@@ -13,6 +13,12 @@ import numpy as np
 from pedmujoco.geometry import SiteGeometry
 
 
+def heading_towards_crossing(ped_x: float, ped_y: float) -> float:
+    """Walking heading (rad, from +y, positive towards +x) that points a pedestrian at
+    (ped_x, ped_y) on the near side at the crossing point; straight across at y -> 0."""
+    return float(np.arctan2(-ped_x, max(-ped_y, 1e-6)))
+
+
 class StartState(NamedTuple):
     """Initial true state of both agents, crossing frame, SI units."""
 
@@ -55,8 +61,7 @@ class EmbeddedStartSampler:
         side = 1.0 if rng.random() < 0.5 else -1.0
         ped_x = side * rng.uniform(*self.ped_dx_range)
         ped_y = g.kerb_near_y - rng.uniform(*self.ped_behind_kerb_range)
-        # Heading towards the crossing point: from +y, positive towards +x.
-        heading = float(np.arctan2(-ped_x, max(0.0 - ped_y, 1e-6)))
+        heading = heading_towards_crossing(ped_x, ped_y)
         return StartState(
             ped_x=float(ped_x),
             ped_y=float(ped_y),
