@@ -95,34 +95,54 @@ class KalmanBelief:
 
 
 class BatchKalman:
-    """``N`` independent constant-velocity Kalman filters, vectorised over environments.
+    """A bank of independent constant-velocity Kalman filters: ``dim_pos`` axes in ``N`` envs.
 
-    Why not matrices: F, H, Q and an isotropic (diagonal) R never couple the axes,
-    so with a block-diagonal initial covariance each axis is an independent
-    [pos, vel] filter whose update is scalar. The code runs those scalar
-    equations on (N, dim_pos) arrays (no matmul, no inverse): about 5x faster at
-    N = 1, which is what the single-episode env pays per step. The equations are
-    filterpy's ``KalmanFilter`` ones (standard covariance form, equal to its
-    Joseph form up to rounding); ``tests/test_perception.py`` checks agreement.
+    Why not matrices: F, H, Q and a diagonal R never couple the axes, so with a
+    block-diagonal initial covariance each axis is an independent [pos, vel]
+    filter whose update is scalar. The code runs those scalar equations on
+    (N, dim_pos) arrays (no matmul, no inverse): about 5x faster at N = 1, which
+    is what the single-episode env pays per step. The equations are filterpy's
+    ``KalmanFilter`` ones (standard covariance form, equal to its Joseph form up
+    to rounding); ``tests/test_perception.py`` checks agreement.
+
+    Axes may have their own process noise (``accel_sd`` per axis), so one bank can
+    hold beliefs about different kinds of target: the simulator tracks the
+    vehicle's x (the pedestrian's belief) and the pedestrian's x and y (the
+    driver's belief) as three axes of one bank, one call per step for both agents.
 
     Attributes (read-only views assembled on demand):
         x: state means, shape (N, n), n = 2 * dim_pos, order [pos..., vel...] (m, m/s).
         P: state covariances, shape (N, n, n).
     """
 
-    def __init__(self, n_envs: int, dim_pos: int, dt: float, accel_sd: float) -> None:
-        if dim_pos not in (1, 2):
-            raise ValueError("dim_pos must be 1 or 2")
+    def __init__(self, n_envs: int, dim_pos: int, dt: float,
+                 accel_sd: float | npt.ArrayLike) -> None:
+        if int(dim_pos) < 1:
+            raise ValueError(f"dim_pos must be >= 1, got {dim_pos}")
         self.n_envs = int(n_envs)
-        self.dim_pos = int(dim_pos)
-        self.n = 2 * self.dim_pos
+        self.dim_pos = dp = int(dim_pos)
+        self.n = 2 * dp
         self.dt = float(dt)  # s
-        self.accel_sd = float(accel_sd)  # m/s^2
-        self.F = cv_transition(self.dim_pos, self.dt)
-        self.H = cv_observation(self.dim_pos)
-        self.Q = cv_process_noise(self.dim_pos, self.dt, self.accel_sd)
-        dp = self.dim_pos
-        self._q00, self._q01, self._q11 = self.Q[0, 0], self.Q[0, dp], self.Q[dp, dp]
+        sd = np.asarray(accel_sd, dtype=float)
+        if sd.ndim == 0:
+            sd = np.full(dp, float(sd))
+        if sd.shape != (dp,) or not np.all(sd >= 0):
+            raise ValueError(f"accel_sd must be >= 0, a scalar or one per axis ({dp}), got {accel_sd!r}")
+        self.accel_sd = sd.copy()  # m/s^2, per axis
+        self.F = cv_transition(dp, self.dt)
+        self.H = cv_observation(dp)
+        q1 = [cv_process_noise(1, self.dt, a) for a in self.accel_sd]  # one [pos, vel] block per axis
+        self.Q = np.zeros((self.n, self.n))
+        for ax, q in enumerate(q1):
+            sel = np.ix_([ax, ax + dp], [ax, ax + dp])
+            self.Q[sel] = q
+        self._q00 = np.array([q[0, 0] for q in q1])  # m^2, per axis
+        self._q01 = np.array([q[0, 1] for q in q1])  # m^2/s
+        self._q11 = np.array([q[1, 1] for q in q1])  # m^2/s^2
+        # p00 + 2 dt p01 + dt^2 p11 + q00 == p00 + dt (p01 + p01_pred) + (q00 - dt q01):
+        # the predicted p01 serves twice, two array operations fewer per step.
+        self._q00_fused = self._q00 - self.dt * self._q01
+        self._dt = np.array(self.dt)  # 0-d array: numpy 2 multiplies by it faster than by a float
         shape = (self.n_envs, dp)
         self._xp = np.zeros(shape)  # m
         self._xv = np.zeros(shape)  # m/s
@@ -172,20 +192,28 @@ class BatchKalman:
 
         Args:
             z: observed positions (m), shape (N, dim_pos) (or (N,) when dim_pos = 1).
-            sd: observation-noise sd (m), shape (N,) (isotropic) or (N, dim_pos).
+            sd: observation-noise sd (m), shape (N,) (the same on every axis) or
+                (N, dim_pos) (per axis).
             mask: optional subset of envs to update (others untouched); z and sd
                 are still full-size (N, ...).
         """
-        dp = self.dim_pos
-        z_arr = np.asarray(z, dtype=float).reshape(self.n_envs, dp)
-        sd_arr = np.asarray(sd, dtype=float)
-        # (N, 1) for an isotropic sd: broadcasts over the axes in the scalar equations.
-        r = (sd_arr.reshape(-1, 1) if sd_arr.ndim <= 1 else sd_arr) ** 2
+        z_arr, r = self._observation(z, sd)
         if mask is None:
             self._update(slice(None), z_arr, r)
         else:
             idx = _as_indices(mask, self.n_envs)
             self._update(idx, z_arr[idx], r[idx])
+
+    def _observation(self, z: npt.ArrayLike, sd: npt.ArrayLike) -> tuple[FloatArray, FloatArray]:
+        """z as (N, dim_pos) and the observation variance R as (N, 1) or (N, dim_pos)."""
+        z_arr = np.asarray(z, dtype=float)
+        if z_arr.shape != (self.n_envs, self.dim_pos):
+            z_arr = z_arr.reshape(self.n_envs, self.dim_pos)
+        sd_arr = np.asarray(sd, dtype=float)
+        # (N, 1) for one sd per env: broadcasts over the axes in the scalar equations.
+        if sd_arr.ndim <= 1:
+            sd_arr = sd_arr.reshape(-1, 1)
+        return z_arr, sd_arr * sd_arr
 
     def _update(self, idx: slice | npt.NDArray[np.intp], z: FloatArray, r: FloatArray) -> None:
         p00, p01, p11 = self._p00[idx], self._p01[idx], self._p11[idx]
@@ -195,27 +223,26 @@ class BatchKalman:
         self._xp[idx] = self._xp[idx] + k0 * y
         self._xv[idx] = self._xv[idx] + k1 * y
         # New values first: with a slice, p00/p01/p11 are views of the stored arrays.
-        new00, new01, new11 = p00 * r / s, p01 * r / s, p11 - k1 * p01
+        new00, new01, new11 = k0 * r, k1 * r, p11 - k1 * p01
         self._p00[idx], self._p01[idx], self._p11[idx] = new00, new01, new11
 
     def predict_update(self, z: npt.ArrayLike, sd: npt.ArrayLike) -> None:
-        """``predict()`` then ``update(z, sd)`` on every env, fused: the same equations in
-        the same order (so the same numbers), without storing the prediction in between.
+        """``predict()`` then ``update(z, sd)`` on every env, fused: the same equations
+        without storing the prediction in between (equal up to rounding, tested).
         This is the simulator's per-step call."""
-        dt, dp = self.dt, self.dim_pos
-        sd_arr = np.asarray(sd, dtype=float)
-        r = (sd_arr.reshape(-1, 1) if sd_arr.ndim <= 1 else sd_arr) ** 2
-        p01, p11 = self._p01, self._p11
+        dt = self._dt
+        z_arr, r = self._observation(z, sd)
+        p01_prior, p11 = self._p01, self._p11
         xp = self._xp + dt * self._xv
-        p00 = self._p00 + dt * (2.0 * p01 + dt * p11) + self._q00
-        p01 = p01 + dt * p11 + self._q01
+        p01 = p01_prior + dt * p11 + self._q01
+        p00 = self._p00 + dt * (p01_prior + p01) + self._q00_fused
         p11 = p11 + self._q11
         s = p00 + r
         k0, k1 = p00 / s, p01 / s
-        y = np.asarray(z, dtype=float).reshape(self.n_envs, dp) - xp
+        y = z_arr - xp
         self._xp = xp + k0 * y
         self._xv = self._xv + k1 * y
-        self._p00, self._p01, self._p11 = p00 * r / s, p01 * r / s, p11 - k1 * p01
+        self._p00, self._p01, self._p11 = k0 * r, k1 * r, p11 - k1 * p01
 
     @property
     def x(self) -> FloatArray:

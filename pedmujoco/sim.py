@@ -39,6 +39,24 @@ from pedmujoco.walking import BallisticGait
 
 _MIN_SD = 1e-3  # m, floor on the observation noise so the Kalman update stays regular
 
+PERCEIVED = ("veh_x", "ped_x", "ped_y")
+"""The coordinates each agent tracks of the other, the columns of a :class:`Percept`:
+the pedestrian tracks the vehicle's x; the driver tracks the pedestrian's x and y."""
+
+
+class Percept(NamedTuple):
+    """What the agents currently perceive of each other, columns as in ``PERCEIVED``.
+
+    Without visual noise it is the truth (variances 0); with noise alone, the raw
+    observation, its variance, and the true velocity; with Kalman perception, the
+    beliefs' means and variances.
+    """
+
+    pos: np.ndarray  # (N, 3) m
+    vel: np.ndarray  # (N, 3) m/s, along +x / +y (an approaching vehicle has vel < 0)
+    pos_var: np.ndarray  # (N, 3) m^2
+    vel_var: np.ndarray  # (N, 3) (m/s)^2
+
 
 @dataclass(frozen=True)
 class SimConfig:
@@ -71,7 +89,7 @@ class EpisodeDraws(NamedTuple):
     individual: dict[str, float]  # nu_ped, w_ped (pedestrian); nu_veh, w_veh (vehicle)
     start: StartState
     belief_z: np.ndarray  # (6,) standard normals for the initial beliefs
-    noise_z: np.ndarray  # (max_steps + 1, 3): ped sees veh x; veh sees ped x, y
+    noise_z: np.ndarray  # (max_steps + 1, 3) observation noise per step, columns as PERCEIVED
 
 
 def draw_episode(
@@ -115,8 +133,11 @@ class BatchSim:
         self.ped_norm = Normaliser(pedestrian_features(variant))
         self.veh_norm = Normaliser(vehicle_features(variant))
         self.gait = BallisticGait(n)
-        self.ped_kf = BatchKalman(n, 1, c.dt, c.veh_accel_sd)  # pedestrian's belief of the vehicle
-        self.veh_kf = BatchKalman(n, 2, c.dt, c.ped_accel_sd)  # driver's belief of the pedestrian
+        # Both agents' beliefs in one bank, one axis per PERCEIVED coordinate.
+        self.belief = BatchKalman(n, len(PERCEIVED), c.dt,
+                                  (c.veh_accel_sd, c.ped_accel_sd, c.ped_accel_sd))
+        self._eye_height = np.array([[PED_EYE_HEIGHT], [DRIVER_EYE_HEIGHT]])  # m, (observer, 1)
+        self._nu = np.zeros((2, n))  # rad, (observer, env): nu_ped, nu_veh
         self._ballistic = np.full(n, variant.ped_ballistic)
         self._rows = np.arange(n)
         z = lambda: np.zeros(n)  # noqa: E731
@@ -129,11 +150,9 @@ class BatchSim:
         self.params = {p: z() for p in PARAM_NAMES}
         self.pop_mu = {p: z() for p in PARAM_NAMES}
         self.pop_sigma = {p: z() for p in PARAM_NAMES}
-        self.noise_z = np.zeros((n, c.max_steps + 1, 3))
-        # Perceived other agent (filled by _perceive).
-        self.veh_x_est, self.veh_v_est, self.veh_x_var, self.veh_v_var = z(), z(), z(), z()
-        self.ped_est = np.zeros((n, 4))  # x, y, vx, vy
-        self.ped_var = np.zeros((n, 4))
+        self.noise_z = np.zeros((n, c.max_steps + 1, len(PERCEIVED)))
+        zeros3 = np.zeros((n, len(PERCEIVED)))
+        self.percept = Percept(zeros3, zeros3, zeros3, zeros3)  # set by _perceive
 
     # --- reset ---------------------------------------------------------------------
     def reset_one(self, i: int, d: EpisodeDraws) -> None:
@@ -152,29 +171,27 @@ class BatchSim:
             self.params[p][i] = d.individual[p]
             self.pop_mu[p][i] = d.population.mu[p]
             self.pop_sigma[p][i] = d.population.sigma[p]
+        self._nu[:, i] = d.individual["nu_ped"], d.individual["nu_veh"]
         self.noise_z[i] = d.noise_z
         self.gait.reset(np.array([i]), np.array([s.ped_speed]))
-        self._reset_beliefs(i, d.belief_z)
-
-    def _reset_beliefs(self, i: int, bz: np.ndarray) -> None:
-        """Initial beliefs drawn around the truth (paper, "Bayesian visual perception")."""
-        c = self.cfg
-        idx = np.array([i])
-        sd_v, sd_p = self._noise_sd(idx)
-        veh_v = -self.veh_speed[i]  # along +x
-        ped_vx, ped_vy = self._ped_velocity(idx)
         if self.variant.kalman:
-            mean_v = np.array([[self.veh_x[i] + sd_v[0] * bz[0], veh_v + c.veh_speed_belief_sd * bz[1]]])
-            cov_v = np.diag([sd_v[0] ** 2, c.veh_speed_belief_sd**2])[None]
-            self.ped_kf.reset(idx, mean_v, cov_v)
-            mean_p = np.array([[
-                self.ped_x[i] + sd_p[0] * bz[2], self.ped_y[i] + sd_p[0] * bz[3],
-                ped_vx[0] + c.ped_speed_belief_sd * bz[4], ped_vy[0] + c.ped_speed_belief_sd * bz[5],
-            ]])
-            cov_p = np.diag([sd_p[0] ** 2, sd_p[0] ** 2, c.ped_speed_belief_sd**2,
-                             c.ped_speed_belief_sd**2])[None]
-            self.veh_kf.reset(idx, mean_p, cov_p)
-        self._perceive_from(idx, initial=True, z_ped=bz[0:1], z_veh=bz[2:4][None])
+            self._reset_belief(i, d.belief_z)
+        else:  # the percept is a function of the state (and of noise_z[i, 0] at step 0)
+            self._perceive()
+
+    def _reset_belief(self, i: int, bz: np.ndarray) -> None:
+        """Initial beliefs drawn around the truth (paper, "Bayesian visual perception"):
+        position sd that of the first observation, speed sd from SimConfig."""
+        c = self.cfg
+        pos_sd = self._observation_sd()[i]
+        vel_sd = np.array([c.veh_speed_belief_sd, c.ped_speed_belief_sd, c.ped_speed_belief_sd])
+        # bz order: vehicle x, vehicle speed, pedestrian x, y, vx, vy
+        z_pos, z_vel = bz[[0, 2, 3]], bz[[1, 4, 5]]
+        mean = np.concatenate([self._true_positions()[i] + pos_sd * z_pos,
+                               self._true_velocities()[i] + vel_sd * z_vel])
+        cov = np.diag(np.concatenate([pos_sd, vel_sd]) ** 2)
+        self.belief.reset(np.array([i]), mean[None], cov[None])
+        self.percept = self._belief_percept()
 
     # --- the step pipeline ------------------------------------------------------------
     def step(self, ped_action: np.ndarray, veh_action: np.ndarray) -> StepInfo:
@@ -187,7 +204,7 @@ class BatchSim:
         self._actuate_vehicle(veh_action, veh_live)
         dy = self._move(ped_live, veh_live, live)
         collided = self._collide(live)
-        self._perceive(live)
+        self._perceive()
         return self._reward_and_terminate(live, ped_live, veh_live, dy, effort, collided)
 
     def _actuate_pedestrian(self, a: np.ndarray, ped_live: np.ndarray) -> np.ndarray:
@@ -237,59 +254,82 @@ class BatchSim:
         return self.scene.collides(self.ped_x, self.ped_y, self.veh_x, self.veh_y) & live
 
     # --- perception ---------------------------------------------------------------
-    def _ped_velocity(self, idx: np.ndarray | slice) -> tuple[np.ndarray, np.ndarray]:
-        s, h = self.gait.speed[idx], self.ped_heading[idx]
-        return s * np.sin(h), s * np.cos(h)
+    def _true_positions(self) -> np.ndarray:
+        """(N, 3) m, columns as PERCEIVED."""
+        return np.array((self.veh_x, self.ped_x, self.ped_y)).T
 
-    def _noise_sd(self, idx: np.ndarray | slice) -> tuple[np.ndarray, np.ndarray]:
-        """Eq. (1) [x eq. (2) for the pedestrian]: sd of each agent's observation, m."""
-        d = np.hypot(self.ped_x[idx] - self.veh_x[idx], self.ped_y[idx] - self.veh_y[idx])
-        sd_v = position_noise_sd(np.abs(self.veh_x[idx]), d, PED_EYE_HEIGHT, self.params["nu_ped"][idx])
+    def _true_velocities(self) -> np.ndarray:
+        """(N, 3) m/s, columns as PERCEIVED (the vehicle moves towards -x)."""
+        s, h = self.gait.speed, self.ped_heading
+        return np.array((-self.veh_speed, s * np.sin(h), s * np.cos(h))).T
+
+    def _observation_sd(self) -> np.ndarray:
+        """Eq. (1) [x eq. (2) for the pedestrian]: sd (m) of each observed coordinate, (N, 3).
+
+        Both observers in one call, as rows (pedestrian, driver): the pedestrian sees the
+        vehicle's distance to the crossing point along x, the driver the pedestrian's
+        along y, and the driver's sd applies to both of the pedestrian's coordinates.
+        """
+        d = np.hypot(self.ped_x - self.veh_x, self.ped_y - self.veh_y)
+        d_long = np.abs(np.array((self.veh_x, self.ped_y)))
+        sd = position_noise_sd(d_long, d, self._eye_height, self._nu)  # (observer, N)
         if self.variant.acuity:
-            ecc = eccentricity_deg(self.ped_x[idx], self.ped_y[idx],
-                                   self.ped_heading[idx] + self.gaze[idx],
-                                   self.veh_x[idx], self.veh_y[idx])
-            sd_v = sd_v * acuity_noise_factor(ecc)
-        sd_p = position_noise_sd(np.abs(self.ped_y[idx]), d, DRIVER_EYE_HEIGHT, self.params["nu_veh"][idx])
-        return np.maximum(sd_v, _MIN_SD), np.maximum(sd_p, _MIN_SD)
+            ecc = eccentricity_deg(self.ped_x, self.ped_y, self.ped_heading + self.gaze,
+                                   self.veh_x, self.veh_y)
+            sd[0] *= acuity_noise_factor(ecc)
+        np.maximum(sd, _MIN_SD, out=sd)
+        return np.array((sd[0], sd[1], sd[1])).T
 
-    def _perceive(self, live: np.ndarray) -> None:
-        # steps <= max_steps always (episodes end there), and noise_z has max_steps + 1 rows.
-        z = self.noise_z[self._rows, self.steps]
-        self._perceive_from(slice(None), initial=False, z_ped=z[:, 0], z_veh=z[:, 1:3])
-
-    def _perceive_from(self, idx: np.ndarray | slice, initial: bool, z_ped: np.ndarray,
-                       z_veh: np.ndarray) -> None:
+    def _perceive(self) -> None:
+        """Set the percept of every env: truth, raw observation or Kalman belief."""
         v = self.variant
-        veh_x, veh_v = self.veh_x[idx], -self.veh_speed[idx]
         if not v.noise:
-            ped_vx, ped_vy = self._ped_velocity(idx)
-            self.veh_x_est[idx], self.veh_v_est[idx] = veh_x, veh_v
-            self.veh_x_var[idx], self.veh_v_var[idx] = 0.0, 0.0
-            self.ped_est[idx, 0], self.ped_est[idx, 1] = self.ped_x[idx], self.ped_y[idx]
-            self.ped_est[idx, 2], self.ped_est[idx, 3] = ped_vx, ped_vy
-            self.ped_var[idx] = 0.0
+            zeros = np.zeros((self.n, len(PERCEIVED)))
+            self.percept = Percept(self._true_positions(), self._true_velocities(), zeros, zeros)
             return
-        sd_v, sd_p = self._noise_sd(idx)
-        meas_v = veh_x + sd_v * z_ped
-        meas_p = np.empty((len(sd_p), 2))
-        meas_p[:, 0], meas_p[:, 1] = self.ped_x[idx], self.ped_y[idx]
-        meas_p += sd_p[:, None] * z_veh
+        sd = self._observation_sd()
+        # steps <= max_steps always (episodes end there), and noise_z has max_steps + 1 rows.
+        z = self._true_positions() + sd * self.noise_z[self._rows, self.steps]
         if v.kalman:
-            if not initial:  # the initial belief is the prior; updates start at step 1
-                self.ped_kf.predict_update(meas_v, sd_v)
-                self.veh_kf.predict_update(meas_p, sd_p)
-            pk, vk = self.ped_kf, self.veh_kf
-            self.veh_x_est[idx], self.veh_v_est[idx] = pk.pos[idx], pk.vel[idx]
-            self.veh_x_var[idx], self.veh_v_var[idx] = pk.pos_var[idx], pk.vel_var[idx]
-            self.ped_est[idx, :2], self.ped_est[idx, 2:] = vk.pos[idx], vk.vel[idx]
-            self.ped_var[idx, :2], self.ped_var[idx, 2:] = vk.pos_var[idx], vk.vel_var[idx]
-        else:  # noise only: the raw measurement, its variance, and the true speed
-            ped_vx, ped_vy = self._ped_velocity(idx)
-            self.veh_x_est[idx], self.veh_v_est[idx] = meas_v, veh_v
-            self.veh_x_var[idx], self.veh_v_var[idx] = sd_v**2, 0.0
-            self.ped_est[idx] = np.concatenate([meas_p, np.stack([ped_vx, ped_vy], -1)], -1)
-            self.ped_var[idx] = np.stack([sd_p**2, sd_p**2, 0 * sd_p, 0 * sd_p], -1)
+            self.belief.predict_update(z, sd)
+            self.percept = self._belief_percept()
+        else:  # noise only: the raw observation, its variance, and the true velocity
+            self.percept = Percept(z, self._true_velocities(), sd * sd, np.zeros_like(sd))
+
+    def _belief_percept(self) -> Percept:
+        b = self.belief
+        return Percept(b.pos, b.vel, b.pos_var, b.vel_var)
+
+    # Views of the percept by agent (traces, tests and views read these).
+    @property
+    def veh_x_est(self) -> np.ndarray:
+        """(N,) m: the pedestrian's belief of the vehicle's x."""
+        return self.percept.pos[:, 0]
+
+    @property
+    def veh_v_est(self) -> np.ndarray:
+        """(N,) m/s along +x: the pedestrian's belief of the vehicle's velocity."""
+        return self.percept.vel[:, 0]
+
+    @property
+    def veh_x_var(self) -> np.ndarray:
+        return self.percept.pos_var[:, 0]
+
+    @property
+    def veh_v_var(self) -> np.ndarray:
+        return self.percept.vel_var[:, 0]
+
+    @property
+    def ped_est(self) -> np.ndarray:
+        """(N, 4): the driver's belief of the pedestrian's x, y (m), vx, vy (m/s)."""
+        p = self.percept
+        return np.concatenate([p.pos[:, 1:], p.vel[:, 1:]], axis=1)
+
+    @property
+    def ped_var(self) -> np.ndarray:
+        """(N, 4): the variances of ``ped_est`` (m^2, (m/s)^2)."""
+        p = self.percept
+        return np.concatenate([p.pos_var[:, 1:], p.vel_var[:, 1:]], axis=1)
 
     # --- reward and termination -----------------------------------------------------
     def _reward_and_terminate(self, live: np.ndarray, ped_live: np.ndarray, veh_live: np.ndarray,
@@ -328,11 +368,12 @@ class BatchSim:
     # --- observations -------------------------------------------------------------
     def observe(self) -> tuple[np.ndarray, np.ndarray]:
         """Normalised observations (N, k_ped), (N, k_veh)."""
+        pos, vel, pos_var, vel_var = self.percept
         ped = {
             "t": self.t, "ped_x": self.ped_x, "ped_y": self.ped_y, "ped_speed": self.gait.speed,
             "ped_heading": self.ped_heading, "gaze": self.gaze,
-            "veh_x_est": self.veh_x_est, "veh_speed_est": -self.veh_v_est,
-            "veh_x_var": self.veh_x_var, "veh_speed_var": self.veh_v_var,
+            "veh_x_est": pos[:, 0], "veh_speed_est": -vel[:, 0],
+            "veh_x_var": pos_var[:, 0], "veh_speed_var": vel_var[:, 0],
             "step_time_left": self.gait.step_time_left,
             "nu_ped": self.params["nu_ped"], "w_ped": self.params["w_ped"],
             "mu_nu_veh": self.pop_mu["nu_veh"], "sigma_nu_veh": self.pop_sigma["nu_veh"],
@@ -341,10 +382,10 @@ class BatchSim:
         veh = {
             "t": self.t, "veh_x": self.veh_x, "veh_speed": self.veh_speed,
             "veh_accel": self.veh_accel, "veh_target_accel": self.veh_target,
-            "ped_x_est": self.ped_est[:, 0], "ped_y_est": self.ped_est[:, 1],
-            "ped_vx_est": self.ped_est[:, 2], "ped_vy_est": self.ped_est[:, 3],
-            "ped_x_var": self.ped_var[:, 0], "ped_y_var": self.ped_var[:, 1],
-            "ped_vx_var": self.ped_var[:, 2], "ped_vy_var": self.ped_var[:, 3],
+            "ped_x_est": pos[:, 1], "ped_y_est": pos[:, 2],
+            "ped_vx_est": vel[:, 1], "ped_vy_est": vel[:, 2],
+            "ped_x_var": pos_var[:, 1], "ped_y_var": pos_var[:, 2],
+            "ped_vx_var": vel_var[:, 1], "ped_vy_var": vel_var[:, 2],
             "ped_heading": self.ped_heading,
             "nu_veh": self.params["nu_veh"], "w_veh": self.params["w_veh"],
             "mu_nu_ped": self.pop_mu["nu_ped"], "sigma_nu_ped": self.pop_sigma["nu_ped"],

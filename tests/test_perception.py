@@ -148,3 +148,43 @@ def test_fused_predict_update_equals_predict_then_update(dim_pos: int) -> None:
         b.predict_update(z, sd)
     np.testing.assert_allclose(b.x, a.x, rtol=1e-12, atol=1e-14)
     np.testing.assert_allclose(b.P, a.P, rtol=1e-12, atol=1e-14)
+
+
+def test_three_axis_bank_equals_one_filterpy_filter_per_target() -> None:
+    # The simulator's layout: axis 0 the vehicle's x (accel sd 2 m/s^2, the pedestrian's
+    # belief), axes 1-2 the pedestrian's x, y (accel sd 1 m/s^2, the driver's belief),
+    # each with its own observation sd.
+    rng = np.random.default_rng(4)
+    n_envs = 3
+    bank = BatchKalman(n_envs, 3, DT, accel_sd=[2.0, 1.0, 1.0])
+    mean = np.column_stack([rng.normal(20, 3, n_envs), rng.normal(0, 1, (n_envs, 2)),
+                            rng.normal(-8, 1, n_envs), rng.normal(0, 0.3, (n_envs, 2))])
+    var = rng.uniform(0.5, 4.0, (n_envs, 6))
+    bank.reset(np.arange(n_envs), mean, var[:, :, None] * np.eye(6))
+    veh = [KalmanBelief(1, DT, 2.0, mean[i, [0, 3]], np.diag(var[i, [0, 3]])) for i in range(n_envs)]
+    ped = [KalmanBelief(2, DT, 1.0, mean[i, [1, 2, 4, 5]], np.diag(var[i, [1, 2, 4, 5]]))
+           for i in range(n_envs)]
+    for _ in range(100):
+        z = rng.normal(size=(n_envs, 3)) * 2.0
+        sd_veh, sd_ped = rng.uniform(0.05, 5.0, n_envs), rng.uniform(0.01, 1.0, n_envs)
+        bank.predict_update(z, np.column_stack([sd_veh, sd_ped, sd_ped]))
+        for i in range(n_envs):
+            veh[i].predict()
+            veh[i].update(z[i, :1], sd_veh[i])
+            ped[i].predict()
+            ped[i].update(z[i, 1:], sd_ped[i])
+    for i in range(n_envs):
+        np.testing.assert_allclose(bank.x[i, [0, 3]], veh[i].x, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(bank.x[i, [1, 2, 4, 5]], ped[i].x, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(bank.P[i][np.ix_([0, 3], [0, 3])], veh[i].P, rtol=1e-9, atol=1e-15)
+        np.testing.assert_allclose(bank.P[i][np.ix_([1, 2, 4, 5], [1, 2, 4, 5])], ped[i].P,
+                                   rtol=1e-9, atol=1e-15)
+    # The vehicle axis forgets faster (larger process noise) at the same observation sd.
+    assert bank.Q[0, 0] == pytest.approx(4 * bank.Q[1, 1])
+
+
+def test_bank_rejects_bad_accel_sd() -> None:
+    with pytest.raises(ValueError, match="accel_sd"):
+        BatchKalman(2, 3, DT, accel_sd=[1.0, 2.0])
+    with pytest.raises(ValueError, match="accel_sd"):
+        BatchKalman(2, 1, DT, accel_sd=-1.0)
