@@ -14,6 +14,8 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
+from pedmujoco.numeric import HALF, ONE, ZERO, any_true
+
 FloatArray = npt.NDArray[np.float64]
 
 
@@ -21,10 +23,10 @@ def lowpass_accel(a_prev: npt.ArrayLike, a_target: npt.ArrayLike,
                   w_veh: npt.ArrayLike) -> FloatArray:
     """One control step of the low-pass: a_prev + (a_target - a_prev) / w_veh (m/s^2)."""
     w = np.asarray(w_veh, dtype=float)
-    if (w < 1.0).any():
+    if any_true(w < ONE):
         raise ValueError("w_veh must be >= 1 (1 = instantaneous)")
     a0 = np.asarray(a_prev, dtype=float)
-    return a0 + (np.asarray(a_target, dtype=float) - a0) / w
+    return a0 + (np.subtract(a_target, a0)) / w
 
 
 class DriverLowPass:
@@ -47,20 +49,20 @@ class DriverLowPass:
 
 
 def integrate_vehicle(x: npt.ArrayLike, v: npt.ArrayLike, a: npt.ArrayLike,
-                      dt: float) -> tuple[FloatArray, FloatArray]:
+                      dt: float | FloatArray) -> tuple[FloatArray, FloatArray]:
     """Move the vehicle towards -x for ``dt`` s at constant acceleration ``a`` (m/s^2).
 
     Speed ``v`` (m/s, >= 0) never goes below 0: no reversing. If the vehicle would
     stop within dt it stops exactly, having travelled v^2 / (2|a|).
     Returns (x_new (m), v_new (m/s)).
     """
-    x0 = np.asarray(x, dtype=float)
-    v0 = np.maximum(np.asarray(v, dtype=float), 0.0)
+    v0 = np.maximum(v, ZERO)
     acc = np.asarray(a, dtype=float)
     v1 = v0 + acc * dt
-    stops = v1 < 0.0  # implies a < 0
-    if not stops.any():
-        return x0 - (v0 * dt + 0.5 * acc * dt**2), v1
+    stops = v1 < ZERO  # implies a < 0
+    dist = dt * (v0 + HALF * acc * dt)  # m, constant acceleration over dt
+    if not any_true(stops):
+        return np.subtract(x, dist), v1
     safe_a = np.where(stops, acc, -1.0)
-    dist = np.where(stops, v0**2 / (-2.0 * safe_a), v0 * dt + 0.5 * acc * dt**2)
-    return x0 - dist, np.maximum(v1, 0.0)
+    dist = np.where(stops, v0**2 / (-2.0 * safe_a), dist)
+    return np.subtract(x, dist), np.maximum(v1, 0.0)

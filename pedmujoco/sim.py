@@ -21,6 +21,7 @@ import numpy as np
 from pedmujoco import zones
 from pedmujoco.driver import integrate_vehicle, lowpass_accel
 from pedmujoco.geometry import SiteGeometry
+from pedmujoco.numeric import PI, TWO_PI, ZERO, any_true, const
 from pedmujoco.observations import Normaliser, pedestrian_features, vehicle_features
 from pedmujoco.params import PARAM_NAMES, Population
 from pedmujoco.perception import BatchKalman
@@ -82,6 +83,25 @@ class SimConfig:
         return int(round(self.max_time / self.dt))
 
 
+class ActionBounds(NamedTuple):
+    """Physical action ranges; actions outside them are clipped."""
+
+    ped_low: np.ndarray  # speed (m/s), heading change (rad)[, gaze (rad, relative to the body)]
+    ped_high: np.ndarray
+    veh_low: np.ndarray  # target acceleration (m/s^2), shape (1,)
+    veh_high: np.ndarray
+
+
+def action_bounds(variant: Variant, cfg: SimConfig) -> ActionBounds:
+    """The action Box of each agent: gaze is an action only in variants with acuity."""
+    k = 3 if variant.acuity else 2
+    return ActionBounds(
+        np.array([0.0, -cfg.ped_turn_max, -cfg.gaze_max][:k]),
+        np.array([cfg.ped_speed_max, cfg.ped_turn_max, cfg.gaze_max][:k]),
+        np.array([cfg.veh_accel_min]), np.array([cfg.veh_accel_max]),
+    )
+
+
 class EpisodeDraws(NamedTuple):
     """Every random number of one episode, drawn at reset."""
 
@@ -132,7 +152,12 @@ class BatchSim:
         self.scene = scene or CrossingScene(c.geometry, c.dims)
         self.ped_norm = Normaliser(pedestrian_features(variant))
         self.veh_norm = Normaliser(vehicle_features(variant))
-        self.gait = BallisticGait(n)
+        # Both tables in one pass per step (half the fixed cost of two at N = 1).
+        self._obs_norm = Normaliser(self.ped_norm.features + self.veh_norm.features)
+        self.gait = BallisticGait(n, dt=c.dt)
+        # Per-step constants as arrays (pedmujoco.numeric): action bounds, dt.
+        self.action_bounds = action_bounds(variant, c)
+        self._dt = const(c.dt)
         # Both agents' beliefs in one bank, one axis per PERCEIVED coordinate.
         self.belief = BatchKalman(n, len(PERCEIVED), c.dt,
                                   (c.veh_accel_sd, c.ped_accel_sd, c.ped_accel_sd))
@@ -208,27 +233,28 @@ class BatchSim:
         return self._reward_and_terminate(live, ped_live, veh_live, dy, effort, collided)
 
     def _actuate_pedestrian(self, a: np.ndarray, ped_live: np.ndarray) -> np.ndarray:
-        c, v = self.cfg, self.variant
-        v_target = np.minimum(np.maximum(a[:, 0], 0.0), c.ped_speed_max)
-        turn = np.minimum(np.maximum(a[:, 1], -c.ped_turn_max), c.ped_turn_max)
-        v_target = np.where(ped_live, v_target, self.gait.speed)
+        """Speed command through the gait, heading change, gaze; returns the weighted effort."""
+        v = self.variant
+        b = self.action_bounds
+        a = np.minimum(np.maximum(a, b.ped_low), b.ped_high)
+        v_target = np.where(ped_live, a[:, 0], self.gait.speed)
         new_step, effort_u = self.gait.command(v_target, self._ballistic, with_effort=v.ped_effort)
         new_step = new_step & ped_live
         # Heading is chosen at each decision: every step without ballistic gait,
         # at the onset of each walking step with it.
         decides = new_step if v.ped_ballistic else ped_live
-        if decides.any():
-            turn_now = np.where(decides, turn, 0.0)
-            self.ped_heading = (self.ped_heading + turn_now + np.pi) % (2 * np.pi) - np.pi
+        if any_true(decides):
+            turn_now = np.where(decides, a[:, 1], ZERO)
+            self.ped_heading = (self.ped_heading + turn_now + PI) % TWO_PI - PI
         if v.acuity:
-            gaze = np.minimum(np.maximum(a[:, 2], -c.gaze_max), c.gaze_max)
-            self.gaze = np.where(ped_live, gaze, self.gaze)
-        u = np.where(new_step, effort_u, 0.0) if v.ped_effort else np.zeros(self.n)
-        return self.params["w_ped"] * u
+            self.gaze = np.where(ped_live, a[:, 2], self.gaze)
+        if not v.ped_effort:
+            return np.zeros(self.n)
+        return self.params["w_ped"] * np.where(new_step, effort_u, ZERO)
 
     def _actuate_vehicle(self, a: np.ndarray, veh_live: np.ndarray) -> None:
-        c = self.cfg
-        target = np.minimum(np.maximum(a[:, 0], c.veh_accel_min), c.veh_accel_max)
+        b = self.action_bounds
+        target = np.minimum(np.maximum(a[:, 0], b.veh_low), b.veh_high)
         self.veh_target = np.where(veh_live, target, self.veh_target)
         if self.variant.veh_lowpass:
             new = lowpass_accel(self.veh_accel, self.veh_target, self.params["w_veh"])
@@ -237,8 +263,8 @@ class BatchSim:
         self.veh_accel = np.where(veh_live, new, self.veh_accel)
 
     def _move(self, ped_live: np.ndarray, veh_live: np.ndarray, live: np.ndarray) -> np.ndarray:
-        dt = self.cfg.dt
-        dist = self.gait.advance(dt) * ped_live
+        dt = self._dt
+        dist = self.gait.advance(self.cfg.dt) * ped_live
         dx, dy = dist * np.sin(self.ped_heading), dist * np.cos(self.ped_heading)
         self.ped_x = self.ped_x + dx
         self.ped_y = self.ped_y + dy
@@ -246,7 +272,7 @@ class BatchSim:
         self.veh_x = np.where(veh_live, x_new, self.veh_x)
         self.veh_speed = np.where(veh_live, v_new, self.veh_speed)
         self.t = np.where(live, self.t + dt, self.t)
-        self.steps = np.where(live, self.steps + 1, self.steps)
+        self.steps = self.steps + live
         return dy
 
     def _collide(self, live: np.ndarray) -> np.ndarray:
@@ -340,15 +366,15 @@ class BatchSim:
         veh_arrived = veh_live & zones.veh_at_goal(self.veh_x, g, dims) & no_collision
         in_zone = zones.veh_in_nonyield_zone(self.veh_x, g, dims)
         entering = in_zone & ~self.veh_in_zone & veh_live & ~self.nonyield_given
-        if entering.any():  # rare: only the step the vehicle enters the zone
+        if any_true(entering):  # rare: only the step the vehicle enters the zone
             nonyield = entering & zones.ped_near_crossing(self.ped_x, self.ped_y, g) & ~self.ped_done
         else:
             nonyield = entering
         self.nonyield_given |= nonyield
         self.veh_in_zone = in_zone
         off = ped_live & zones.ped_on_road_off_crossing(self.ped_x, self.ped_y, g)
-        ped_terms = pedestrian_terms(c.reward, self.t, ped_arrived, dy * ped_live, effort * ped_live,
-                                     off, collided & ped_live)
+        # dy and effort are already 0 for a pedestrian who has left (_move, _actuate_pedestrian).
+        ped_terms = pedestrian_terms(c.reward, self.t, ped_arrived, dy, effort, off, collided & ped_live)
         veh_terms = vehicle_terms(c.reward, self.t, veh_arrived, nonyield, collided & veh_live)
         self.collided |= collided
         self.ped_done |= ped_arrived
@@ -367,9 +393,15 @@ class BatchSim:
 
     # --- observations -------------------------------------------------------------
     def observe(self) -> tuple[np.ndarray, np.ndarray]:
-        """Normalised observations (N, k_ped), (N, k_veh)."""
+        """Normalised observations (N, k_ped), (N, k_veh), through ``ped_norm`` and ``veh_norm``."""
+        x = self._obs_norm(self._raw_features())
+        k = len(self.ped_norm.names)
+        return np.ascontiguousarray(x[:, :k]), np.ascontiguousarray(x[:, k:])
+
+    def _raw_features(self) -> dict[str, np.ndarray]:
+        """Every observable feature of both agents in physical units, (N,) each."""
         pos, vel, pos_var, vel_var = self.percept
-        ped = {
+        return {
             "t": self.t, "ped_x": self.ped_x, "ped_y": self.ped_y, "ped_speed": self.gait.speed,
             "ped_heading": self.ped_heading, "gaze": self.gaze,
             "veh_x_est": pos[:, 0], "veh_speed_est": -vel[:, 0],
@@ -378,17 +410,13 @@ class BatchSim:
             "nu_ped": self.params["nu_ped"], "w_ped": self.params["w_ped"],
             "mu_nu_veh": self.pop_mu["nu_veh"], "sigma_nu_veh": self.pop_sigma["nu_veh"],
             "mu_w_veh": self.pop_mu["w_veh"], "sigma_w_veh": self.pop_sigma["w_veh"],
-        }
-        veh = {
-            "t": self.t, "veh_x": self.veh_x, "veh_speed": self.veh_speed,
+            "veh_x": self.veh_x, "veh_speed": self.veh_speed,
             "veh_accel": self.veh_accel, "veh_target_accel": self.veh_target,
             "ped_x_est": pos[:, 1], "ped_y_est": pos[:, 2],
             "ped_vx_est": vel[:, 1], "ped_vy_est": vel[:, 2],
             "ped_x_var": pos_var[:, 1], "ped_y_var": pos_var[:, 2],
             "ped_vx_var": vel_var[:, 1], "ped_vy_var": vel_var[:, 2],
-            "ped_heading": self.ped_heading,
             "nu_veh": self.params["nu_veh"], "w_veh": self.params["w_veh"],
             "mu_nu_ped": self.pop_mu["nu_ped"], "sigma_nu_ped": self.pop_sigma["nu_ped"],
             "mu_w_ped": self.pop_mu["w_ped"], "sigma_w_ped": self.pop_sigma["w_ped"],
         }
-        return self.ped_norm(ped), self.veh_norm(veh)

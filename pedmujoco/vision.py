@@ -21,6 +21,8 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
+from pedmujoco.numeric import ONE, PI, TWO_PI, const
+
 ArrayLike = npt.ArrayLike
 FloatArray = npt.NDArray[np.float64]
 
@@ -41,6 +43,16 @@ WATSON_RE_K = 7.633  # deg
 WATSON_DGF0 = 33163.2  # deg^-2, peak density; cancels in the relative acuity
 ACUITY_DELTA = 1e-5  # paper's delta in eq. (2), numerical safeguard only
 
+# The same numbers as 0-d arrays for the per-step arithmetic (see pedmujoco.numeric).
+_MIN_DISTANCE = const(MIN_DISTANCE)
+_MAX_ANGLE = const(MAX_ANGLE_BELOW_HORIZON)
+_INV_R2_K = const(1.0 / WATSON_R2_K)
+_NEG_INV_RE_K = const(-1.0 / WATSON_RE_K)
+_A_K = const(WATSON_A_K)
+_ONE_MINUS_A_K = const(1.0 - WATSON_A_K)
+_DEG_PER_RAD = const(180.0 / np.pi)
+_ACUITY_DELTA = const(ACUITY_DELTA)
+
 
 def position_noise_sd(d_long: ArrayLike, d: ArrayLike, eye_height: ArrayLike,
                       nu: ArrayLike) -> FloatArray:
@@ -57,11 +69,10 @@ def position_noise_sd(d_long: ArrayLike, d: ArrayLike, eye_height: ArrayLike,
     The angle ``atan(h/d) + nu`` is clipped below pi/2 so that the result stays in
     ``[0, |d_l|]`` for any nu >= 0.
     """
-    d_arr = np.maximum(np.asarray(d, dtype=float), MIN_DISTANCE)
+    d_arr = np.maximum(d, _MIN_DISTANCE)
     h = np.asarray(eye_height, dtype=float)
-    angle = np.minimum(np.arctan(h / d_arr) + np.asarray(nu, dtype=float),
-                       MAX_ANGLE_BELOW_HORIZON)  # rad below the horizon
-    return np.abs(np.asarray(d_long, dtype=float)) * (1.0 - h / (d_arr * np.tan(angle)))
+    angle = np.minimum(np.arctan(h / d_arr) + nu, _MAX_ANGLE)  # rad below the horizon
+    return np.abs(d_long) * (ONE - h / (d_arr * np.tan(angle)))
 
 
 def watson_relative_acuity(ecc_deg: ArrayLike) -> FloatArray:
@@ -71,18 +82,18 @@ def watson_relative_acuity(ecc_deg: ArrayLike) -> FloatArray:
     (Watson 2014), so d_gf0 cancels. ``ecc_deg`` in degrees; its sign is ignored.
     About 0.129 at 10 deg and 0.0117 at 90 deg.
     """
-    e = np.abs(np.asarray(ecc_deg, dtype=float))
-    q = 1.0 + e * (1.0 / WATSON_R2_K)
-    rel_density = WATSON_A_K / (q * q) + (1.0 - WATSON_A_K) * np.exp(e * (-1.0 / WATSON_RE_K))
+    e = np.abs(ecc_deg)
+    q = ONE + e * _INV_R2_K
+    rel_density = _A_K / (q * q) + _ONE_MINUS_A_K * np.exp(e * _NEG_INV_RE_K)
     return np.sqrt(rel_density)
 
 
-def acuity_noise_factor(ecc_deg: ArrayLike, delta: float = ACUITY_DELTA) -> FloatArray:
+def acuity_noise_factor(ecc_deg: ArrayLike, delta: float | FloatArray = _ACUITY_DELTA) -> FloatArray:
     """Factor multiplying the eq. (1) sd at eccentricity ``ecc_deg``: 1/alpha + delta (eq. 2).
 
     About 1 at the fovea, 7.8 at 10 deg, 85 at 90 deg.
     """
-    return 1.0 / watson_relative_acuity(ecc_deg) + delta
+    return ONE / watson_relative_acuity(ecc_deg) + delta
 
 
 def eccentricity_deg(eye_x: ArrayLike, eye_y: ArrayLike, gaze_heading: ArrayLike,
@@ -94,10 +105,9 @@ def eccentricity_deg(eye_x: ArrayLike, eye_y: ArrayLike, gaze_heading: ArrayLike
     convention is atan2(dx, dy); the eccentricity is the wrapped difference. (A
     target at the eye position has bearing 0, so its eccentricity is |gaze|.)
     """
-    bearing = np.arctan2(np.asarray(target_x, dtype=float) - np.asarray(eye_x, dtype=float),
-                         np.asarray(target_y, dtype=float) - np.asarray(eye_y, dtype=float))
-    diff = (bearing - np.asarray(gaze_heading, dtype=float) + np.pi) % (2 * np.pi) - np.pi
-    return np.abs(diff) * (180.0 / np.pi)
+    bearing = np.arctan2(np.subtract(target_x, eye_x), np.subtract(target_y, eye_y))
+    diff = (bearing - gaze_heading + PI) % TWO_PI - PI
+    return np.abs(diff) * _DEG_PER_RAD
 
 
 class VisualNoise:

@@ -28,6 +28,8 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
+from pedmujoco.numeric import HALF, ZERO, any_true, const
+
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
 
@@ -36,6 +38,7 @@ LEG_LENGTH = 0.9  # m, leg length used to derive the leg angle 2θ
 MAX_HALF_STEP_RATIO = 0.95  # cap on s / (2L) so that asin stays defined
 STEP_EXPONENT = 0.42  # Grieve (1968): step length s = v^0.42
 END_TOL = 1e-9  # s; a step with less time left than this has ended (float rounding)
+_END_TOL = const(END_TOL)  # the same, for the per-step arithmetic (pedmujoco.numeric)
 
 
 def step_duration(v: npt.ArrayLike, v_min: float = V_MIN) -> FloatArray:
@@ -95,6 +98,7 @@ class BallisticGait:
                  leg_length: float = LEG_LENGTH) -> None:
         self.n_envs = int(n_envs)
         self.dt = float(dt)  # s, control period, used only for non-ballistic effort
+        self._dt = const(self.dt)
         self.v_min = float(v_min)  # m/s
         self.leg_length = float(leg_length)  # m
         self.speed: FloatArray = np.zeros(self.n_envs)
@@ -113,7 +117,7 @@ class BallisticGait:
     @property
     def in_step(self) -> BoolArray:
         """Envs where a ballistic step is still running."""
-        return self.step_time_left > END_TOL
+        return self.step_time_left > _END_TOL
 
     def command(self, v_target: npt.ArrayLike,
                 ballistic: npt.ArrayLike,
@@ -125,7 +129,7 @@ class BallisticGait:
             effort: (N,) J/kg, the effort U of each new step, 0 elsewhere (all 0 when
                 ``with_effort`` is False, for variants that charge no effort).
         """
-        v_t = np.maximum(np.asarray(v_target, dtype=float), 0.0)
+        v_t = np.maximum(v_target, ZERO)
         if v_t.shape != (self.n_envs,):
             v_t = np.broadcast_to(v_t, (self.n_envs,))
         ball = np.asarray(ballistic, dtype=bool)
@@ -134,23 +138,25 @@ class BallisticGait:
         start_b = ball & ~self.in_step
         instant = ~ball
         new_step = start_b | instant
-        if not new_step.any():  # every env mid-step: nothing changes (the common case)
+        if not any_true(new_step):  # every env mid-step: nothing changes (the common case)
             return new_step, np.zeros(self.n_envs)
-        t_step = step_duration(v_t, self.v_min)
+        any_start, any_instant = any_true(start_b), any_true(instant)
+        if any_start or with_effort:
+            t_step = step_duration(v_t, self.v_min)
         if with_effort:
             u = walking_effort(self.speed, v_t, leg_angle(v_t, self.leg_length, self.v_min))
             effort = np.where(start_b, u, 0.0) + np.where(instant, u * self.dt / t_step, 0.0)
         else:
             effort = np.zeros(self.n_envs)
 
-        # ballistic start: fixed acceleration for the whole step
-        self.step_accel = np.where(start_b, (v_t - self.speed) / t_step, self.step_accel)
-        self.step_time_left = np.where(start_b, t_step, self.step_time_left)
+        if any_start:  # ballistic start: fixed acceleration for the whole step
+            self.step_accel = np.where(start_b, (v_t - self.speed) / t_step, self.step_accel)
+            self.step_time_left = np.where(start_b, t_step, self.step_time_left)
         self.step_target = np.where(new_step, v_t, self.step_target)
-        # non-ballistic: speed at once, no step running
-        self.speed = np.where(instant, v_t, self.speed)
-        self.step_accel = np.where(instant, 0.0, self.step_accel)
-        self.step_time_left = np.where(instant, 0.0, self.step_time_left)
+        if any_instant:  # non-ballistic: speed at once, no step running
+            self.speed = np.where(instant, v_t, self.speed)
+            self.step_accel = np.where(instant, ZERO, self.step_accel)
+            self.step_time_left = np.where(instant, ZERO, self.step_time_left)
         return new_step, effort
 
     def advance(self, dt: float) -> FloatArray:
@@ -159,15 +165,17 @@ class BallisticGait:
         Exact for piecewise-constant acceleration: the step acceleration applies
         for min(step_time_left, dt), then the speed holds at the step target.
         """
+        dt_a = self._dt if dt == self.dt else const(dt)
         left = self.step_time_left
-        t_acc = np.minimum(np.maximum(left, 0.0), dt)  # s of acceleration in this interval
-        ends = (left > END_TOL) & (left <= dt + END_TOL)  # a running step ends in this interval
+        t_acc = np.minimum(np.maximum(left, ZERO), dt_a)  # s of acceleration in this interval
+        if not any_true(t_acc):  # no step running (always so without ballistic gait)
+            return self.speed * dt_a
+        ends = (left > _END_TOL) & (left <= dt_a + _END_TOL)  # a running step ends in this interval
         v_end_acc = self.speed + self.step_accel * t_acc
         v_end_acc = np.where(ends, self.step_target, v_end_acc)  # exact at step end
-        dist = (0.5 * (self.speed + v_end_acc) * t_acc  # trapezoid during acceleration
-                + v_end_acc * (dt - t_acc))  # then constant speed
+        dist = (HALF * (self.speed + v_end_acc) * t_acc  # trapezoid during acceleration
+                + v_end_acc * (dt_a - t_acc))  # then constant speed
         self.speed = v_end_acc
-        self.step_time_left = np.maximum(self.step_time_left - dt, 0.0)
-        self.step_time_left = np.where(ends, 0.0, self.step_time_left)
-        self.step_accel = np.where(ends, 0.0, self.step_accel)
+        self.step_time_left = np.where(ends, ZERO, np.maximum(left - dt_a, ZERO))
+        self.step_accel = np.where(ends, ZERO, self.step_accel)
         return dist

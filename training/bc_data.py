@@ -42,8 +42,9 @@ import numpy as np
 
 from data.canonical import InteractionSet, Pair
 from pedmujoco.observations import Normaliser, pedestrian_features, vehicle_features
-from pedmujoco.sim import SimConfig
-from pedmujoco.variants import VARIANTS
+from pedmujoco.sim import ActionBounds, SimConfig
+from pedmujoco.sim import action_bounds as sim_action_bounds
+from pedmujoco.variants import VARIANTS, get_variant
 
 NC = VARIANTS["NC"]
 PED_FEATURES: tuple[str, ...] = tuple(f.name for f in pedestrian_features(NC))
@@ -139,14 +140,9 @@ def invert_actions(p: Pair) -> tuple[np.ndarray, np.ndarray]:
     return np.stack([v, turn], axis=1), a[:, None]
 
 
-def action_bounds(cfg: SimConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def action_bounds(cfg: SimConfig) -> ActionBounds:
     """(ped_low, ped_high, veh_low, veh_high) of the NC action Box, physical units."""
-    return (
-        np.array([0.0, -cfg.ped_turn_max]),
-        np.array([cfg.ped_speed_max, cfg.ped_turn_max]),
-        np.array([cfg.veh_accel_min]),
-        np.array([cfg.veh_accel_max]),
-    )
+    return sim_action_bounds(get_variant("NC"), cfg)
 
 
 def build_samples(s: InteractionSet, pairs: Sequence[int] | None = None,
