@@ -6,9 +6,12 @@ keys and a test can check that the terms add up to the reward.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
+
+from pedmujoco.numeric import ZERO
 
 PED_TERMS = ("arrive", "move", "walk", "off", "collision")
 VEH_TERMS = ("arrive", "nonyield", "collision")
@@ -58,9 +61,5 @@ def vehicle_terms(
 
 
 def total(terms: dict[str, np.ndarray]) -> np.ndarray:
-    """The reward: the plain sum of its named terms."""
-    values = iter(terms.values())
-    out = np.array(next(values), dtype=float)
-    for v in values:
-        out += v
-    return out
+    """The reward: the plain sum of its named terms, as a new float array."""
+    return functools.reduce(np.add, terms.values(), ZERO)

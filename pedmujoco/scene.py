@@ -19,6 +19,7 @@ import mujoco
 import numpy as np
 
 from pedmujoco.geometry import SiteGeometry
+from pedmujoco.numeric import any_true, const
 
 _KERB_WIDTH = 0.2  # m, across the road
 _KERB_HEIGHT = 0.15  # m
@@ -146,8 +147,8 @@ class CrossingScene:
         self.ped_geom = gid("pedestrian_body")
         self.veh_geom = gid("vehicle_body")
         # Broad phase: only ask MuJoCo when the bodies' padded footprints overlap.
-        self._reach_x = self.dims.veh_length / 2 + self.dims.ped_radius + _BROADPHASE_MARGIN
-        self._reach_y = self.dims.veh_width / 2 + self.dims.ped_radius + _BROADPHASE_MARGIN
+        self._reach_x = const(self.dims.veh_length / 2 + self.dims.ped_radius + _BROADPHASE_MARGIN)
+        self._reach_y = const(self.dims.veh_width / 2 + self.dims.ped_radius + _BROADPHASE_MARGIN)
         self.set_pedestrian(0.0, -5.0, 0.0)
         self.set_vehicle(20.0, 0.0)
         mujoco.mj_kinematics(self.model, self.data)
@@ -201,10 +202,13 @@ class CrossingScene:
         few environments where the bodies are close.
         """
         args = (ped_x, ped_y, veh_x, veh_y)
-        if not all(isinstance(a, np.ndarray) and a.shape == np.shape(ped_x) for a in args):
+        shapes = {getattr(a, "shape", None) for a in args}
+        if len(shapes) != 1 or None in shapes:  # scalars, lists or mixed shapes
             ped_x, ped_y, veh_x, veh_y = np.broadcast_arrays(*(np.asarray(a, float) for a in args))
         out = np.zeros(ped_x.shape, dtype=bool)
         near = (np.abs(ped_x - veh_x) < self._reach_x) & (np.abs(ped_y - veh_y) < self._reach_y)
+        if not any_true(near):  # the common case: the bodies are metres apart
+            return out
         for i in np.flatnonzero(near):
             self.set_pedestrian(float(ped_x.flat[i]), float(ped_y.flat[i]), 0.0)
             self.set_vehicle(float(veh_x.flat[i]), float(veh_y.flat[i]))
