@@ -8,12 +8,14 @@ Two figures per variant:
     python bench/env_speed.py [--steps 20000] [--batch 64] [--repeats 3]
 
 Each figure is the best of ``--repeats`` runs (as ``timeit`` reports): on a shared
-2-core machine the slower runs measure the neighbours, not the code.
+2-core machine the slower runs measure the neighbours, not the code. The median of
+the single-episode runs is printed too, for the spread.
 """
 
 from __future__ import annotations
 
 import argparse
+import statistics
 import time
 
 import numpy as np
@@ -69,11 +71,11 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args()
     r = range(args.repeats)
-    print(f"{'variant':<8}{'CrossingEnv steps/s':>22}{f'BatchSim x{args.batch} steps/s':>26}")
+    print(f"{'variant':<8}{'CrossingEnv steps/s':>22}{'(median)':>10}{f'BatchSim x{args.batch} steps/s':>26}")
     for v in args.variants.split(","):
-        single = max(env_rate(v, args.steps) for _ in r)
+        single = [env_rate(v, args.steps) for _ in r]
         batched = max(batch_rate(v, 5 * args.steps, args.batch) for _ in r)
-        print(f"{v:<8}{single:>22.0f}{batched:>26.0f}", flush=True)
+        print(f"{v:<8}{max(single):>22.0f}{statistics.median(single):>10.0f}{batched:>26.0f}", flush=True)
 
 
 if __name__ == "__main__":

@@ -16,6 +16,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from pedmujoco.numeric import ONE, ZERO
 from pedmujoco.variants import VARIANTS, Variant
 
 
@@ -107,14 +108,14 @@ class Normaliser:
         self.names = [f.name for f in features]
         self.low = np.array([f.low for f in features])
         self.span = np.array([f.high - f.low for f in features])
+        self._inv_span = 1.0 / self.span
 
     def __call__(self, raw: dict[str, np.ndarray]) -> np.ndarray:
-        # (k, N) from the list, then a C-ordered (N, k) result: 2x faster than filling
-        # columns one by one at N = 1, which the single-episode env pays every step.
-        x = np.subtract(np.array([raw[name] for name in self.names], dtype=float).T, self.low,
-                        order="C")
-        x /= self.span
-        return np.minimum(np.maximum(x, 0.0, out=x), 1.0, out=x)
+        # (k, N) from the list in one call: 2x faster than filling columns one by one at
+        # N = 1, which the single-episode env pays every step. No in-place operations:
+        # on tiny arrays numpy's ``out=`` costs more than a new array.
+        x = (np.array([raw[name] for name in self.names], dtype=float).T - self.low) * self._inv_span
+        return np.minimum(np.maximum(x, ZERO), ONE)
 
     def denormalise(self, obs: np.ndarray) -> np.ndarray:
         return self.low + np.asarray(obs) * self.span

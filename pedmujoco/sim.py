@@ -38,7 +38,7 @@ from pedmujoco.vision import (
 )
 from pedmujoco.walking import BallisticGait
 
-_MIN_SD = 1e-3  # m, floor on the observation noise so the Kalman update stays regular
+_MIN_SD = const(1e-3)  # m, floor on the observation noise so the Kalman update stays regular
 
 PERCEIVED = ("veh_x", "ped_x", "ped_y")
 """The coordinates each agent tracks of the other, the columns of a :class:`Percept`:
@@ -299,12 +299,12 @@ class BatchSim:
         d = np.hypot(self.ped_x - self.veh_x, self.ped_y - self.veh_y)
         d_long = np.abs(np.array((self.veh_x, self.ped_y)))
         sd = position_noise_sd(d_long, d, self._eye_height, self._nu)  # (observer, N)
+        sd_ped, sd_drv = sd
         if self.variant.acuity:
             ecc = eccentricity_deg(self.ped_x, self.ped_y, self.ped_heading + self.gaze,
                                    self.veh_x, self.veh_y)
-            sd[0] *= acuity_noise_factor(ecc)
-        np.maximum(sd, _MIN_SD, out=sd)
-        return np.array((sd[0], sd[1], sd[1])).T
+            sd_ped = sd_ped * acuity_noise_factor(ecc)
+        return np.maximum(np.array((sd_ped, sd_drv, sd_drv)).T, _MIN_SD)
 
     def _perceive(self) -> None:
         """Set the percept of every env: truth, raw observation or Kalman belief."""
@@ -370,19 +370,19 @@ class BatchSim:
             nonyield = entering & zones.ped_near_crossing(self.ped_x, self.ped_y, g) & ~self.ped_done
         else:
             nonyield = entering
-        self.nonyield_given |= nonyield
+        self.nonyield_given = self.nonyield_given | nonyield
         self.veh_in_zone = in_zone
         off = ped_live & zones.ped_on_road_off_crossing(self.ped_x, self.ped_y, g)
         # dy and effort are already 0 for a pedestrian who has left (_move, _actuate_pedestrian).
         ped_terms = pedestrian_terms(c.reward, self.t, ped_arrived, dy, effort, off, collided & ped_live)
         veh_terms = vehicle_terms(c.reward, self.t, veh_arrived, nonyield, collided & veh_live)
-        self.collided |= collided
-        self.ped_done |= ped_arrived
-        self.veh_done |= veh_arrived
+        self.collided = self.collided | collided
+        self.ped_done = self.ped_done | ped_arrived
+        self.veh_done = self.veh_done | veh_arrived
         both_done = self.ped_done & self.veh_done
         truncated = live & no_collision & (self.steps >= c.max_steps) & ~both_done
         ended_now = live & (collided | truncated | both_done)
-        self.ended |= ended_now
+        self.ended = self.ended | ended_now
         return StepInfo(
             ped_reward=total(ped_terms), veh_reward=total(veh_terms),
             ped_terms=ped_terms, veh_terms=veh_terms,
