@@ -11,8 +11,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pedmujoco.numeric import ZERO
-
 PED_TERMS = ("arrive", "move", "walk", "off", "collision")
 VEH_TERMS = ("arrive", "nonyield", "collision")
 
@@ -62,4 +60,7 @@ def vehicle_terms(
 
 def total(terms: dict[str, np.ndarray]) -> np.ndarray:
     """The reward: the plain sum of its named terms, as a new float array."""
-    return functools.reduce(np.add, terms.values(), ZERO)
+    values = list(terms.values())
+    if len(values) == 1:  # reduce would hand back the term itself, not a new array
+        return np.array(values[0], dtype=float)
+    return functools.reduce(np.add, values)
