@@ -278,6 +278,11 @@ def test_no_nan_or_inf_over_25000_random_steps(variant: str) -> None:
         info = sim.step(ap, av)
         o_ped, o_veh = sim.observe()
         assert np.all(np.isfinite(o_ped)) and np.all(np.isfinite(o_veh))
+        # The observations are clipped to [0, 1], which would hide an inf: check the
+        # physical features (state, beliefs and their variances) before scaling too.
+        raw = sim._raw_features()
+        assert all(np.all(np.isfinite(v)) for v in raw.values()), \
+            [k for k, v in raw.items() if not np.all(np.isfinite(v))]
         assert np.all(np.isfinite(info.ped_reward)) and np.all(np.isfinite(info.veh_reward))
         for terms in (info.ped_terms, info.veh_terms):
             assert all(np.all(np.isfinite(v)) for v in terms.values())
