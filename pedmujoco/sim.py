@@ -162,7 +162,6 @@ class BatchSim:
         self.belief = BatchKalman(n, len(PERCEIVED), c.dt,
                                   (c.veh_accel_sd, c.ped_accel_sd, c.ped_accel_sd))
         self._eye_height = np.array([[PED_EYE_HEIGHT], [DRIVER_EYE_HEIGHT]])  # m, (observer, 1)
-        self._nu = np.zeros((2, n))  # rad, (observer, env): nu_ped, nu_veh
         self._ballistic = np.full(n, variant.ped_ballistic)
         self._rows = np.arange(n)
         z = lambda: np.zeros(n)  # noqa: E731
@@ -173,6 +172,10 @@ class BatchSim:
         self.ped_done, self.veh_done, self.ended, self.collided = b(), b(), b(), b()
         self.nonyield_given, self.veh_in_zone = b(), b()
         self.params = {p: z() for p in PARAM_NAMES}
+        # nu of both observers as rows of one array, for eq. (1) in one call; the
+        # params entries are views of it, so there is one copy of each value.
+        self._nu = np.zeros((2, n))  # rad, (observer, env)
+        self.params["nu_ped"], self.params["nu_veh"] = self._nu[0], self._nu[1]
         self.pop_mu = {p: z() for p in PARAM_NAMES}
         self.pop_sigma = {p: z() for p in PARAM_NAMES}
         self.noise_z = np.zeros((n, c.max_steps + 1, len(PERCEIVED)))
@@ -196,7 +199,6 @@ class BatchSim:
             self.params[p][i] = d.individual[p]
             self.pop_mu[p][i] = d.population.mu[p]
             self.pop_sigma[p][i] = d.population.sigma[p]
-        self._nu[:, i] = d.individual["nu_ped"], d.individual["nu_veh"]
         self.noise_z[i] = d.noise_z
         self.gait.reset(np.array([i]), np.array([s.ped_speed]))
         if self.variant.kalman:
