@@ -21,7 +21,7 @@ import numpy as np
 from pedmujoco import zones
 from pedmujoco.driver import integrate_vehicle, lowpass_accel
 from pedmujoco.geometry import SiteGeometry
-from pedmujoco.numeric import PI, TWO_PI, ZERO, any_true, const
+from pedmujoco.numeric import ONE, PI, TWO_PI, ZERO, any_true, const
 from pedmujoco.observations import Normaliser, pedestrian_features, vehicle_features
 from pedmujoco.params import PARAM_NAMES, Population
 from pedmujoco.perception import BatchKalman
@@ -43,6 +43,21 @@ _MIN_SD = const(1e-3)  # m, floor on the observation noise so the Kalman update 
 PERCEIVED = ("veh_x", "ped_x", "ped_y")
 """The coordinates each agent tracks of the other, the columns of a :class:`Percept`:
 the pedestrian tracks the vehicle's x; the driver tracks the pedestrian's x and y."""
+
+
+# Rows of the raw feature matrix that observe() builds each step, physical units.
+_STATE_ROWS = ("t", "ped_x", "ped_y", "ped_speed", "ped_heading", "gaze", "step_time_left",
+               "veh_x", "veh_speed", "veh_accel", "veh_target_accel")
+_PERCEPT_ROWS = ("veh_x_est", "ped_x_est", "ped_y_est",  # Percept.pos, columns as PERCEIVED
+                 "veh_speed_est", "ped_vx_est", "ped_vy_est",  # .vel (vehicle speed = -vel)
+                 "veh_x_var", "ped_x_var", "ped_y_var",  # .pos_var
+                 "veh_speed_var", "ped_vx_var", "ped_vy_var")  # .vel_var
+_EPISODE_ROWS = ("nu_ped", "nu_veh",  # first: eq. (1) reads rows [:2]; all constant over an episode
+                 "w_ped", "w_veh",
+                 "mu_nu_ped", "sigma_nu_ped", "mu_w_ped", "sigma_w_ped",
+                 "mu_nu_veh", "sigma_nu_veh", "mu_w_veh", "sigma_w_veh")
+RAW_ROWS = _STATE_ROWS + _PERCEPT_ROWS + _EPISODE_ROWS
+_RAW_SIGN = np.array([-1.0 if name == "veh_speed_est" else 1.0 for name in RAW_ROWS])[:, None]
 
 
 class Percept(NamedTuple):
@@ -152,8 +167,7 @@ class BatchSim:
         self.scene = scene or CrossingScene(c.geometry, c.dims)
         self.ped_norm = Normaliser(pedestrian_features(variant))
         self.veh_norm = Normaliser(vehicle_features(variant))
-        # Both tables in one pass per step (half the fixed cost of two at N = 1).
-        self._obs_norm = Normaliser(self.ped_norm.features + self.veh_norm.features)
+        self._plan_observations()
         self.gait = BallisticGait(n, dt=c.dt)
         # Per-step constants as arrays (pedmujoco.numeric): action bounds, dt.
         self.action_bounds = action_bounds(variant, c)
@@ -172,13 +186,12 @@ class BatchSim:
         self.ped_done, self.veh_done, self.ended, self.collided = b(), b(), b(), b()
         self.nonyield_given, self.veh_in_zone = b(), b()
         self.params = {p: z() for p in PARAM_NAMES}
-        # nu of both observers as rows of one array, for eq. (1) in one call; the
-        # params entries are views of it, so there is one copy of each value.
-        self._nu = np.zeros((2, n))  # rad, (observer, env)
-        self.params["nu_ped"], self.params["nu_veh"] = self._nu[0], self._nu[1]
         self.pop_mu = {p: z() for p in PARAM_NAMES}
         self.pop_sigma = {p: z() for p in PARAM_NAMES}
         self.noise_z = np.zeros((n, c.max_steps + 1, len(PERCEIVED)))
+        # Rows of the raw feature matrix, from params and populations at reset. A plain
+        # array, not views of params: checkpoints pickle the sim, which would split views.
+        self._episode_rows = np.zeros((len(_EPISODE_ROWS), n))
         zeros3 = np.zeros((n, len(PERCEIVED)))
         self.percept = Percept(zeros3, zeros3, zeros3, zeros3)  # set by _perceive
 
@@ -199,6 +212,7 @@ class BatchSim:
             self.params[p][i] = d.individual[p]
             self.pop_mu[p][i] = d.population.mu[p]
             self.pop_sigma[p][i] = d.population.sigma[p]
+        self._episode_rows[:, i] = [self._episode_value(name)[i] for name in _EPISODE_ROWS]
         self.noise_z[i] = d.noise_z
         self.gait.reset(np.array([i]), np.array([s.ped_speed]))
         if self.variant.kalman:
@@ -300,7 +314,8 @@ class BatchSim:
         """
         d = np.hypot(self.ped_x - self.veh_x, self.ped_y - self.veh_y)
         d_long = np.abs(np.array((self.veh_x, self.ped_y)))
-        sd = position_noise_sd(d_long, d, self._eye_height, self._nu)  # (observer, N)
+        nu = self._episode_rows[:2]  # rad, rows nu_ped, nu_veh: (observer, N)
+        sd = position_noise_sd(d_long, d, self._eye_height, nu)  # (observer, N)
         sd_ped, sd_drv = sd
         if self.variant.acuity:
             ecc = eccentricity_deg(self.ped_x, self.ped_y, self.ped_heading + self.gaze,
@@ -394,31 +409,48 @@ class BatchSim:
         )
 
     # --- observations -------------------------------------------------------------
-    def observe(self) -> tuple[np.ndarray, np.ndarray]:
-        """Normalised observations (N, k_ped), (N, k_veh), through ``ped_norm`` and ``veh_norm``."""
-        x = self._obs_norm(self._raw_features())
-        k = len(self.ped_norm.names)
-        return np.ascontiguousarray(x[:, :k]), np.ascontiguousarray(x[:, k:])
+    def _plan_observations(self) -> None:
+        """Per raw row, the affine map to [0, 1] of its feature table; per agent, its rows.
 
-    def _raw_features(self) -> dict[str, np.ndarray]:
-        """Every observable feature of both agents in physical units, (N,) each."""
-        pos, vel, pos_var, vel_var = self.percept
-        return {
-            "t": self.t, "ped_x": self.ped_x, "ped_y": self.ped_y, "ped_speed": self.gait.speed,
-            "ped_heading": self.ped_heading, "gaze": self.gaze,
-            "veh_x_est": pos[:, 0], "veh_speed_est": -vel[:, 0],
-            "veh_x_var": pos_var[:, 0], "veh_speed_var": vel_var[:, 0],
-            "step_time_left": self.gait.step_time_left,
-            "nu_ped": self.params["nu_ped"], "w_ped": self.params["w_ped"],
-            "mu_nu_veh": self.pop_mu["nu_veh"], "sigma_nu_veh": self.pop_sigma["nu_veh"],
-            "mu_w_veh": self.pop_mu["w_veh"], "sigma_w_veh": self.pop_sigma["w_veh"],
-            "veh_x": self.veh_x, "veh_speed": self.veh_speed,
-            "veh_accel": self.veh_accel, "veh_target_accel": self.veh_target,
-            "ped_x_est": pos[:, 1], "ped_y_est": pos[:, 2],
-            "ped_vx_est": vel[:, 1], "ped_vy_est": vel[:, 2],
-            "ped_x_var": pos_var[:, 1], "ped_y_var": pos_var[:, 2],
-            "ped_vx_var": vel_var[:, 1], "ped_vy_var": vel_var[:, 2],
-            "nu_veh": self.params["nu_veh"], "w_veh": self.params["w_veh"],
-            "mu_nu_ped": self.pop_mu["nu_ped"], "sigma_nu_ped": self.pop_sigma["nu_ped"],
-            "mu_w_ped": self.pop_mu["w_ped"], "sigma_w_ped": self.pop_sigma["w_ped"],
-        }
+        Why a plan and not a dict per step: one matrix, one scaling and two gathers cost
+        a third of building and normalising a dict of 38 arrays at N = 1. The result is
+        the tables' ``Normaliser`` applied to ``raw_features()`` (tested).
+        """
+        table = {}
+        for f in self.ped_norm.features + self.veh_norm.features:
+            if table.setdefault(f.name, f) != f:
+                raise ValueError(f"feature {f.name!r} is scaled differently for the two agents")
+        scale, offset = np.zeros((len(RAW_ROWS), 1)), np.zeros((len(RAW_ROWS), 1))
+        for r, name in enumerate(RAW_ROWS):
+            if name in table:  # rows no agent observes in this variant stay 0
+                f = table[name]
+                scale[r], offset[r] = _RAW_SIGN[r] / (f.high - f.low), -f.low / (f.high - f.low)
+        self._obs_scale, self._obs_offset = scale, offset
+        self._ped_rows = np.array([RAW_ROWS.index(n) for n in self.ped_norm.names])
+        self._veh_rows = np.array([RAW_ROWS.index(n) for n in self.veh_norm.names])
+
+    def _episode_value(self, name: str) -> np.ndarray:
+        """(N,) a parameter (``nu_ped``) or a population statistic (``mu_nu_ped``)."""
+        for prefix, table in (("mu_", self.pop_mu), ("sigma_", self.pop_sigma)):
+            if name.startswith(prefix):
+                return table[name[len(prefix):]]
+        return self.params[name]
+
+    def _raw_matrix(self) -> np.ndarray:
+        """(len(RAW_ROWS), N): every observable quantity, rows as RAW_ROWS."""
+        p = self.percept
+        state = np.array((self.t, self.ped_x, self.ped_y, self.gait.speed, self.ped_heading,
+                          self.gaze, self.gait.step_time_left, self.veh_x, self.veh_speed,
+                          self.veh_accel, self.veh_target))
+        return np.concatenate((state, p.pos.T, p.vel.T, p.pos_var.T, p.vel_var.T, self._episode_rows))
+
+    def raw_features(self) -> dict[str, np.ndarray]:
+        """Every observable feature of both agents by name, physical units, (N,) each."""
+        return dict(zip(RAW_ROWS, self._raw_matrix() * _RAW_SIGN, strict=True))
+
+    def observe(self) -> tuple[np.ndarray, np.ndarray]:
+        """Normalised observations (N, k_ped), (N, k_veh), columns as ``ped_norm`` and
+        ``veh_norm`` name them, clipped to [0, 1]."""
+        x = self._raw_matrix() * self._obs_scale + self._obs_offset
+        x = np.minimum(np.maximum(x, ZERO), ONE)
+        return np.ascontiguousarray(x[self._ped_rows].T), np.ascontiguousarray(x[self._veh_rows].T)

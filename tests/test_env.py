@@ -13,6 +13,7 @@ from pedmujoco.params import PARAM_NAMES
 from pedmujoco.policy import RandomPolicy
 from pedmujoco.sim import BatchSim, draw_episode
 from pedmujoco.start_states import EmbeddedStartSampler
+from pedmujoco.variants import VARIANTS
 
 PED, VEH = "pedestrian", "vehicle"
 
@@ -44,6 +45,34 @@ def run(env: CrossingEnv, ped, veh, n: int):
 @pytest.mark.parametrize("variant", ["NC", "MC", "VC", "VMC"])
 def test_pettingzoo_parallel_api(variant: str) -> None:
     parallel_api_test(CrossingEnv(variant), num_cycles=300)
+
+
+def _observations_through_the_tables(sim: BatchSim) -> tuple[np.ndarray, np.ndarray]:
+    raw = sim.raw_features()
+    return sim.ped_norm(raw), sim.veh_norm(raw)
+
+
+@pytest.mark.parametrize("variant", sorted(VARIANTS))
+def test_observe_is_the_feature_tables_applied_to_the_raw_features(variant: str) -> None:
+    """observe()'s precomputed plan equals the documented (feature, low, high) tables."""
+    n_envs = 8
+    sim = BatchSim(n_envs, get_variant(variant))
+    rngs = [np.random.default_rng(50 + i) for i in range(n_envs)]
+    for i in range(n_envs):
+        sim.reset_one(i, draw_episode(rngs[i], EmbeddedStartSampler(), sim.cfg.max_steps))
+    pol = RandomPolicy(variant, seed=1)
+    for _ in range(60):
+        ap, av = pol.act(np.zeros((n_envs, 1)), np.zeros((n_envs, 1)))
+        sim.step(ap, av)
+        (o_ped, o_veh), (ref_ped, ref_veh) = sim.observe(), _observations_through_the_tables(sim)
+        np.testing.assert_allclose(o_ped, ref_ped, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(o_veh, ref_veh, rtol=0, atol=1e-12)
+    raw = sim.raw_features()
+    np.testing.assert_array_equal(raw["veh_speed_est"], -sim.percept.vel[:, 0])  # a speed, not a velocity
+    if not get_variant(variant).noise:
+        np.testing.assert_array_equal(raw["veh_speed_est"], sim.veh_speed)
+    np.testing.assert_array_equal(raw["nu_ped"], sim.params["nu_ped"])
+    np.testing.assert_array_equal(raw["sigma_w_veh"], sim.pop_sigma["w_veh"])
 
 
 @pytest.mark.parametrize("variant", ["NC", "MC", "VC", "VMC"])
@@ -280,7 +309,7 @@ def test_no_nan_or_inf_over_25000_random_steps(variant: str) -> None:
         assert np.all(np.isfinite(o_ped)) and np.all(np.isfinite(o_veh))
         # The observations are clipped to [0, 1], which would hide an inf: check the
         # physical features (state, beliefs and their variances) before scaling too.
-        raw = sim._raw_features()
+        raw = sim.raw_features()
         assert all(np.all(np.isfinite(v)) for v in raw.values()), \
             [k for k, v in raw.items() if not np.all(np.isfinite(v))]
         assert np.all(np.isfinite(info.ped_reward)) and np.all(np.isfinite(info.veh_reward))
