@@ -82,6 +82,7 @@ class CrossingEnv(ParallelEnv):
         self.possible_agents = [PED, VEH]
         self.agents: list[str] = []
         self._action_spaces = action_spaces(self.variant, self.config)
+        self._idle_actions = {a: np.zeros((1,) + sp.shape) for a, sp in self._action_spaces.items()}
         self._observation_spaces = {
             PED: spaces.Box(0.0, 1.0, (len(self.sim.ped_norm.names),), np.float32),
             VEH: spaces.Box(0.0, 1.0, (len(self.sim.veh_norm.names),), np.float32),
@@ -127,14 +128,12 @@ class CrossingEnv(ParallelEnv):
         live = list(self.agents)
         if not live:
             raise RuntimeError("step() called after the episode ended; call reset()")
-        a_ped = np.zeros((1, self._action_spaces[PED].shape[0]))
-        a_veh = np.zeros((1, 1))
+        acts = dict(self._idle_actions)  # an agent that has left is frozen; its action is unused
         for agent in live:
             if agent not in actions:
                 raise ValueError(f"missing action for live agent {agent!r}")
-            a = validate_action(agent, actions[agent], self._action_spaces[agent])
-            (a_ped if agent == PED else a_veh)[0] = a
-        info = self.sim.step(a_ped, a_veh)
+            acts[agent] = validate_action(agent, actions[agent], self._action_spaces[agent])[None]
+        info = self.sim.step(acts[PED], acts[VEH])
         obs = self._observations()
         rewards = {PED: float(info.ped_reward[0]), VEH: float(info.veh_reward[0])}
         trunc = bool(info.truncated[0])
@@ -163,8 +162,8 @@ class CrossingEnv(ParallelEnv):
         ped = dict(common, params=dict(self._params[PED]))
         veh = dict(common, params=dict(self._params[VEH]))
         if info is not None:
-            ped["reward_terms"] = {k: float(v[0]) for k, v in info.ped_terms.items()}
-            veh["reward_terms"] = {k: float(v[0]) for k, v in info.veh_terms.items()}
+            ped["reward_terms"] = {k: v.item() for k, v in info.ped_terms.items()}
+            veh["reward_terms"] = {k: v.item() for k, v in info.veh_terms.items()}
         return {PED: ped, VEH: veh}
 
     def state(self) -> np.ndarray:

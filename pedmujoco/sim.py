@@ -22,7 +22,7 @@ from pedmujoco import zones
 from pedmujoco.driver import integrate_vehicle, lowpass_accel
 from pedmujoco.geometry import SiteGeometry
 from pedmujoco.numeric import ONE, PI, TWO_PI, ZERO, any_true, const
-from pedmujoco.observations import Normaliser, pedestrian_features, vehicle_features
+from pedmujoco.observations import Feature, Normaliser, pedestrian_features, vehicle_features
 from pedmujoco.params import PARAM_NAMES, Population
 from pedmujoco.perception import BatchKalman
 from pedmujoco.rewards import RewardConfig, pedestrian_terms, total, vehicle_terms
@@ -416,7 +416,7 @@ class BatchSim:
         a third of building and normalising a dict of 38 arrays at N = 1. The result is
         the tables' ``Normaliser`` applied to ``raw_features()`` (tested).
         """
-        table = {}
+        table: dict[str, Feature] = {}
         for f in self.ped_norm.features + self.veh_norm.features:
             if table.setdefault(f.name, f) != f:
                 raise ValueError(f"feature {f.name!r} is scaled differently for the two agents")
