@@ -26,6 +26,8 @@ import numpy.typing as npt
 from filterpy.common import Q_discrete_white_noise
 from filterpy.kalman import KalmanFilter
 
+from pedmujoco.numeric import const
+
 FloatArray = npt.NDArray[np.float64]
 IndexLike = npt.ArrayLike  # bool mask (N,) or integer indices (k,)
 
@@ -142,7 +144,7 @@ class BatchKalman:
         # p00 + 2 dt p01 + dt^2 p11 + q00 == p00 + dt (p01 + p01_pred) + (q00 - dt q01):
         # the predicted p01 serves twice, two array operations fewer per step.
         self._q00_fused = self._q00 - self.dt * self._q01
-        self._dt = np.array(self.dt)  # 0-d array: numpy 2 multiplies by it faster than by a float
+        self._dt = const(self.dt)  # for the per-step arithmetic (pedmujoco.numeric)
         shape = (self.n_envs, dp)
         self._xp = np.zeros(shape)  # m
         self._xv = np.zeros(shape)  # m/s

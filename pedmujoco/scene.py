@@ -20,6 +20,7 @@ import numpy as np
 
 from pedmujoco.geometry import SiteGeometry
 from pedmujoco.numeric import any_true, const
+from pedmujoco.vision import DRIVER_EYE_HEIGHT, PED_EYE_HEIGHT
 
 _KERB_WIDTH = 0.2  # m, across the road
 _KERB_HEIGHT = 0.15  # m
@@ -33,11 +34,11 @@ class AgentDims:
 
     ped_radius: float = 0.25
     ped_height: float = 1.7
-    ped_eye_height: float = 1.6
+    ped_eye_height: float = PED_EYE_HEIGHT  # eq. (1) and the eye camera
     veh_length: float = 4.5
     veh_width: float = 1.8
     veh_height: float = 1.5
-    driver_eye_height: float = 1.2
+    driver_eye_height: float = DRIVER_EYE_HEIGHT
 
     def __post_init__(self) -> None:
         for name, v in self.__dict__.items():

@@ -30,8 +30,6 @@ from pedmujoco.scene import AgentDims, CrossingScene
 from pedmujoco.start_states import StartSampler, StartState
 from pedmujoco.variants import Variant
 from pedmujoco.vision import (
-    DRIVER_EYE_HEIGHT,
-    PED_EYE_HEIGHT,
     acuity_noise_factor,
     eccentricity_deg,
     position_noise_sd,
@@ -175,7 +173,9 @@ class BatchSim:
         # Both agents' beliefs in one bank, one axis per PERCEIVED coordinate.
         self.belief = BatchKalman(n, len(PERCEIVED), c.dt,
                                   (c.veh_accel_sd, c.ped_accel_sd, c.ped_accel_sd))
-        self._eye_height = np.array([[PED_EYE_HEIGHT], [DRIVER_EYE_HEIGHT]])  # m, (observer, 1)
+        # m, (observer, 1): the heights the scene's eye cameras sit at, so eq. (1) and the
+        # rendered views agree when AgentDims changes.
+        self._eye_height = np.array([[c.dims.ped_eye_height], [c.dims.driver_eye_height]])
         self._ballistic = np.full(n, variant.ped_ballistic)
         self._rows = np.arange(n)
         z = lambda: np.zeros(n)  # noqa: E731

@@ -11,9 +11,11 @@ from pettingzoo.test import parallel_api_test
 from pedmujoco import CrossingEnv, Population, StartState, get_variant
 from pedmujoco.params import PARAM_NAMES
 from pedmujoco.policy import RandomPolicy
-from pedmujoco.sim import BatchSim, draw_episode
+from pedmujoco.scene import AgentDims
+from pedmujoco.sim import BatchSim, SimConfig, draw_episode
 from pedmujoco.start_states import EmbeddedStartSampler
 from pedmujoco.variants import VARIANTS
+from pedmujoco.vision import position_noise_sd
 
 PED, VEH = "pedestrian", "vehicle"
 
@@ -68,6 +70,21 @@ def test_observe_is_the_feature_tables_applied_to_the_raw_features(variant: str)
         np.testing.assert_allclose(o_ped, ref_ped, rtol=0, atol=1e-12)
         np.testing.assert_allclose(o_veh, ref_veh, rtol=0, atol=1e-12)
     raw = sim.raw_features()
+    # Each row holds the quantity its name says (the matrix is built positionally).
+    named = {"t": sim.t, "ped_x": sim.ped_x, "ped_y": sim.ped_y, "ped_speed": sim.gait.speed,
+             "ped_heading": sim.ped_heading, "gaze": sim.gaze,
+             "step_time_left": sim.gait.step_time_left, "veh_x": sim.veh_x,
+             "veh_speed": sim.veh_speed, "veh_accel": sim.veh_accel,
+             "veh_target_accel": sim.veh_target, "veh_x_est": sim.veh_x_est,
+             "veh_x_var": sim.veh_x_var, "veh_speed_var": sim.veh_v_var,
+             "ped_x_est": sim.ped_est[:, 0], "ped_y_est": sim.ped_est[:, 1],
+             "ped_vx_est": sim.ped_est[:, 2], "ped_vy_est": sim.ped_est[:, 3],
+             "ped_x_var": sim.ped_var[:, 0], "ped_y_var": sim.ped_var[:, 1],
+             "ped_vx_var": sim.ped_var[:, 2], "ped_vy_var": sim.ped_var[:, 3],
+             "w_ped": sim.params["w_ped"], "nu_veh": sim.params["nu_veh"],
+             "mu_nu_ped": sim.pop_mu["nu_ped"], "sigma_w_ped": sim.pop_sigma["w_ped"]}
+    for name, value in named.items():
+        np.testing.assert_array_equal(raw[name], value, err_msg=name)
     np.testing.assert_array_equal(raw["veh_speed_est"], -sim.percept.vel[:, 0])  # a speed, not a velocity
     if not get_variant(variant).noise:
         np.testing.assert_array_equal(raw["veh_speed_est"], sim.veh_speed)
@@ -183,6 +200,19 @@ def test_looking_at_the_vehicle_lowers_the_pedestrians_uncertainty() -> None:
         run(env, ped_action(env, 0.0, gaze=gaze), np.array([0.0]), 15)
         var[label] = env.sim.veh_x_var[0]
     assert var["at"] < 0.2 * var["away"]
+
+
+@pytest.mark.parametrize("eye_height", [1.0, 1.6])
+def test_eq1_uses_the_scenes_eye_height(eye_height: float) -> None:
+    """The eye camera and eq. (1) share one height: a lower eye sees depth worse."""
+    cfg = SimConfig(dims=AgentDims(ped_eye_height=eye_height))
+    env = CrossingEnv("VC_noise", config=cfg)  # noise alone: veh_x_var is the eq. (1) variance
+    env.reset(seed=3, options={"start_state": StartState(0.0, -4.0, 1.2, 0.0, 30.0, 10.0)})
+    s = env.sim
+    d = math.hypot(s.ped_x[0] - s.veh_x[0], s.ped_y[0] - s.veh_y[0])
+    sd = position_noise_sd(abs(s.veh_x[0]), d, eye_height, s.params["nu_ped"][0])
+    assert s.veh_x_var[0] == pytest.approx(max(sd, 1e-3) ** 2, rel=1e-12)
+    assert env.sim.scene.model.body("pedestrian_head").pos[2] == pytest.approx(eye_height)
 
 
 def test_without_noise_the_vehicle_is_seen_exactly() -> None:
