@@ -21,6 +21,9 @@ Seeding contract: rollout ``m`` (segment ``m // repeats``, repeat ``m % repeats`
 started from ``draw_episode(np.random.default_rng(seeds[m]), ..., population, start)``,
 which is exactly what ``CrossingEnv.reset(seed=seeds[m], options={"start_state": ...,
 "population": ...})`` does, so the batch reproduces single episodes (tests/test_rollout.py).
+One exception, the paper's: the segments of one pair share the individual (the drawn
+non-policy parameter values) of the same repeat, the one drawn for the pair's first
+segment in ``segments``. Full-length segments (one per pair) are unaffected.
 ``seeds`` derive from ``seed`` alone, so an objective compares populations under
 common random numbers (the same belief and observation noise for every candidate).
 
@@ -231,9 +234,15 @@ def rollout(
     seeds = episode_seeds(seed, m)
     sim = BatchSim(m, v, cfg)
     sampler = EmbeddedStartSampler(cfg.geometry)  # unused: every start is given
+    # The paper: the 2 s segments of a pair share the drawn non-policy parameter values.
+    # Repeat r of every segment of a pair takes the individual drawn for repeat r of the
+    # pair's first segment here; its own noise and belief draws are kept.
+    individual: dict[tuple[str, int], dict[str, float]] = {}
     for i in range(m):
         d = draw_episode(np.random.default_rng(int(seeds[i])), sampler, cfg.max_steps,
                          population=population, start=segments[seg_idx[i]].start)
+        key = (segments[seg_idx[i]].pair_id, int(rep_idx[i]))
+        d = d._replace(individual=individual.setdefault(key, d.individual))
         sim.reset_one(i, d)
 
     t = horizon + 1

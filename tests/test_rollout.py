@@ -195,3 +195,36 @@ def test_stochastic_policy_rollouts_repeat_and_leave_torch_state_alone() -> None
     np.testing.assert_array_equal(a.states.ped_y, b.states.ped_y)
     assert not np.array_equal(np.nan_to_num(a.states.ped_y), np.nan_to_num(c.states.ped_y))
     assert torch.equal(torch.get_rng_state(), before)
+
+
+def test_segments_of_a_pair_share_the_individual_of_each_repeat(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Paper, fitting: the three 2 s segments of a 6 s pair use shared non-policy parameter
+    values. Per (pair, repeat) every segment gets the same drawn individual; other repeats
+    and other pairs draw their own; each segment keeps its own observation noise."""
+    from pedmujoco.sim import BatchSim
+
+    seen: list = []
+    orig = BatchSim.reset_one
+
+    def spy(self, i, d):  # type: ignore[no-untyped-def]
+        seen.append(d)
+        return orig(self, i, d)
+
+    monkeypatch.setattr(BatchSim, "reset_one", spy)
+    data = _set()
+    segs = split_segments(data, 2.0)
+    assert len(segs) == 9  # three pairs of 6 s, three segments each
+    repeats = 4
+    pop = Population.midpoint()  # sigmas > 0: individuals differ from draw to draw
+    rollout(ConstantPolicy(get_variant("VMC")), "VMC", pop, segs, repeats=repeats, seed=3, data=data)
+    assert len(seen) == len(segs) * repeats
+    by_key: dict = {}
+    for m, d in enumerate(seen):
+        seg = segs[m // repeats]
+        by_key.setdefault((seg.pair_id, m % repeats), []).append(d)
+    for draws in by_key.values():
+        assert len(draws) == 3
+        assert all(d.individual == draws[0].individual for d in draws)
+        assert not np.array_equal(draws[0].noise_z, draws[1].noise_z)
+    firsts = [v[0].individual["w_ped"] for v in by_key.values()]
+    assert len(set(firsts)) == len(firsts)  # every (pair, repeat) has its own individual
