@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import argparse
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -51,7 +51,13 @@ def _frame_panel(ax, p: Pair) -> None:  # type: ignore[no-untyped-def]
     ax.legend(loc="upper left", fontsize=7)
 
 
-def _dut_panel(ax, p: Pair, root: str | None) -> bool:  # type: ignore[no-untyped-def]
+PixelMap = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
+
+
+def dut_background(p: Pair, root: str | None = None) -> tuple[np.ndarray, PixelMap] | None:
+    """The background image of a DUT pair's clip and the map from the crossing frame
+    (m) to its pixels, or None when the DUT folder is not found. Used to draw real and
+    simulated paths over the site (this module, fitting.study_figures)."""
     import matplotlib.pyplot as plt
 
     from data import dut
@@ -59,20 +65,34 @@ def _dut_panel(ax, p: Pair, root: str | None) -> bool:  # type: ignore[no-untype
     try:
         r = dut.resolve_root(root)
     except FileNotFoundError:
-        return False
+        return None
     site = dut.load_site()
     clip = int(str(p.meta["clip"]).removeprefix("dut"))
     fmap = dut.frame_from_meta(site, p.meta)
     off = site.offsets[clip]
     ratio = dut.ratio(r, clip)
     im = plt.imread(dut.clip_files(r, clip)["background"])
-    ax.imshow(im)
     a = np.asarray(fmap.A)
 
     def to_px(xf: np.ndarray, yf: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         q = a.T @ np.vstack([xf, yf])  # A is orthonormal: inverse = transpose
         return (q[0] + fmap.origin[0] + off[0]) * ratio, (q[1] + fmap.origin[1] + off[1]) * ratio
 
+    return im, to_px
+
+
+def _dut_panel(ax, p: Pair, root: str | None) -> bool:  # type: ignore[no-untyped-def]
+    from data import dut
+
+    bg = dut_background(p, root)
+    if bg is None:
+        return False
+    im, to_px = bg
+    site = dut.load_site()
+    clip = int(str(p.meta["clip"]).removeprefix("dut"))
+    off = site.offsets[clip]
+    ratio = dut.ratio(dut.resolve_root(root), clip)
+    ax.imshow(im)
     for name, xs, ys in (
         ("west kerb", [site.west_kerb_x] * 2, [0, 30]),
         ("centre line", [site.centre_line_x] * 2, [0, 30]),

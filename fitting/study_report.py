@@ -1,0 +1,251 @@
+"""``DIR/results.json`` and ``DIR/REPORT.md`` of a study, from its task outputs only.
+
+Per model (replay, BC, each variant): Table 2 (NLL, ADE, FDE) as mean ± sample sd over
+the seeds' evaluations (sd null with one seed), per-feature NLL and KS, outcome shares
+and agreement, the reverse view, the fitted populations per seed; the K-fold table
+(validation NLL per fold = mean over seeds, ranking per fold, agreement); the same for
+every ``--eval-data`` set; the paper's Leeds values beside Table 2 (another data set);
+and which of the paper's findings hold here. No wall-clock figure goes into
+results.json, so two runs of the same study give identical files.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fitting.study_plan import BC, MAIN, Task
+from fitting.study_profiles import StudySettings
+from pedmujoco.atomic import atomic_write_bytes, atomic_write_json, atomic_write_text
+
+#: The paper's Table 2 (Leeds data, another site and data set than the study's).
+PAPER_LEEDS = {"NLL": {"BC": 3.92, "NC": 3.57, "VC": 3.28, "MC": 3.19, "VMC": 2.42},
+               "ADE": {"BC": 5.92, "NC": 5.17, "VC": 4.60, "MC": 5.61, "VMC": 2.87},
+               "FDE": {"BC": 11.54, "NC": 11.79, "VC": 11.36, "MC": 9.41, "VMC": 5.41}}
+INTERACTIONS = ("vehicle_first", "ped_first_yield", "ped_first_no_yield")
+EVAL_FIGURES = ("distributions.png", "distributions_all.png", "trajectories.png", "speed_profiles.png",
+                "gaze.png", "target_accel.png", "site_trajectories.png", "gaze_arrows.png")
+
+
+def _clean(x: Any) -> Any:
+    """NaN/inf -> None (strict JSON, and None == None where NaN != NaN)."""
+    if isinstance(x, dict):
+        return {k: _clean(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_clean(v) for v in x]
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
+
+
+def _ms(vals: Sequence[float]) -> tuple[float, float | None]:
+    a = np.array([v for v in vals if v is not None], dtype=float)
+    if len(a) == 0:
+        return math.nan, None
+    return float(a.mean()), (float(a.std(ddof=1)) if len(a) > 1 else None)
+
+
+def _read(path: Path) -> dict[str, Any] | None:
+    return json.loads(path.read_text(encoding="utf-8")) if path.is_file() else None
+
+
+def model_table(tables: Sequence[Mapping[str, Any]], seeds: Sequence[int]) -> dict[str, Any]:
+    """Aggregate ``fitting.evaluate`` table.json documents (one per seed) per model."""
+    names = list(tables[0]["models"]) if tables else []
+    out: dict[str, Any] = {}
+    for n in names:
+        rows = [t["models"][n] for t in tables]
+        e: dict[str, Any] = {}
+        for k in ("NLL", "ADE", "FDE"):
+            e[k], e[f"{k}_sd"] = _ms([r[k] for r in rows])
+        e["agreement"], e["agreement_sd"] = _ms([r["outcomes"]["agreement"] for r in rows])
+        e["outcomes"] = {o: _ms([r["outcomes"][o] for r in rows])[0] for o in rows[0]["outcomes"]}
+        e["features"] = {f: {"NLL": _ms([r["features"][f]["NLL"] for r in rows])[0],
+                             "KS": _ms([r["features"][f]["KS"] for r in rows])[0]}
+                         for f in rows[0]["features"]}
+        e["reverse"] = {"NLL": _ms([r["reverse"]["NLL"] for r in rows])[0],
+                        "features": {f: _ms([r["reverse"]["features"][f] for r in rows])[0]
+                                     for f in rows[0]["reverse"]["features"]}}
+        e["population"] = {f"seed{s}": r["population"] for s, r in zip(seeds, rows, strict=True)}
+        e["variant"] = rows[0]["variant"]
+        out[n] = e
+    return out
+
+
+def folds_table(cv: Mapping[int, Sequence[Mapping[str, Any]]]) -> dict[str, Any]:
+    """Validation NLL per fold and model (mean over seeds), mean ± sd over folds, rankings."""
+    per_fold = []
+    for f in sorted(cv):
+        docs = cv[f]
+        models = list(docs[0]["validation_nll"])
+        v = {m: _ms([d["validation_nll"][m] for d in docs])[0] for m in models}
+        per_fold.append({"fold": f, "validation_nll": v, "ranking": sorted(v, key=lambda m: (v[m], m)),
+                         "test_pairs": docs[0]["test_pairs"]})
+    if not per_fold:
+        return {"per_fold": [], "mean": {}, "sd": {}, "ranking": [], "rankings_agree": None}
+    models = list(per_fold[0]["validation_nll"])
+    mean, sd = {}, {}
+    for m in models:
+        mean[m], sd[m] = _ms([p["validation_nll"][m] for p in per_fold])
+    ranking = sorted(mean, key=lambda m: (mean[m], m))
+    return {"per_fold": per_fold, "mean": mean, "sd": sd, "ranking": ranking,
+            "rankings_agree": all(p["ranking"] == ranking for p in per_fold)}
+
+
+def findings(models: Mapping[str, Any], folds: Mapping[str, Any], real: Mapping[str, float]) -> list[dict]:
+    """The paper's claims, each with whether it holds on this data and by how much."""
+    cand = {n: m for n, m in models.items() if n != "replay"}
+    out: list[dict[str, Any]] = []
+    if "VMC" not in cand:
+        return out
+    for k in ("NLL", "ADE", "FDE"):
+        best = min(cand, key=lambda n: (cand[n][k], n))
+        others = [cand[n][k] for n in cand if n != "VMC"]
+        margin = (min(others) - cand["VMC"][k]) if others else math.nan
+        out.append({"finding": f"VMC has the lowest {k}", "holds": best == "VMC",
+                    "detail": f"VMC {cand['VMC'][k]:.3f}, best {best} {cand[best][k]:.3f}; VMC's margin "
+                              f"to the best other model {margin:+.3f} (positive: VMC better)"})
+    if BC in cand:
+        d = {k: cand[BC][k] - cand["VMC"][k] for k in ("NLL", "ADE", "FDE")}
+        out.append({"finding": "VMC is better than BC (NLL, ADE and FDE)", "holds": all(v > 0 for v in d.values()),
+                    "detail": ", ".join(f"BC - VMC {k} {v:+.3f}" for k, v in d.items())})
+    present = [o for o in INTERACTIONS if real.get(o, 0) > 0]
+    repro = {n: all(m["outcomes"].get(o, 0) > 0 for o in present) for n, m in cand.items()}
+    out.append({"finding": "only VMC reproduces " + ", ".join(present) + " (of the real outcomes)",
+                "holds": repro["VMC"] and not any(v for n, v in repro.items() if n != "VMC"),
+                "detail": "models producing every one: " + (", ".join(n for n, v in repro.items() if v) or "none")})
+    if folds.get("per_fold"):
+        full = sorted(cand, key=lambda n: (cand[n]["NLL"], n))
+        out.append({"finding": "the ranking is stable across folds (and equals the full-data ranking)",
+                    "holds": bool(folds["rankings_agree"]) and folds["ranking"] == full,
+                    "detail": f"fold rankings {[p['ranking'] for p in folds['per_fold']]}; full data {full}"})
+    return out
+
+
+def _f(v: Any) -> str:
+    return "n/a" if v is None or (isinstance(v, float) and not math.isfinite(v)) else f"{v:.2f}"
+
+
+def _pm(m: Mapping[str, Any], k: str) -> str:
+    return _f(m[k]) + ("" if m.get(f"{k}_sd") is None else f" ± {_f(m[f'{k}_sd'])}")
+
+
+def report_markdown(st: StudySettings, res: Mapping[str, Any], state: Mapping[str, Any],
+                    figs: Sequence[str]) -> str:
+    models = res["models"]
+    names = list(models)
+    head = "| | " + " | ".join(names) + " |\n|---|" + "---|" * len(names)
+    L = [f"# Study on {Path(st.data).name}", "",
+         f"Profile `{st.profile}`: variants {', '.join(st.variants)}, seeds {list(st.seeds)}, {st.folds} folds, "
+         f"BO {st.iters} evaluations ({st.initial} random), {st.repeats} rollouts per 2 s segment, "
+         f"{st.eval_repeats} per pair in the evaluation; training {st.train}.", ""]
+    if res["incomplete"]:
+        L += [f"**Incomplete:** tasks that failed or were skipped: {', '.join(res['incomplete'])}.", ""]
+    L += ["## Table 2: NLL, ADE, FDE (mean ± sd over seeds)", "", head]
+    for k, lab in (("NLL", "NLL"), ("ADE", "ADE (m)"), ("FDE", "FDE (m)")):
+        L.append(f"| {lab} | " + " | ".join(_pm(models[n], k) for n in names) + " |")
+    L += ["", "The paper's values, **Leeds data set (another site and data set; not comparable in "
+          "absolute terms, only in ranking)**:", "", "| | " + " | ".join(PAPER_LEEDS["NLL"]) + " |",
+          "|---|" + "---|" * len(PAPER_LEEDS["NLL"])]
+    for k in ("NLL", "ADE", "FDE"):
+        L.append(f"| {k} | " + " | ".join(f"{v:.2f}" for v in PAPER_LEEDS[k].values()) + " |")
+    L += ["", "## Which of the paper's findings hold on this data", ""]
+    for fnd in res["findings"]:
+        L.append(f"- **{'holds' if fnd['holds'] else 'does not hold'}**: {fnd['finding']} ({fnd['detail']})")
+    feats = list(next(iter(models.values()))["features"]) if models else []
+    L += ["", "## Per-feature NLL / KS (mean over seeds)", "", head]
+    for f in feats:
+        L.append(f"| {f} | " + " | ".join(f"{_f(models[n]['features'][f]['NLL'])} / "
+                                          f"{_f(models[n]['features'][f]['KS'])}" for n in names) + " |")
+    L += ["", "## Outcomes (share of rollouts) and agreement with the real outcome", "",
+          "| | real | " + " | ".join(names) + " |", "|---|---|" + "---|" * len(names)]
+    for o in res["real_outcomes"]:
+        L.append(f"| {o} | {_f(res['real_outcomes'][o])} | " +
+                 " | ".join(_f(models[n]["outcomes"].get(o)) for n in names) + " |")
+    L.append("| agreement | 1.00 | " + " | ".join(_pm(models[n], "agreement") for n in names) + " |")
+    L += ["", "## Reverse (Waymo-style) view: real values under the model's histograms", "", head,
+          "| composite NLL | " + " | ".join(_f(models[n]["reverse"]["NLL"]) for n in names) + " |"]
+    fo = res["folds"]
+    if fo["per_fold"]:
+        ms = list(fo["mean"])
+        L += ["", f"## {st.folds}-fold check: validation NLL (2 s segments, fitted on the other folds)", "",
+              "| model | " + " | ".join(f"fold {p['fold']}" for p in fo["per_fold"]) + " | mean ± sd |",
+              "|---|" + "---|" * (len(fo["per_fold"]) + 1)]
+        for m in ms:
+            sd = fo["sd"][m]
+            L.append(f"| {m} | " + " | ".join(_f(p["validation_nll"][m]) for p in fo["per_fold"]) +
+                     f" | {_f(fo['mean'][m])}{'' if sd is None else ' ± ' + _f(sd)} |")
+        L.append("")
+        for p in fo["per_fold"]:
+            L.append(f"- fold {p['fold']} ranking: {' < '.join(p['ranking'])}")
+        L.append(f"- ranking by mean: {' < '.join(fo['ranking'])} "
+                 f"({'every fold agrees' if fo['rankings_agree'] else 'folds disagree'})")
+    L += ["", "## Fitted populations", ""]
+    for n in names:
+        for seed, pop in models[n]["population"].items():
+            if pop:
+                L.append(f"- {n} {seed}: " + ", ".join(f"{k} {v:.4g}" for k, v in pop.items()))
+    for name, ed in res["eval_data"].items():
+        em = ed["models"]
+        en = list(em)
+        L += ["", f"## Evaluation on `{name}` (models fitted on {Path(st.data).name})", "",
+              "| | " + " | ".join(en) + " |", "|---|" + "---|" * len(en)]
+        for k in ("NLL", "ADE", "FDE"):
+            L.append(f"| {k} | " + " | ".join(_pm(em[n], k) for n in en) + " |")
+        L.append("| agreement | " + " | ".join(_pm(em[n], "agreement") for n in en) + " |")
+    L += ["", "## Figures", ""] + [f"![{f}](figures/{f})" for f in figs]
+    tot = state.get("summary", {})
+    L += ["", f"Tasks: {tot.get('done', 0)} run now, {tot.get('reused', 0)} reused; timings in study.json."]
+    return "\n".join(L) + "\n"
+
+
+def write_report(out: Path, st: StudySettings, tasks: Sequence[Task], state: Mapping[str, Any]) -> None:
+    """results.json, REPORT.md and figures/ from whatever tasks finished."""
+    from fitting.study_figures import reward_curves
+
+    tdir = out / "tasks"
+    ok = {k for k, r in state["tasks"].items() if r["status"] in ("done", "reused")}
+    incomplete = sorted(set(state["tasks"]) - ok)
+    sets: dict[str, dict[str, Any]] = {}
+    for name in (MAIN, *(e[0] for e in st.eval_data)):
+        seeds = [s for s in st.seeds if f"evaluate-{name}-s{s}" in ok]
+        tables = [_read(tdir / f"evaluate-{name}-s{s}" / "table.json") for s in seeds]
+        sets[name] = {"models": model_table([t for t in tables if t], seeds),
+                      "real_outcomes": tables[0]["real_outcomes"] if tables and tables[0] else {}}
+    cv: dict[int, list[dict[str, Any]]] = {}
+    for f in range(st.folds):
+        for s in st.seeds:
+            d = _read(tdir / f"cv-s{s}-f{f}" / "scores.json") if f"cv-s{s}-f{f}" in ok else None
+            if d:
+                cv.setdefault(f, []).append(d)
+    folds = folds_table(cv)
+    main = sets.pop(MAIN)
+    res = {"models": main["models"], "real_outcomes": main["real_outcomes"], "folds": folds,
+           "eval_data": {n: {"models": v["models"], "real_outcomes": v["real_outcomes"]}
+                         for n, v in sets.items()},
+           "paper_leeds": {"data_set": "Leeds (the paper's Table 2): another data set", **PAPER_LEEDS},
+           "findings": findings(main["models"], folds, main["real_outcomes"]),
+           "incomplete": incomplete, "settings": st.to_dict()}
+    res = _clean(res)
+    figdir = out / "figures"
+    figdir.mkdir(parents=True, exist_ok=True)
+    figs = []
+    runs = {v: [tdir / f"train-{v}-s{s}" / "progress.csv" for s in st.seeds if f"train-{v}-s{s}" in ok]
+            for v in st.variants}
+    if any(runs.values()):
+        reward_curves(runs, figdir / "reward_curves.png")
+        figs.append("reward_curves.png")
+    first = next((s for s in st.seeds if f"evaluate-{MAIN}-s{s}" in ok), None)
+    if first is not None:
+        for f in EVAL_FIGURES:
+            src = tdir / f"evaluate-{MAIN}-s{first}" / f
+            if src.is_file():
+                atomic_write_bytes(figdir / f, src.read_bytes())
+                figs.append(f)
+    atomic_write_json(out / "results.json", res)
+    atomic_write_text(out / "REPORT.md", report_markdown(st, res, state, figs))
