@@ -33,7 +33,7 @@ PROFILES: dict[str, dict[str, Any]] = {
     "quick": {"seeds": (0, 1), "folds": 3, "iters": 40, "initial": 15, "repeats": 2,
               "eval_repeats": 5, "bc_ped_epochs": 200, "bc_veh_epochs": 15_000},
     "smoke": {"seeds": (0,), "folds": 2, "iters": 4, "initial": 2, "repeats": 1,
-              "eval_repeats": 2, "bc_ped_epochs": 10, "bc_veh_epochs": 30},
+              "eval_repeats": 1, "bc_ped_epochs": 10, "bc_veh_epochs": 30},
 }
 
 

@@ -1,0 +1,247 @@
+"""``python -m fitting.study`` end to end on a real Ray runtime: a local one and a head
+node started here on 127.0.0.1; a SIGKILLed driver continues to the same results; bad
+input is refused with nothing written; BC's folds never train on a validation pair."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from data.canonical import Pair, make_set, write_set
+from fitting.study import main
+from pedmujoco.geometry import SiteGeometry
+
+DT = 0.1  # s
+META = {"clip": "c", "ped_track_id": 1, "veh_track_id": 2, "time_offset_s": 0.0, "n_others_within_10m": 0}
+VARIANTS = "NC,VMC"  # two of the four keep the three runs below inside the test budget
+MODEL_KEYS = {"NLL", "NLL_sd", "ADE", "ADE_sd", "FDE", "FDE_sd", "agreement", "features", "population"}
+
+
+def _pair(pid: str, g: np.random.Generator, n: int = 41) -> Pair:
+    """A pedestrian crossing at 1-1.6 m/s; a vehicle braking (some pairs) or cruising."""
+    t = np.arange(n) * DT
+    v0, a = g.uniform(6, 11), g.choice([0.0, -1.5])
+    v = np.maximum(v0 + a * t, 0.0)
+    x = g.uniform(15, 30) - np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * DT)])
+    ps = g.uniform(1.0, 1.6)
+    return Pair(pid, "synthetic", DT, SiteGeometry(), t, ped_x=np.full(n, g.uniform(-3, 3)),
+                ped_y=g.uniform(-5, -3) + ps * t, ped_speed=np.full(n, ps), ped_heading=np.zeros(n),
+                veh_x=x, veh_y=np.zeros(n), veh_speed=v, veh_heading=np.full(n, np.pi), meta=dict(META))
+
+
+def _write(path: Path, n_pairs: int, seed: int) -> Path:
+    g = np.random.default_rng(seed)
+    write_set(make_set([_pair(f"p{i}", g) for i in range(n_pairs)], "synthetic", DT), path)
+    return path
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    d = tmp_path_factory.mktemp("study_data")
+    return _write(d / "main.csv", 6, 0), _write(d / "other.csv", 4, 1)
+
+
+def _args(data: tuple[Path, Path], out: Path, *extra: str) -> list[str]:
+    return [sys.executable, "-m", "fitting.study", "--data", str(data[0]), "--variants", VARIANTS,
+            "--profile", "smoke", "--eval-data", f"other={data[1]}", "--out", str(out), *extra]
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@pytest.fixture(scope="module")
+def local_run(data: tuple[Path, Path], tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The uninterrupted reference: its own local runtime (ray.init num_cpus=2, no dashboard)."""
+    out = tmp_path_factory.mktemp("study_local") / "out"
+    r = subprocess.run([*_args(data, out), "--cpus", "2"], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    return out
+
+
+@pytest.fixture(scope="module")
+def head_node():  # type: ignore[no-untyped-def]
+    """A Ray head node on 127.0.0.1 as this test's child, in its own process group."""
+    port = _free_port()
+    ray_bin = str(Path(sys.executable).parent / "ray")
+    p = subprocess.Popen([ray_bin, "start", "--head", "--block", "--node-ip-address=127.0.0.1",
+                          f"--port={port}", "--num-cpus=2", "--include-dashboard=false",
+                          "--disable-usage-stats"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                         start_new_session=True)
+    try:
+        deadline = time.monotonic() + 90
+        while True:
+            try:
+                socket.create_connection(("127.0.0.1", port), timeout=1).close()
+                break
+            except OSError:
+                assert p.poll() is None and time.monotonic() < deadline, "ray head node did not start"
+                time.sleep(0.5)
+        time.sleep(3)  # the GCS listens before the raylet has registered
+        yield f"127.0.0.1:{port}"
+    finally:
+        for sig, wait in ((signal.SIGTERM, 20), (signal.SIGKILL, 10)):
+            try:
+                os.killpg(p.pid, sig)
+                p.wait(timeout=wait)
+                break
+            except ProcessLookupError:
+                break
+            except subprocess.TimeoutExpired:
+                continue
+
+
+def _results(out: Path) -> dict:
+    return json.loads((out / "results.json").read_text())
+
+
+def test_smoke_results_have_every_key(local_run: Path) -> None:
+    res = _results(local_run)
+    assert set(res["models"]) == {"replay", "BC", "NC", "VMC"}
+    for m in res["models"].values():
+        assert MODEL_KEYS <= set(m)
+        assert m["NLL_sd"] is None  # one seed: no sd (null, not a made-up 0)
+        assert set(next(iter(m["features"].values()))) == {"NLL", "KS"}
+    assert set(res["models"]["VMC"]["population"]["seed0"]) >= {"mu_nu_ped", "mu_w_veh"}
+    assert res["models"]["replay"]["ADE"] == 0.0
+    folds = res["folds"]
+    assert {"per_fold", "mean", "sd", "ranking", "rankings_agree"} <= set(folds)
+    assert len(folds["per_fold"]) == 2
+    for f in folds["per_fold"]:
+        assert f["ranking"] == sorted(f["validation_nll"], key=f["validation_nll"].get)
+    assert set(res["eval_data"]) == {"other"}
+    for m in res["eval_data"]["other"]["models"].values():
+        assert MODEL_KEYS <= set(m)
+    assert {f["finding"].split(" (")[0] for f in res["findings"]} >= {"VMC has the lowest NLL"}
+    assert res["incomplete"] == []
+    report = (local_run / "REPORT.md").read_text()
+    assert "Leeds" in report and "fold 1 ranking" in report
+    for fig in ("reward_curves.png", "distributions.png", "gaze_arrows.png"):
+        assert (local_run / "figures" / fig).stat().st_size > 1000
+        assert f"figures/{fig}" in report
+    st = json.loads((local_run / "study.json").read_text())
+    assert all(r["status"] == "done" and r["cpu_s"] > 0 for r in st["tasks"].values())
+    assert st["ray"]["cpus"] == 2
+
+
+def test_study_on_a_head_node_gives_the_local_results(data, head_node, local_run, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    out = tmp_path / "cluster"
+    r = subprocess.run([*_args(data, out), "--ray-address", head_node], capture_output=True, text=True,
+                       timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert json.loads((out / "study.json").read_text())["ray"]["address"] == head_node
+    assert _results(out) == _results(local_run)
+
+
+def test_killed_driver_continues_to_the_uninterrupted_results(data, head_node, local_run,  # type: ignore[no-untyped-def]
+                                                              tmp_path: Path) -> None:
+    out = tmp_path / "killed"
+    args = [*_args(data, out), "--ray-address", head_node]
+    p = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 300
+    tasks = out / "tasks"
+    finished: list[Path] = []
+    while not finished or len(finished) < 2:
+        assert p.poll() is None and time.monotonic() < deadline, "study ended before it could be killed"
+        finished = [d for d in tasks.glob("*") if (d / "task.json").is_file()] if tasks.is_dir() else []
+        time.sleep(0.2)
+    p.send_signal(signal.SIGKILL)
+    p.wait()
+    before = {d.name: (d / "task.json").read_bytes()
+              for d in tasks.glob("*") if (d / "task.json").is_file()}
+    time.sleep(3)  # Ray ends the dead driver's workers when it notices the job is gone
+    r = subprocess.run(args, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    st = json.loads((out / "study.json").read_text())
+    assert st["invocations"] == 2
+    for tid, blob in before.items():
+        assert st["tasks"][tid]["status"] == "reused", tid
+        assert (tasks / tid / "task.json").read_bytes() == blob  # not run again
+    assert any(rec["status"] == "done" for rec in st["tasks"].values())  # the rest ran now
+    assert not list(tasks.glob("*.partial"))
+    assert _results(out) == _results(local_run)
+
+
+# --------------------------------------------------------------------------- bad input
+
+
+def _refused(argv: list[str], capsys: pytest.CaptureFixture[str], out: Path, words: str) -> None:
+    existed = sorted(out.rglob("*")) if out.exists() else None
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error:") and words in err, err
+    assert (sorted(out.rglob("*")) if out.exists() else None) == existed  # nothing written
+
+
+def test_bad_input_is_refused_and_nothing_written(data, tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
+    out = tmp_path / "o"
+    base = ["--data", str(data[0]), "--profile", "smoke", "--out", str(out)]
+    _refused([*base, "--variants", "NC,XYZ"], capsys, out, "--variants")
+    _refused([*base, "--variants", "NC,NC"], capsys, out, "--variants")
+    _refused(["--data", str(tmp_path / "missing.csv"), "--out", str(out)], capsys, out, "missing.csv")
+    _refused([*base, "--ray-address", f"127.0.0.1:{_free_port()}"], capsys, out, "--ray-address")
+    _refused([*base, "--eval-data", f"x={tmp_path / 'nope.csv'}"], capsys, out, "nope.csv")
+    out.mkdir()
+    (out / "notes.txt").write_text("someone's work")
+    _refused(base, capsys, out, "holds no study")
+
+
+def test_a_changed_setting_is_refused_by_name(local_run: Path, data, capsys) -> None:  # type: ignore[no-untyped-def]
+    argv = _args(data, local_run)[3:]
+    _refused([*argv, "--iters", "5"], capsys, local_run, "iters: 4")
+
+
+# --------------------------------------------------------------------------- BC folds
+
+
+def test_bc_fold_never_trains_on_a_validation_pair(tmp_path: Path) -> None:
+    """Changing only the validation pairs leaves the fold's nets bit-identical; changing a
+    training pair does not (so the comparison can fail)."""
+    import torch
+
+    from data.canonical import load_set
+    from data.splits import kfold_pairs
+    from fitting.study_tasks import bc_task
+
+    path = _write(tmp_path / "d.csv", 6, 3)
+    s = load_set(path)
+    fold = kfold_pairs(s, 2, seed=0)[0]
+    val = {p.pair_id for p in fold.test}
+
+    def with_changed(ids: set[str], name: str) -> Path:
+        pairs = []
+        for p in s.pairs:
+            if p.pair_id in ids:
+                p = Pair(p.pair_id, p.source, p.dt, p.site, p.t, ped_x=p.ped_x + 0.7, ped_y=p.ped_y,
+                         ped_speed=p.ped_speed * 1.3, ped_heading=p.ped_heading, veh_x=p.veh_x,
+                         veh_y=p.veh_y, veh_speed=p.veh_speed, veh_heading=p.veh_heading, meta=p.meta)
+            pairs.append(p)
+        out = tmp_path / name
+        write_set(make_set(pairs, "synthetic", DT), out)
+        return out
+
+    def weights(csv: Path) -> tuple[list[str], dict]:
+        work = tmp_path / f"bc_{csv.stem}"
+        work.mkdir()
+        r = bc_task(work, {"seed": 0, "data": str(csv), "ped_epochs": 5, "veh_epochs": 5, "fold": 0,
+                           "folds": 2, "fold_seed": 0})
+        return r["train_pairs"], torch.load(work / "bc_state.pt", weights_only=True)
+
+    train_ids, w0 = weights(path)
+    assert set(train_ids) == {p.pair_id for p in fold.train} and not set(train_ids) & val
+    _, w_val = weights(with_changed(val, "val_changed.csv"))
+    _, w_train = weights(with_changed({fold.train[0].pair_id}, "train_changed.csv"))
+    same = lambda a, b: all(torch.equal(a[k][n], b[k][n]) for k in a for n in a[k])  # noqa: E731
+    assert same(w0, w_val)
+    assert not same(w0, w_train)
