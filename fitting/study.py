@@ -212,14 +212,15 @@ def run_graph(tasks: list[Task], tasks_dir: Path, state: dict[str, Any], save: A
             try:
                 doc = ray.get(ref)
                 rec.update(status="done", wall_s=doc["wall_s"], cpu_s=doc["cpu_s"], host=doc["host"],
-                           invocation=state["invocations"])
+                           invocation=state["invocations"], attempts=doc.get("attempts", 1))
             except Exception as e:  # a RayTaskError (after Ray's retries) or a lost worker
                 bad = [d for d in by_id[tid].deps if state["tasks"][d]["status"] in ("failed", "skipped")]
                 if bad:
                     rec.update(status="skipped", error=f"dependency {bad[0]} did not finish")
                 else:
                     cause = getattr(e, "cause", None) or e
-                    rec.update(status="failed", error=f"{type(cause).__name__}: {cause}"[:2000])
+                    rec.update(status="failed", error=f"{type(cause).__name__}: {cause}"[:2000],
+                               attempts=study_store.attempts_so_far(tasks_dir, tid))
             prog.update(by_id[tid].kind, rec["status"] == "done")
             save()
 

@@ -57,7 +57,8 @@ def plan(st: StudySettings, tasks_dir: Path, dut_root: str | None = None) -> lis
         for name, path, _ in ((MAIN, st.data, st.data_sha256), *st.eval_data):
             out.append(Task(f"evaluate-{name}-s{seed}", "evaluate",
                             {"seed": seed, "data": path, "name": name, "repeats": st.eval_repeats,
-                             "models": models, "dut_root": dut_root}, deps))
+                             "models": models, "dut_root": dut_root, "figures": name == MAIN},
+                            deps))
         for f in range(st.folds):
             fm = {BC: {"run": f"{t}/bc-s{seed}-f{f}", "fit": None}}
             for v in st.variants:

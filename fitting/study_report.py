@@ -112,13 +112,15 @@ def findings(models: Mapping[str, Any], folds: Mapping[str, Any], real: Mapping[
                               f"to the best other model {margin:+.3f} (positive: VMC better)"})
     if BC in cand:
         d = {k: cand[BC][k] - cand["VMC"][k] for k in ("NLL", "ADE", "FDE")}
-        out.append({"finding": "VMC is better than BC (NLL, ADE and FDE)", "holds": all(v > 0 for v in d.values()),
+        out.append({"finding": "VMC is better than BC (NLL, ADE and FDE)",
+                    "holds": all(v > 0 for v in d.values()),
                     "detail": ", ".join(f"BC - VMC {k} {v:+.3f}" for k, v in d.items())})
     present = [o for o in INTERACTIONS if real.get(o, 0) > 0]
     repro = {n: all(m["outcomes"].get(o, 0) > 0 for o in present) for n, m in cand.items()}
     out.append({"finding": "only VMC reproduces " + ", ".join(present) + " (of the real outcomes)",
                 "holds": repro["VMC"] and not any(v for n, v in repro.items() if n != "VMC"),
-                "detail": "models producing every one: " + (", ".join(n for n, v in repro.items() if v) or "none")})
+                "detail": "models producing every one: "
+                          + (", ".join(n for n, v in repro.items() if v) or "none")})
     if folds.get("per_fold"):
         full = sorted(cand, key=lambda n: (cand[n]["NLL"], n))
         out.append({"finding": "the ranking is stable across folds (and equals the full-data ranking)",
@@ -141,7 +143,8 @@ def report_markdown(st: StudySettings, res: Mapping[str, Any], state: Mapping[st
     names = list(models)
     head = "| | " + " | ".join(names) + " |\n|---|" + "---|" * len(names)
     L = [f"# Study on {Path(st.data).name}", "",
-         f"Profile `{st.profile}`: variants {', '.join(st.variants)}, seeds {list(st.seeds)}, {st.folds} folds, "
+         f"Profile `{st.profile}`: variants {', '.join(st.variants)}, seeds {list(st.seeds)}, "
+         f"{st.folds} folds, "
          f"BO {st.iters} evaluations ({st.initial} random), {st.repeats} rollouts per 2 s segment, "
          f"{st.eval_repeats} per pair in the evaluation; training {st.train}.", ""]
     if res["incomplete"]:
@@ -242,10 +245,10 @@ def write_report(out: Path, st: StudySettings, tasks: Sequence[Task], state: Map
         figs.append("reward_curves.png")
     first = next((s for s in st.seeds if f"evaluate-{MAIN}-s{s}" in ok), None)
     if first is not None:
-        for f in EVAL_FIGURES:
-            src = tdir / f"evaluate-{MAIN}-s{first}" / f
+        for name in EVAL_FIGURES:
+            src = tdir / f"evaluate-{MAIN}-s{first}" / name
             if src.is_file():
-                atomic_write_bytes(figdir / f, src.read_bytes())
-                figs.append(f)
+                atomic_write_bytes(figdir / name, src.read_bytes())
+                figs.append(name)
     atomic_write_json(out / "results.json", res)
     atomic_write_text(out / "REPORT.md", report_markdown(st, res, state, figs))

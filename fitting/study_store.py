@@ -21,6 +21,7 @@ from pedmujoco.atomic import atomic_write_json
 
 TASK_JSON = "task.json"
 PARTIAL = ".partial"
+ATTEMPTS = "attempts.txt"  # in the .partial folder: starts of the task, retries included
 
 
 def final_dir(tasks: Path, task_id: str) -> Path:
@@ -33,6 +34,15 @@ def finished(tasks: Path, task_id: str) -> dict[str, Any] | None:
     if not f.is_file():
         return None
     return dict(json.loads(f.read_text(encoding="utf-8")))
+
+
+def attempts_so_far(tasks: Path, task_id: str) -> int:
+    """How often the task was started in its current ``.partial`` folder (0: never)."""
+    f = tasks / f"{task_id}{PARTIAL}" / ATTEMPTS
+    try:
+        return int(f.read_text().strip())
+    except (OSError, ValueError):
+        return 0
 
 
 def execute(tasks: str, task_id: str, kind: str, settings: dict[str, Any]) -> dict[str, Any]:
@@ -48,9 +58,11 @@ def execute(tasks: str, task_id: str, kind: str, settings: dict[str, Any]) -> di
         return done
     work = root / f"{task_id}{PARTIAL}"
     work.mkdir(parents=True, exist_ok=True)
+    attempts = attempts_so_far(root, task_id) + 1  # Ray's retries land here too
+    (work / ATTEMPTS).write_text(f"{attempts}\n")
     w0, c0 = time.perf_counter(), time.process_time()
     result = TASKS[kind](work, settings)
-    doc = {"id": task_id, "kind": kind, "settings": settings, "result": result,
+    doc = {"id": task_id, "kind": kind, "settings": settings, "result": result, "attempts": attempts,
            "wall_s": time.perf_counter() - w0, "cpu_s": time.process_time() - c0,
            "host": socket.gethostname(), "pid": os.getpid(),
            "finished": time.strftime("%Y-%m-%dT%H:%M:%S")}

@@ -81,9 +81,8 @@ def train_cleanup(final: Path) -> None:
 def bc_task(work: Path, s: dict[str, Any]) -> dict[str, Any]:
     """Behavioural cloning on all pairs, or (``fold`` given) on that fold's training pairs
     only: the validation pairs are not in the set the nets are fitted on."""
-    from training.bc import BCConfig, _losses_csv, fit_bc, plot_losses, save_bc
-
     from pedmujoco.atomic import atomic_write_bytes
+    from training.bc import BCConfig, _losses_csv, fit_bc, plot_losses, save_bc
 
     data = _data(s["data"], s.get("fold"), s.get("folds", 0), s.get("fold_seed", 0), "train")
     cfg = BCConfig(data=s["data"], out=str(work), ped_epochs=int(s["ped_epochs"]),
@@ -109,7 +108,7 @@ def fit_task(work: Path, s: dict[str, Any]) -> dict[str, Any]:
     policy = load_policy(RunSpec(s["variant"], s["run"]), data)
     obj = make_objective(policy, data, int(s["repeats"]), int(s["seed"]), float(s["segment_s"]))
     settings = BOSettings(n_calls=int(s["iters"]), n_initial=int(s["initial"]), seed=int(s["seed"]))
-    context = {k: s[k] for k in ("variant", "seed", "fold", "folds", "fold_seed", "repeats",
+    context: dict[str, Any] = {k: s[k] for k in ("variant", "seed", "fold", "folds", "fold_seed", "repeats",
                                   "segment_s", "data_sha256") if k in s}
     res = fit_one(obj, s["variant"], default_bounds(s["variant"]), settings, work, resume=True,
                   context=context, progress=False, label=s["variant"])
@@ -136,7 +135,8 @@ def _policies(models: dict[str, dict[str, Any]], data: Any) -> dict[str, tuple[A
 
 def evaluate_task(work: Path, s: dict[str, Any]) -> dict[str, Any]:
     """``fitting.evaluate.evaluate`` of BC and every fitted variant on one data set (full
-    length), its tables and figures, plus the study's site and gaze figures."""
+    length), its tables and (``figures``, the main data set) its figures plus the study's
+    site and gaze figures."""
     from fitting import study_figures
     from fitting.evaluate import ModelSpec, evaluate
     from fitting.rollout import full_segments, rollout
@@ -146,7 +146,11 @@ def evaluate_task(work: Path, s: dict[str, Any]) -> dict[str, Any]:
     pols = _policies(s["models"], data)
     for name, (pol, pop, src) in pols.items():
         specs.append(ModelSpec(name, s["models"][name]["run"], pol, pop, src))
-    doc = evaluate(data, specs, work, int(s["repeats"]), int(s["seed"]), data_path=s["data"])
+    figures = bool(s.get("figures", True))
+    doc = evaluate(data, specs, work, int(s["repeats"]), int(s["seed"]), make_figures=figures,
+                   data_path=s["data"])
+    if not figures:
+        return {"models": list(doc["models"]), "figures": []}
     segs = full_segments(data)
     row = study_figures.representative_row(doc, segs)
     rolls = {n: rollout(p, p.variant, pop, [segs[row]], 1, int(s["seed"]), data=data)

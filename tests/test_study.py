@@ -26,21 +26,22 @@ VARIANTS = "NC,VMC"  # two of the four keep the three runs below inside the test
 MODEL_KEYS = {"NLL", "NLL_sd", "ADE", "ADE_sd", "FDE", "FDE_sd", "agreement", "features", "population"}
 
 
-def _pair(pid: str, g: np.random.Generator, n: int = 41) -> Pair:
+def _pair(pid: str, g: np.random.Generator, n: int = 41, dt: float = DT) -> Pair:
     """A pedestrian crossing at 1-1.6 m/s; a vehicle braking (some pairs) or cruising."""
-    t = np.arange(n) * DT
+    t = np.arange(n) * dt
     v0, a = g.uniform(6, 11), g.choice([0.0, -1.5])
     v = np.maximum(v0 + a * t, 0.0)
-    x = g.uniform(15, 30) - np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * DT)])
+    x = g.uniform(15, 30) - np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * dt)])
     ps = g.uniform(1.0, 1.6)
-    return Pair(pid, "synthetic", DT, SiteGeometry(), t, ped_x=np.full(n, g.uniform(-3, 3)),
+    return Pair(pid, "synthetic", dt, SiteGeometry(), t, ped_x=np.full(n, g.uniform(-3, 3)),
                 ped_y=g.uniform(-5, -3) + ps * t, ped_speed=np.full(n, ps), ped_heading=np.zeros(n),
                 veh_x=x, veh_y=np.zeros(n), veh_speed=v, veh_heading=np.full(n, np.pi), meta=dict(META))
 
 
-def _write(path: Path, n_pairs: int, seed: int) -> Path:
+def _write(path: Path, n_pairs: int, seed: int, dt: float = DT) -> Path:
     g = np.random.default_rng(seed)
-    write_set(make_set([_pair(f"p{i}", g) for i in range(n_pairs)], "synthetic", DT), path)
+    n = int(round(4.0 / dt)) + 1  # 4 s pairs
+    write_set(make_set([_pair(f"p{i}", g, n, dt) for i in range(n_pairs)], "synthetic", dt), path)
     return path
 
 
@@ -91,7 +92,7 @@ def head_node():  # type: ignore[no-untyped-def]
         time.sleep(3)  # the GCS listens before the raylet has registered
         yield f"127.0.0.1:{port}"
     finally:
-        for sig, wait in ((signal.SIGTERM, 20), (signal.SIGKILL, 10)):
+        for sig, wait in ((signal.SIGTERM, 5), (signal.SIGKILL, 10)):
             try:
                 os.killpg(p.pid, sig)
                 p.wait(timeout=wait)
@@ -171,6 +172,31 @@ def test_killed_driver_continues_to_the_uninterrupted_results(data, head_node, l
     assert any(rec["status"] == "done" for rec in st["tasks"].values())  # the rest ran now
     assert not list(tasks.glob("*.partial"))
     assert _results(out) == _results(local_run)
+
+
+def test_a_failing_task_is_retried_reported_and_the_rest_finishes(data, head_node,  # type: ignore[no-untyped-def]
+                                                                   tmp_path: Path) -> None:
+    """Data sampled at 0.2 s cannot be evaluated with policies of a 0.1 s control step: that
+    evaluation fails on every attempt; every other task finishes and the report says so."""
+    from fitting.study import TASK_RETRIES
+
+    coarse = _write(tmp_path / "coarse.csv", 3, 2, dt=0.2)
+    out = tmp_path / "fail"
+    r = subprocess.run([sys.executable, "-m", "fitting.study", "--data", str(data[0]), "--variants", "NC",
+                        "--profile", "smoke", "--eval-data", f"coarse={coarse}", "--ray-address", head_node,
+                        "--out", str(out)], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 1, r.stderr[-3000:]
+    st = json.loads((out / "study.json").read_text())
+    bad = st["tasks"]["evaluate-coarse-s0"]
+    assert bad["status"] == "failed" and "dt" in bad["error"]
+    assert bad["attempts"] == 1 + TASK_RETRIES
+    assert st["summary"]["failed"] == 1
+    assert all(t["status"] == "done" for k, t in st["tasks"].items() if k != "evaluate-coarse-s0")
+    assert "evaluate-coarse-s0" in r.stderr
+    res = _results(out)
+    assert res["incomplete"] == ["evaluate-coarse-s0"] and res["eval_data"]["coarse"]["models"] == {}
+    assert "NC" in res["models"]
+    assert "Incomplete" in (out / "REPORT.md").read_text()
 
 
 # --------------------------------------------------------------------------- bad input
