@@ -23,6 +23,7 @@ from pedmujoco.atomic import atomic_path  # noqa: E402
 from pedmujoco.variants import VARIANTS  # noqa: E402
 
 _ARROW_EVERY = 5  # control steps between two gaze arrows (0.5 s at dt = 0.1 s)
+_ARROW_M = 0.8  # m, drawn length of a gaze arrow
 
 
 def _save(fig: Any, path: Path) -> None:
@@ -115,8 +116,12 @@ def site_and_gaze(pair: Any, rolls: Mapping[str, Any], out: Path, dut_root: str 
             ax.plot(st.veh_x[0][vok], st.veh_y[0][vok], "r-", lw=1.5, label="vehicle path")
             sl = slice(None, None, _ARROW_EVERY)
             ax.quiver(x[sl], y[sl], np.sin(a[sl]), np.cos(a[sl]), angles="xy", scale_units="xy",
-                      scale=0.6, width=0.004, color="k", label="gaze direction")
+                      scale=1.0 / _ARROW_M, width=0.004, color="k", label="gaze direction")
             ax.plot(0, 0, "k+", ms=10)
+            xs = np.r_[x, st.veh_x[0][vok], 0.0]
+            ys = np.r_[y, 0.0]
+            ax.set_xlim(xs.min() - 1.5, xs.max() + 1.5)
+            ax.set_ylim(ys.min() - 1.5, ys.max() + 1.5)
             ax.set_aspect("equal")
             ax.set_xlabel("x (m, along the road)")
             ax.set_ylabel("y (m, across)")

@@ -19,8 +19,8 @@ _TRAIN: dict[str, dict[str, Any]] = {
     # default length (600k joint steps; the paper's "20,000 RLlib iterations" has no
     # env-step count).
     "paper": {"preset": "paper", "steps": 600_000},
-    # The fast preset ([64, 64], batch 256) and a sixth of the length.
-    "quick": {"preset": "fast", "steps": 100_000, "eval_episodes": 100, "checkpoint_every": 25_000},
+    # The fast preset ([64, 64], batch 256) and a quarter of the length.
+    "quick": {"preset": "fast", "steps": 150_000, "eval_episodes": 100, "checkpoint_every": 25_000},
     # Seconds: tiny nets, a few hundred steps, checkpoints every 200 so restarts resume.
     "smoke": {"preset": "fast", "steps": 600, "n_envs": 8, "net_arch": [16, 16], "batch_size": 32,
               "buffer_size": 2_000, "learning_starts": 200, "gradient_steps": 1, "eval_every": 600,
@@ -30,7 +30,7 @@ _TRAIN: dict[str, dict[str, Any]] = {
 PROFILES: dict[str, dict[str, Any]] = {
     "paper": {"seeds": (0, 1, 2), "folds": 3, "iters": 500, "initial": 100, "repeats": 5,
               "eval_repeats": 5, "bc_ped_epochs": 200, "bc_veh_epochs": 15_000},
-    "quick": {"seeds": (0, 1), "folds": 3, "iters": 40, "initial": 15, "repeats": 2,
+    "quick": {"seeds": (0, 1), "folds": 3, "iters": 100, "initial": 30, "repeats": 2,
               "eval_repeats": 5, "bc_ped_epochs": 200, "bc_veh_epochs": 15_000},
     "smoke": {"seeds": (0,), "folds": 2, "iters": 4, "initial": 2, "repeats": 1,
               "eval_repeats": 1, "bc_ped_epochs": 10, "bc_veh_epochs": 30},
