@@ -223,6 +223,13 @@ def run_graph(tasks: list[Task], tasks_dir: Path, state: dict[str, Any], save: A
                                attempts=study_store.attempts_so_far(tasks_dir, tid))
             prog.update(by_id[tid].kind, rec["status"] == "done")
             save()
+    # Ray may report a dependant's error before its dependency's: classify again in graph order.
+    for t in tasks:
+        rec = state["tasks"][t.id]
+        bad = [d for d in t.deps if state["tasks"][d]["status"] in ("failed", "skipped")]
+        if rec["status"] == "failed" and bad:
+            rec.update(status="skipped", error=f"dependency {bad[0]} did not finish")
+    save()
 
 
 def _init_ray(address: str | None, cpus: int | None) -> bool:

@@ -174,28 +174,29 @@ def test_killed_driver_continues_to_the_uninterrupted_results(data, head_node, l
     assert _results(out) == _results(local_run)
 
 
-def test_a_failing_task_is_retried_reported_and_the_rest_finishes(data, head_node,  # type: ignore[no-untyped-def]
-                                                                   tmp_path: Path) -> None:
-    """Data sampled at 0.2 s cannot be evaluated with policies of a 0.1 s control step: that
-    evaluation fails on every attempt; every other task finishes and the report says so."""
+def test_a_failing_task_is_retried_reported_and_its_dependants_skipped(head_node,  # type: ignore[no-untyped-def]
+                                                                        tmp_path: Path) -> None:
+    """Data sampled at 0.2 s: training (start states only) and BC (at the data's dt) work,
+    but no 0.1 s policy can be fitted to it: each fit fails on every attempt, the
+    evaluation and the scoring that need the fits are skipped, the rest finishes."""
     from fitting.study import TASK_RETRIES
 
-    coarse = _write(tmp_path / "coarse.csv", 3, 2, dt=0.2)
+    coarse = _write(tmp_path / "coarse.csv", 8, 2, dt=0.2)
     out = tmp_path / "fail"
-    r = subprocess.run([sys.executable, "-m", "fitting.study", "--data", str(data[0]), "--variants", "NC",
-                        "--profile", "smoke", "--eval-data", f"coarse={coarse}", "--ray-address", head_node,
-                        "--out", str(out)], capture_output=True, text=True, timeout=600)
+    r = subprocess.run([sys.executable, "-m", "fitting.study", "--data", str(coarse), "--variants", "NC",
+                        "--profile", "smoke", "--ray-address", head_node, "--out", str(out)],
+                       capture_output=True, text=True, timeout=600)
     assert r.returncode == 1, r.stderr[-3000:]
     st = json.loads((out / "study.json").read_text())
-    bad = st["tasks"]["evaluate-coarse-s0"]
-    assert bad["status"] == "failed" and "dt" in bad["error"]
-    assert bad["attempts"] == 1 + TASK_RETRIES
-    assert st["summary"]["failed"] == 1
-    assert all(t["status"] == "done" for k, t in st["tasks"].items() if k != "evaluate-coarse-s0")
-    assert "evaluate-coarse-s0" in r.stderr
+    status = {k: t["status"] for k, t in st["tasks"].items()}
+    assert {k for k, v in status.items() if v == "done"} == {"train-NC-s0", "bc-s0", "bc-s0-f0", "bc-s0-f1"}
+    for k in ("fit-NC-s0", "fit-NC-s0-f0", "fit-NC-s0-f1"):
+        assert status[k] == "failed" and "dt" in st["tasks"][k]["error"]
+        assert st["tasks"][k]["attempts"] == 1 + TASK_RETRIES
+    assert {k for k, v in status.items() if v == "skipped"} == {"evaluate-data-s0", "cv-s0-f0", "cv-s0-f1"}
+    assert "fit-NC-s0" in r.stderr
     res = _results(out)
-    assert res["incomplete"] == ["evaluate-coarse-s0"] and res["eval_data"]["coarse"]["models"] == {}
-    assert "NC" in res["models"]
+    assert res["models"] == {} and "cv-s0-f0" in res["incomplete"]
     assert "Incomplete" in (out / "REPORT.md").read_text()
 
 
