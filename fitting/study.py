@@ -265,6 +265,12 @@ def run_study(a: argparse.Namespace) -> int:
         raise StudyError(f"--cpus must be >= 1, got {a.cpus}")
     tasks_dir = (out / "tasks").resolve()
     tasks = plan(st, tasks_dir, _dut_root())
+    if a.plan:
+        counts = count_by_stage(tasks)
+        todo = sum(study_store.finished(tasks_dir, t.id) is None for t in tasks)
+        print(f"{len(tasks)} tasks (" + ", ".join(f"{k} {v}" for k, v in counts.items())
+              + f"), {todo} still to run; nothing was started")
+        return 0
     state: dict[str, Any] = {"format": FORMAT, "version": 1, "settings": st.to_dict(),
                              "invocations": int((old or {}).get("invocations", 0)) + 1,
                              "planned": count_by_stage(tasks), "tasks": {}}
@@ -329,6 +335,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="another canonical data set to evaluate the fitted models on")
     ap.add_argument("--ray-address", default=None, help="HOST:PORT of a running Ray head node")
     ap.add_argument("--cpus", type=int, default=None, help="CPUs of the local Ray runtime (default: all)")
+    ap.add_argument("--plan", action="store_true", help="print the task counts and exit (writes nothing)")
     return ap
 
 

@@ -224,6 +224,19 @@ def test_bad_input_is_refused_and_nothing_written(data, tmp_path: Path, capsys) 
     _refused(base, capsys, out, "holds no study")
 
 
+def test_plan_counts_the_tasks_of_each_profile(data, tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
+    """Per seed: a run per variant, BC on all pairs and per fold, a fit per variant on all
+    pairs and per fold, an evaluation per data set, a score per fold."""
+    out = tmp_path / "o"
+    for profile, extra, total, counts in (
+            ("smoke", [], 22, "train 4, bc 3, fit 12, evaluate 1, cv 2"),
+            ("quick", [], 56, "train 8, bc 8, fit 32, evaluate 2, cv 6"),
+            ("paper", ["--eval-data", f"other={data[1]}"], 87, "train 12, bc 12, fit 48, evaluate 6, cv 9")):
+        assert main(["--data", str(data[0]), "--profile", profile, *extra, "--out", str(out), "--plan"]) == 0
+        assert f"{total} tasks ({counts})" in capsys.readouterr().out
+    assert not out.exists()
+
+
 def test_a_changed_setting_is_refused_by_name(local_run: Path, data, capsys) -> None:  # type: ignore[no-untyped-def]
     argv = _args(data, local_run)[3:]
     _refused([*argv, "--iters", "5"], capsys, local_run, "iters: 4")
