@@ -54,6 +54,17 @@ def _read(path: Path) -> dict[str, Any] | None:
     return json.loads(path.read_text(encoding="utf-8")) if path.is_file() else None
 
 
+def _own_params(pop: Mapping[str, float] | None, variant: str) -> dict[str, float]:
+    """The population values of the parameters ``variant`` has (the fitted ones); the
+    evaluator stores all eight, the rest at the midpoint, unused by the model."""
+    from pedmujoco.variants import VARIANTS
+
+    if not pop or variant not in VARIANTS:
+        return {}
+    names = VARIANTS[variant].params
+    return {k: v for k, v in pop.items() if k.split("_", 1)[1] in names}
+
+
 def model_table(tables: Sequence[Mapping[str, Any]], seeds: Sequence[int]) -> dict[str, Any]:
     """Aggregate ``fitting.evaluate`` table.json documents (one per seed) per model."""
     names = list(tables[0]["models"]) if tables else []
@@ -71,7 +82,8 @@ def model_table(tables: Sequence[Mapping[str, Any]], seeds: Sequence[int]) -> di
         e["reverse"] = {"NLL": _ms([r["reverse"]["NLL"] for r in rows])[0],
                         "features": {f: _ms([r["reverse"]["features"][f] for r in rows])[0]
                                      for f in rows[0]["reverse"]["features"]}}
-        e["population"] = {f"seed{s}": r["population"] for s, r in zip(seeds, rows, strict=True)}
+        e["population"] = {f"seed{s}": _own_params(r["population"], r["variant"])
+                           for s, r in zip(seeds, rows, strict=True)}
         e["variant"] = rows[0]["variant"]
         out[n] = e
     return out

@@ -114,7 +114,8 @@ def test_smoke_results_have_every_key(local_run: Path) -> None:
         assert MODEL_KEYS <= set(m)
         assert m["NLL_sd"] is None  # one seed: no sd (null, not a made-up 0)
         assert set(next(iter(m["features"].values()))) == {"NLL", "KS"}
-    assert set(res["models"]["VMC"]["population"]["seed0"]) >= {"mu_nu_ped", "mu_w_veh"}
+    assert len(res["models"]["VMC"]["population"]["seed0"]) == 8  # VMC's fitted (mu, sigma) pairs
+    assert res["models"]["NC"]["population"] == {"seed0": {}}  # NC has no non-policy parameter
     assert res["models"]["replay"]["ADE"] == 0.0
     folds = res["folds"]
     assert {"per_fold", "mean", "sd", "ranking", "rankings_agree"} <= set(folds)
