@@ -22,6 +22,9 @@ from pedmujoco.geometry import SiteGeometry
 
 DT = 0.1  # s
 META = {"clip": "c", "ped_track_id": 1, "veh_track_id": 2, "time_offset_s": 0.0, "n_others_within_10m": 0}
+# One xdist worker runs this whole module, so its Ray runtimes and the reference run are
+# made once (pyproject: --dist loadgroup).
+pytestmark = pytest.mark.xdist_group("ray_study")
 VARIANTS = "NC,VMC"  # two of the four keep the three runs below inside the test budget
 MODEL_KEYS = {"NLL", "NLL_sd", "ADE", "ADE_sd", "FDE", "FDE_sd", "agreement", "features", "population"}
 
@@ -238,9 +241,17 @@ def test_plan_counts_the_tasks_of_each_profile(data, tmp_path: Path, capsys) -> 
     assert not out.exists()
 
 
-def test_a_changed_setting_is_refused_by_name(local_run: Path, data, capsys) -> None:  # type: ignore[no-untyped-def]
-    argv = _args(data, local_run)[3:]
-    _refused([*argv, "--iters", "5"], capsys, local_run, "iters: 4")
+def test_a_changed_setting_is_refused_by_name(data, tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
+    from fitting.study import FORMAT, build_parser, settings_from_args
+    from pedmujoco.atomic import atomic_write_json
+
+    out = tmp_path / "o"
+    argv = _args(data, out)[3:]
+    st = settings_from_args(build_parser().parse_args(argv))
+    atomic_write_json(out / "study.json", {"format": FORMAT, "settings": st.to_dict(), "tasks": {}})
+    _refused([*argv, "--iters", "5"], capsys, out, "iters: 4 in")
+    _refused([*argv, "--seeds", "0,1"], capsys, out, "seeds: [0] in")
+    assert main([*argv, "--plan"]) == 0  # the same settings are this study: accepted
 
 
 # --------------------------------------------------------------------------- BC folds
