@@ -323,8 +323,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--data", required=True, help="canonical CSV (its .meta.json beside it)")
     ap.add_argument("--out", required=True, help="study folder (new, empty, or this study to continue)")
     ap.add_argument("--variants", default="NC,MC,VC,VMC", help="comma-separated model variants")
-    ap.add_argument("--profile", default="quick", choices=("paper", "quick", "smoke"),
-                    help="the study's size (docs/study.md)")
+    ap.add_argument("--profile", default="paper", choices=("paper", "quick", "smoke"),
+                    help="the study's size (docs/study.md); the default is the paper's")
     ap.add_argument("--seeds", default=None, help="comma-separated seeds (default: the profile's)")
     ap.add_argument("--folds", type=int, default=None, help="K of the K-fold check (default: profile)")
     ap.add_argument("--train-steps", type=int, default=None, help="joint env steps per training run")

@@ -21,10 +21,10 @@ _TRAIN: dict[str, dict[str, Any]] = {
     "paper": {"preset": "paper", "steps": 600_000},
     # The fast preset ([64, 64], batch 256) and a quarter of the length.
     "quick": {"preset": "fast", "steps": 150_000, "eval_episodes": 100, "checkpoint_every": 25_000},
-    # Seconds: tiny nets, a few hundred steps, checkpoints every 200 so restarts resume.
+    # Seconds: tiny nets, a few hundred steps, a checkpoint half-way so restarts resume.
     "smoke": {"preset": "fast", "steps": 600, "n_envs": 8, "net_arch": [16, 16], "batch_size": 32,
               "buffer_size": 2_000, "learning_starts": 200, "gradient_steps": 1, "eval_every": 600,
-              "eval_episodes": 4, "log_every": 100, "checkpoint_every": 200},
+              "eval_episodes": 4, "log_every": 100, "checkpoint_every": 300},
 }
 
 PROFILES: dict[str, dict[str, Any]] = {
