@@ -10,6 +10,7 @@ See ``docs/data-format.md`` for the specification.
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
 import os
@@ -21,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from pedmujoco.atomic import atomic_write_text as _atomic_write_text
+from pedmujoco.atomic import atomic_write_many
 from pedmujoco.geometry import SiteGeometry
 from pedmujoco.start_states import StartState
 
@@ -207,39 +208,150 @@ def _meta_dict(s: InteractionSet) -> dict[str, Any]:
     }
 
 
+def check_set_destination(csv_path: str | os.PathLike[str]) -> Path:
+    """Refuse, before any work, a destination where the CSV + meta.json pair cannot be
+    written: a folder (``--out sub/`` or an existing folder named like the CSV), a meta
+    path that is a folder, a parent that is a file, or a parent folder that is not
+    writable. Raises ValueError naming the path; returns the CSV path."""
+    raw = os.fspath(csv_path)
+    p = Path(raw)
+    if raw.endswith(("/", os.sep)) or p.is_dir():
+        raise ValueError(f"{raw}: is a folder; name the CSV file to write, e.g. "
+                         f"{os.path.join(raw, 'set.csv')}")
+    m = meta_path(p)
+    if m.is_dir():
+        raise ValueError(f"{m}: is a folder; the meta file of {p} cannot be written there")
+    parent = p.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent  # the nearest existing ancestor (missing folders are created)
+    if not parent.is_dir():
+        raise ValueError(f"{parent}: is not a folder; cannot write {p} inside it")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise ValueError(f"{parent}: folder is not writable; cannot write {p}")
+    return p
+
+
 def write_set(s: InteractionSet, csv_path: str | os.PathLike[str]) -> None:
-    """Write ``csv_path`` and its ``.meta.json`` atomically (both rendered first)."""
-    csv_path = Path(csv_path)
+    """Write ``csv_path`` and its ``.meta.json`` as one unit: the destination is checked
+    first, both files are rendered in memory and written to temporary files, then
+    renamed; a failed rename puts the other file back (``atomic_write_many``)."""
+    csv_path = check_set_destination(csv_path)
     for p in s.pairs:
         if abs(p.dt - s.dt) > 1e-12:
             raise ValueError(f"pair {p.pair_id}: dt {p.dt} != set dt {s.dt}")
     csv_text = _csv_text(s.pairs)
     meta_text = json.dumps(_meta_dict(s), indent=2, sort_keys=True) + "\n"
-    _atomic_write_text(meta_path(csv_path), meta_text)
-    _atomic_write_text(csv_path, csv_text)
+    atomic_write_many({csv_path: csv_text.encode("utf-8"),
+                       meta_path(csv_path): meta_text.encode("utf-8")})
 
 
 # --------------------------------------------------------------------------- reading
+
+
+def _is_number(v: Any) -> bool:
+    """A JSON number: ``true``/``false`` are not numbers (Python counts bool as int)."""
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _read_text(path: Path, header_fields: bool = False) -> str:
+    """The file's text, UTF-8 with or without a byte-order mark (spreadsheet programs
+    write "CSV UTF-8" with one). A byte that is not UTF-8 is an error naming the row
+    and, for a CSV, the column it sits in."""
+    data = path.read_bytes()
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as e:
+        row = data.count(b"\n", 0, e.start) + 1
+        line_start = data.rfind(b"\n", 0, e.start) + 1
+        where = f"{path}: row {row}"
+        if header_fields and row > 1:
+            header = data[: data.find(b"\n")].decode("utf-8-sig", "replace").strip().split(",")
+            k = data.count(b",", line_start, e.start)
+            if k < len(header):
+                where += f", column {header[k].strip()!r}"
+        raise DataFormatError(
+            f"{where}: byte 0x{data[e.start]:02x} is not UTF-8 (save the file as UTF-8)"
+        ) from None
 
 
 def _load_meta(path: Path) -> dict[str, Any]:
     if not path.exists():
         raise DataFormatError(f"{path}: meta file missing (it must sit beside the CSV)")
     try:
-        meta = json.loads(path.read_text(encoding="utf-8"))
+        meta = json.loads(_read_text(path))
     except json.JSONDecodeError as e:
         raise DataFormatError(f"{path}: row {e.lineno}, column {e.colno}: bad JSON: {e.msg}") from e
+    if not isinstance(meta, dict):
+        raise DataFormatError(f"{path}: must hold a JSON object, got {type(meta).__name__}")
     for key in ("format", "format_version", "source", "dt", "site", "pairs"):
         if key not in meta:
             raise DataFormatError(f"{path}: missing key {key!r}")
-    if meta["format"] != FORMAT_NAME or meta["format_version"] != FORMAT_VERSION:
+    if (meta["format"] != FORMAT_NAME or not _is_number(meta["format_version"])
+            or meta["format_version"] != FORMAT_VERSION):
         raise DataFormatError(
             f"{path}: format {meta['format']!r} v{meta['format_version']!r}, expected "
             f"{FORMAT_NAME!r} v{FORMAT_VERSION}"
         )
-    if not (isinstance(meta["dt"], (int, float)) and meta["dt"] > 0):
-        raise DataFormatError(f"{path}: key 'dt' must be a positive number, got {meta['dt']!r}")
+    dt = meta["dt"]
+    if not (_is_number(dt) and math.isfinite(dt) and dt > 0):
+        raise DataFormatError(f"{path}: key 'dt' must be a positive number (s), got {dt!r}")
+    if not isinstance(meta["site"], dict):
+        raise DataFormatError(f"{path}: key 'site' must be an object, got {meta['site']!r}")
+    pairs = meta["pairs"]
+    if not isinstance(pairs, list) or not all(isinstance(e, dict) for e in pairs):
+        raise DataFormatError(
+            f"{path}: key 'pairs' must be a list of objects (one per pair), got "
+            f"{json.dumps(pairs)[:80]}"
+        )
     return meta
+
+
+def _check_pair_entry(mpath: Path, i: int, e: dict[str, Any]) -> str:
+    """Validate one ``pairs[i]`` entry of meta.json; return its pair id."""
+    pid = e.get("pair_id")
+    if not isinstance(pid, str) or not _ID_RE.match(pid):
+        raise DataFormatError(f"{mpath}: pairs[{i}]: bad pair_id {pid!r}")
+    missing = [k for k in REQUIRED_PAIR_META if k not in e]
+    if missing:
+        raise DataFormatError(f"{mpath}: pairs[{i}] ({pid}): missing key(s) {missing}")
+    off = e["time_offset_s"]
+    if not (_is_number(off) and math.isfinite(off)):
+        raise DataFormatError(f"{mpath}: pairs[{i}] ({pid}): 'time_offset_s' must be a number "
+                              f"(s), got {off!r}")
+    n = e["n_others_within_10m"]
+    if not (isinstance(n, int) and not isinstance(n, bool) and n >= 0):
+        raise DataFormatError(f"{mpath}: pairs[{i}] ({pid}): 'n_others_within_10m' must be a "
+                              f"count >= 0, got {n!r}")
+    return pid
+
+
+def _check_header(csv_path: Path, header: list[str]) -> list[int]:
+    """Column indices of COLUMNS; a missing or a duplicated column is an error."""
+    seen: set[str] = set()
+    for h in header:
+        if h in seen:
+            raise DataFormatError(f"{_where(csv_path, 1, h)}: duplicated column")
+        seen.add(h)
+    for c in COLUMNS:
+        if c not in seen:
+            raise DataFormatError(f"{_where(csv_path, 1, c)}: missing column")
+    return [header.index(c) for c in COLUMNS]
+
+
+_TWO_PI = 2.0 * math.pi
+_ANGLE_TOL = 1e-5  # rad: the writer rounds to 1e-6, so a wrapped 2*pi may print as 6.283185
+_T0_TOL = 1e-6  # s
+
+
+def _check_value(c: str, v: float, where: str) -> None:
+    """Range of one cell (docs/data-format.md, "Frame and conventions")."""
+    if c in SPEED_COLUMNS and not (0.0 <= v <= MAX_SPEED):
+        raise DataFormatError(f"{where}: speed {v} outside [0, {MAX_SPEED}] m/s")
+    if c == "veh_heading" and not (-_ANGLE_TOL <= v <= _TWO_PI + _ANGLE_TOL):
+        raise DataFormatError(f"{where}: heading {v} rad outside [0, 2*pi) (math convention, "
+                              "wrapped; a straight approach is pi)")
+    if c == "ped_heading" and not (abs(v) <= math.pi + _ANGLE_TOL):
+        raise DataFormatError(f"{where}: heading {v} rad outside [-pi, pi] (from +y)")
 
 
 def _parse_float(text: str, where: str) -> float:
@@ -262,72 +374,69 @@ def load_set(csv_path: str | os.PathLike[str]) -> InteractionSet:
     site = SiteGeometry.from_dict(meta["site"], where=f"{mpath}: site")
     entries: dict[str, dict[str, Any]] = {}
     for i, e in enumerate(meta["pairs"]):
-        pid = e.get("pair_id")
-        if not isinstance(pid, str) or not _ID_RE.match(pid):
-            raise DataFormatError(f"{mpath}: pairs[{i}]: bad pair_id {pid!r}")
-        missing = [k for k in REQUIRED_PAIR_META if k not in e]
-        if missing:
-            raise DataFormatError(f"{mpath}: pairs[{i}] ({pid}): missing key(s) {missing}")
+        pid = _check_pair_entry(mpath, i, e)
         if pid in entries:
             raise DataFormatError(f"{mpath}: pairs[{i}]: duplicate pair_id {pid!r}")
         entries[pid] = e
 
     if not csv_path.exists():
         raise DataFormatError(f"{csv_path}: file missing")
+    if csv_path.is_dir():
+        raise DataFormatError(f"{csv_path}: is a folder, not a CSV file")
     rows: dict[str, list[list[float]]] = {}
     order: list[str] = []
-    with open(csv_path, encoding="utf-8", newline="") as f:
-        reader = csv.reader(f)
-        header = next(reader, None)
-        if header is None:
-            raise DataFormatError(f"{_where(csv_path, 1)}: empty file, no header")
-        header = [h.strip() for h in header]
-        for c in COLUMNS:
-            if c not in header:
-                raise DataFormatError(f"{_where(csv_path, 1, c)}: missing column")
-        idx = [header.index(c) for c in COLUMNS]
-        last_t: dict[str, float] = {}
-        for line_no, rec in enumerate(reader, start=2):
-            if len(rec) != len(header):
+    reader = csv.reader(io.StringIO(_read_text(csv_path, header_fields=True), newline=""))
+    header = next(reader, None)
+    if header is None:
+        raise DataFormatError(f"{_where(csv_path, 1)}: empty file, no header")
+    header = [h.strip() for h in header]
+    idx = _check_header(csv_path, header)
+    last_t: dict[str, float] = {}
+    for line_no, rec in enumerate(reader, start=2):
+        if len(rec) != len(header):
+            raise DataFormatError(
+                f"{_where(csv_path, line_no)}: {len(rec)} fields, header has {len(header)}"
+            )
+        pid = rec[idx[0]].strip()
+        if pid not in entries:
+            raise DataFormatError(
+                f"{_where(csv_path, line_no, 'pair_id')}: unknown pair {pid!r} "
+                f"(not listed in {mpath.name})"
+            )
+        if pid not in rows:
+            rows[pid] = []
+            order.append(pid)
+        elif order[-1] != pid:
+            raise DataFormatError(
+                f"{_where(csv_path, line_no, 'pair_id')}: rows of pair {pid!r} are not "
+                "contiguous"
+            )
+        vals = []
+        for c, j in zip(COLUMNS[1:], idx[1:], strict=True):
+            where = _where(csv_path, line_no, c)
+            v = _parse_float(rec[j], where)
+            _check_value(c, v, where)
+            vals.append(v)
+        t = vals[0]
+        if pid in last_t:
+            step = t - last_t[pid]
+            if step <= 0:
                 raise DataFormatError(
-                    f"{_where(csv_path, line_no)}: {len(rec)} fields, header has {len(header)}"
+                    f"{_where(csv_path, line_no, 't')}: time does not increase "
+                    f"({last_t[pid]} -> {t})"
                 )
-            pid = rec[idx[0]].strip()
-            if pid not in entries:
+            if abs(step - dt) > 1e-3 * dt + 1e-6:
                 raise DataFormatError(
-                    f"{_where(csv_path, line_no, 'pair_id')}: unknown pair {pid!r} "
-                    f"(not listed in {mpath.name})"
+                    f"{_where(csv_path, line_no, 't')}: time step {step:.6f} s != dt {dt}"
                 )
-            if pid not in rows:
-                rows[pid] = []
-                order.append(pid)
-            elif order[-1] != pid:
-                raise DataFormatError(
-                    f"{_where(csv_path, line_no, 'pair_id')}: rows of pair {pid!r} are not "
-                    "contiguous"
-                )
-            vals = []
-            for c, j in zip(COLUMNS[1:], idx[1:], strict=True):
-                v = _parse_float(rec[j], _where(csv_path, line_no, c))
-                if c in SPEED_COLUMNS and not (0.0 <= v <= MAX_SPEED):
-                    raise DataFormatError(
-                        f"{_where(csv_path, line_no, c)}: speed {v} outside [0, {MAX_SPEED}] m/s"
-                    )
-                vals.append(v)
-            t = vals[0]
-            if pid in last_t:
-                step = t - last_t[pid]
-                if step <= 0:
-                    raise DataFormatError(
-                        f"{_where(csv_path, line_no, 't')}: time does not increase "
-                        f"({last_t[pid]} -> {t})"
-                    )
-                if abs(step - dt) > 1e-3 * dt + 1e-6:
-                    raise DataFormatError(
-                        f"{_where(csv_path, line_no, 't')}: time step {step:.6f} s != dt {dt}"
-                    )
-            last_t[pid] = t
-            rows[pid].append(vals)
+        elif abs(t) > _T0_TOL:
+            raise DataFormatError(
+                f"{_where(csv_path, line_no, 't')}: pair {pid!r} starts at t = {t} s; t is "
+                "the time since the pair's start and must start at 0 (the pair's place in "
+                "its clip goes into meta.json 'time_offset_s')"
+            )
+        last_t[pid] = t
+        rows[pid].append(vals)
     absent = [pid for pid in entries if pid not in rows]
     if absent:
         raise DataFormatError(f"{mpath}: pair(s) {absent[:5]} listed but have no rows in {csv_path}")

@@ -71,6 +71,9 @@ class SiteGeometry:
         unknown = set(d) - names
         if unknown:
             raise ValueError(f"{where}: unknown field(s) {sorted(unknown)}; known: {sorted(names)}")
+        for k, v in d.items():
+            if isinstance(v, bool):  # float(True) == 1.0: a flag is not a length
+                raise ValueError(f"{where}: field {k!r} must be a number (m), got {v!r}")
         try:
             return cls(**{k: float(v) for k, v in d.items()})
         except (TypeError, ValueError) as e:
