@@ -32,6 +32,7 @@ CLI: ``python -m data.extract --source dut [--root PATH] [--window 6] [--strict]
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -39,7 +40,14 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from data.canonical import InteractionSet, Pair, make_set, write_set
+from data.canonical import (
+    InteractionSet,
+    Pair,
+    check_set_destination,
+    load_set,
+    make_set,
+    write_set,
+)
 from pedmujoco.geometry import SiteGeometry
 
 
@@ -339,6 +347,34 @@ def clips_from_set(s: InteractionSet) -> list[Clip]:
     return clips
 
 
+def restore_canonical_identity(res: ExtractionResult, source: InteractionSet) -> ExtractionResult:
+    """Give each pair re-extracted from a canonical set (``clips_from_set``) back the
+    identity of the pair it came from, so that re-extracting is stable.
+
+    The pipeline names a pair ``<clip>_v<veh>_p<ped>`` and treats each input pair as
+    a clip, so without this the ids grow on every pass (``dut04_v2_p89_v2_p89``) and
+    the provenance the input pair carried (its clip, its place in the clip, its crowd
+    size, the number of others near it) is replaced by what the single-pair clip shows.
+    Here the input pair's metadata is kept and ``time_offset_s`` moves by the new
+    window's start. The input's extraction record is kept as ``input_extraction``.
+    """
+    pairs = []
+    for p in res.set.pairs:
+        src = source.by_id(p.meta["clip"])  # clips_from_set names each clip by its pair id
+        meta = dict(src.meta)
+        meta["time_offset_s"] = round(float(src.meta.get("time_offset_s", 0.0))
+                                      + float(p.meta["time_offset_s"]), 6)
+        pairs.append(dataclasses.replace(p, pair_id=src.pair_id, meta=meta))
+    pairs.sort(key=lambda p: p.pair_id)
+    extra = dict(source.extra)
+    previous = extra.pop("input_extraction", extra.get("extraction"))
+    extra["extraction"] = res.set.extra["extraction"]
+    if previous is not None:
+        extra["input_extraction"] = previous
+    out = make_set(pairs, res.set.source, res.set.dt, site=source.site, extra=extra)
+    return ExtractionResult(out, res.stages, res.settings)
+
+
 # --------------------------------------------------------------------------- CLI
 
 
@@ -360,23 +396,31 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--out", required=True, help="canonical CSV to write (meta.json beside it)")
     args = ap.parse_args(argv)
     try:
+        check_set_destination(args.out)  # before any work: a folder or read-only --out
         if args.source == "dut":
             from data import dut
 
-            clips = dut.load_clips(args.root)
+            res = extract_pairs(dut.load_clips(args.root), strict=args.strict,
+                                window_s=args.window, per_vehicle=args.per_vehicle or None)
         else:
-            from data.canonical import load_set
-
             if not args.root:
                 ap.error("--source canonical needs --root PATH.csv")
-            clips = clips_from_set(load_set(args.root))
-        res = extract_pairs(clips, strict=args.strict, window_s=args.window,
-                            per_vehicle=args.per_vehicle or None)
+            src = load_set(args.root)
+            # Each input pair holds one pedestrian and one vehicle that were already
+            # matched: the one-to-one rule keeps every pair that still links. Relaxed
+            # matching would ask again whether the pedestrian crosses inside the already
+            # truncated window, and the parked-vehicle test whether the vehicle moves in
+            # it: both drop pairs where the vehicle yields (DUT: 2 of 6).
+            args.strict = True
+            res = restore_canonical_identity(
+                extract_pairs(clips_from_set(src), strict=True, window_s=args.window,
+                              parked_speed=0.0), src)
         write_set(res.set, args.out)
     except (ValueError, FileNotFoundError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    mode = "strict" if args.strict else "relaxed"
+    mode = ("matched pairs" if args.source == "canonical"
+            else "strict" if args.strict else "relaxed")
     print(f"{args.source} ({mode}, window {args.window} s): {format_stages(res.stages)}")
     print(f"wrote {len(res.set)} pairs to {args.out}")
     return 0
