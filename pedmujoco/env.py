@@ -23,7 +23,12 @@ from pettingzoo import ParallelEnv
 from pedmujoco.params import Population
 from pedmujoco.scene import CrossingScene
 from pedmujoco.sim import BatchSim, EpisodeDraws, SimConfig, action_bounds, draw_episode
-from pedmujoco.start_states import EmbeddedStartSampler, StartSampler, StartState
+from pedmujoco.start_states import (
+    EmbeddedStartSampler,
+    StartSampler,
+    as_start_state,
+    check_start_state,
+)
 from pedmujoco.variants import Variant, get_variant
 
 PED, VEH = "pedestrian", "vehicle"
@@ -51,6 +56,18 @@ def validate_action(agent: str, action: Any, space: spaces.Box) -> np.ndarray:
     if not all(map(math.isfinite, a.tolist())):  # ~5x cheaper than np.isfinite on 3 numbers
         raise ValueError(f"action for agent {agent!r} contains NaN or inf: {a.tolist()}")
     return a
+
+
+def check_seed(seed: object) -> int | None:
+    """``reset(seed=...)``: None or an integer >= 0 (what numpy's generators take);
+    anything else is a ValueError naming ``seed`` instead of a numpy traceback."""
+    if seed is None:
+        return None
+    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)):
+        raise ValueError(f"reset(seed=...) must be an integer >= 0 or None, got {seed!r}")
+    if seed < 0:
+        raise ValueError(f"reset(seed=...) must be an integer >= 0 or None, got {seed}")
+    return int(seed)
 
 
 class CrossingEnv(ParallelEnv):
@@ -98,7 +115,8 @@ class CrossingEnv(ParallelEnv):
 
     # ------------------------------------------------------------------------------
     def reset(self, seed: int | None = None, options: dict | None = None):
-        """Options: ``start_state`` (a StartState) and ``population`` (a Population).
+        """Options: ``start_state`` (a StartState, checked by ``check_start_state``) and
+        ``population`` (a Population). ``seed``: None or an integer >= 0.
 
         Other keys are ignored, as PettingZoo's API test expects of a ParallelEnv.
         """
@@ -107,10 +125,10 @@ class CrossingEnv(ParallelEnv):
         if pop is not None and not isinstance(pop, Population):
             raise ValueError(f"reset option 'population' must be a Population, got {type(pop)}")
         if seed is not None or self.draws is None:
-            self.rng = np.random.default_rng(seed)
+            self.rng = np.random.default_rng(check_seed(seed))
         start = options.get("start_state")
-        if start is not None and not isinstance(start, StartState):
-            start = StartState(*start)
+        if start is not None:
+            start = check_start_state(as_start_state(start))
         draws = self.draws = draw_episode(self.rng, self.start_sampler, self.config.max_steps,
                                   population=pop,
                                   start=start)
@@ -126,6 +144,8 @@ class CrossingEnv(ParallelEnv):
             if agent not in self.possible_agents:
                 raise ValueError(f"unknown agent {agent!r} in actions; agents: {self.possible_agents}")
         live = list(self.agents)
+        if self.draws is None:
+            raise RuntimeError("step() called before the first reset(); call reset() first")
         if not live:
             raise RuntimeError("step() called after the episode ended; call reset()")
         acts = dict(self._idle_actions)  # an agent that has left is frozen; its action is unused

@@ -6,6 +6,8 @@ package's KDE is one, :class:`EmbeddedStartSampler` (DESIGN.md section 1) the de
 
 from __future__ import annotations
 
+import math
+from collections.abc import Iterable, Mapping
 from typing import NamedTuple, Protocol
 
 import numpy as np
@@ -70,3 +72,54 @@ class EmbeddedStartSampler:
             veh_x=float(rng.uniform(*self.veh_x_range)),
             veh_speed=float(rng.uniform(*self.veh_speed_range)),
         )
+
+
+def as_start_state(obj: object) -> StartState:
+    """A StartState from a StartState, a mapping of its fields or a sequence in field
+    order; anything else is a ValueError naming the option."""
+    if isinstance(obj, StartState):
+        return obj
+    try:
+        if isinstance(obj, Mapping):
+            return StartState(**obj)
+        if isinstance(obj, (str, bytes)) or not isinstance(obj, Iterable):
+            raise TypeError(f"got {type(obj).__name__}")
+        return StartState(*obj)
+    except TypeError as e:
+        raise ValueError(f"reset option 'start_state' must be a StartState (fields "
+                         f"{', '.join(StartState._fields)}): {e}") from None
+
+
+# Plausibility limits of a start state (SI). Loose on purpose: real pedestrians start
+# 13 m behind the kerb and run at 3 m/s (DUT), beyond the observation tables, which
+# saturate but still work. What they refuse is a unit slip or a garbage value.
+START_LIMITS: dict[str, tuple[float, float]] = {
+    "ped_x": (-100.0, 100.0),  # m from the crossing point; the road model is 80 m long
+    "ped_y": (-100.0, 100.0),  # m
+    "veh_x": (-100.0, 100.0),  # m
+    "ped_speed": (0.0, 12.5),  # m/s, above the fastest human sprint
+    "veh_speed": (0.0, 60.0),  # m/s, the canonical format's MAX_SPEED
+    "veh_accel": (-10.0, 10.0),  # m/s^2, about 1 g: beyond what brakes or engines give
+}
+
+
+def check_start_state(s: StartState,
+                      limits: Mapping[str, tuple[float, float]] = START_LIMITS) -> StartState:
+    """Every field a finite real number inside ``limits`` (field -> (low, high), SI);
+    fields without limits need only be finite. Raises ValueError naming the field.
+
+    Why: a NaN start gives a whole episode of NaN observations and rewards, a state
+    1e9 m away is a unit slip or garbage (the agents could not perceive it: their
+    normalised observation saturates) and a negative speed one the model has no
+    meaning for, so all are refused at reset. Headings need only be finite."""
+    for name, v in s._asdict().items():
+        if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
+            raise ValueError(f"start_state.{name} must be a number, got {v!r}")
+        if not math.isfinite(v):
+            raise ValueError(f"start_state.{name} is {v}: must be finite")
+        if name in limits:
+            lo, hi = limits[name]
+            if not lo <= v <= hi:
+                raise ValueError(f"start_state.{name} = {v} outside [{lo}, {hi}] "
+                                 "(START_LIMITS, SI units)")
+    return s
