@@ -18,6 +18,7 @@ from __future__ import annotations
 import csv
 import math
 import os
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -39,6 +40,7 @@ PED_COLUMNS = ("id", "frame", "label", "x_est", "y_est", "vx_est", "vy_est")
 VEH_COLUMNS = ("id", "frame", "label", "x_est", "y_est", "psi_est", "vel_est")
 CROSSER_Y_MARGIN = 3.0  # m beyond the zebra along the road where a crossing still counts
 VEH_THROUGH_MARGIN = 3.0  # m: a vehicle must come this close to the crossing line
+MIN_OFFSET_NCC = 0.5  # an estimated clip offset needs this correlation (annotated: 0.67-1.0)
 
 
 def resolve_root(root: str | os.PathLike[str] | None = None) -> Path:
@@ -68,6 +70,7 @@ class DutSite:
     east_kerb_x: float
     stripe_width: float
     offsets: dict[int, tuple[float, float]]
+    path: str = str(SITE_FILE)  # the annotation file, for messages
 
     @property
     def crossing_point(self) -> tuple[float, float]:
@@ -109,6 +112,7 @@ def load_site(path: str | os.PathLike[str] = SITE_FILE) -> DutSite:
             reference_clip=int(vals["reference_clip"][0]),
             road_axis=(vals["road_axis"][0], vals["road_axis"][1]),
             offsets=offsets,
+            path=str(path),
             **{
                 k: vals[k][0]
                 for k in (
@@ -241,8 +245,10 @@ def frame_from_meta(site: DutSite, meta: dict[str, Any]) -> FrameMap:
     return pair_frame(site, meta["veh_direction"] == "south", meta["ped_direction"] == "east")[0]
 
 
-def make_frame_for(site: DutSite):  # type: ignore[no-untyped-def]
-    """Build the per-pair crossing frame (see module docstring)."""
+def make_frame_for(site: DutSite, clip_meta: dict[str, Any] | None = None):  # type: ignore[no-untyped-def]
+    """Build the per-pair crossing frame (see module docstring); ``clip_meta`` is
+    added to every pair's metadata (e.g. an estimated clip offset)."""
+    clip_meta = dict(clip_meta or {})
 
     def frame_for(veh: Track, ped: Track) -> tuple[FrameMap, SiteGeometry, dict[str, Any]] | None:
         near = np.abs(veh.y - site.crossing_y) <= VEH_THROUGH_MARGIN
@@ -256,6 +262,7 @@ def make_frame_for(site: DutSite):  # type: ignore[no-untyped-def]
         extra = {
             "veh_direction": "south" if southbound else "north",
             "ped_direction": "east" if east else "west",
+            **clip_meta,
         }
         return fmap, geo, extra
 
@@ -273,9 +280,7 @@ def load_clips(
     out = []
     for n in clips or available_clips(r):
         files = clip_files(r, n)
-        off = site.offsets.get(n)
-        if off is None:
-            raise ValueError(f"{SITE_FILE}: no offset_{n:02d} for clip {n}")
+        off, clip_meta = clip_offset(r, n, site)
         tracks: dict[str, list[Track]] = {"ped": [], "veh": []}
         for kind in ("ped", "veh"):
             for tid, d in read_raw(files[kind], kind).items():
@@ -285,9 +290,42 @@ def load_clips(
         crossers = [p for p in tracks["ped"] if _is_crosser(site, p)]
         others = [p for p in tracks["ped"] if not _is_crosser(site, p)]
         out.append(
-            Clip(f"dut{n:02d}", "dut", DT, crossers, tracks["veh"], make_frame_for(site), others)
+            Clip(f"dut{n:02d}", "dut", DT, crossers, tracks["veh"],
+                 make_frame_for(site, clip_meta), others)
         )
     return out
+
+
+class OffsetEstimatedWarning(UserWarning):
+    """A clip had no annotated offset; the background estimate is used instead."""
+
+
+def clip_offset(root: Path, clip: int, site: DutSite
+                ) -> tuple[tuple[float, float], dict[str, Any]]:
+    """The clip's offset (m) against the reference clip, and what to record in its
+    pairs' metadata. Annotated offsets (``dut_site.txt``) are used as they are; a clip
+    without one (the public clips 14-17) gets ``estimate_offset()`` with a warning,
+    and its pairs carry ``offset_estimated_m = [dx, dy]`` and ``offset_ncc``. An
+    estimate whose correlation is below MIN_OFFSET_NCC is refused: annotate the clip."""
+    off = site.offsets.get(clip)
+    if off is not None:
+        return off, {}
+    files = clip_files(root, clip)
+    for key in ("ratio", "background"):
+        if not files[key].exists():
+            raise ValueError(f"{site.path}: no offset_{clip:02d} for clip {clip}, and it cannot "
+                             f"be estimated: {files[key]} missing")
+    dx, dy, ncc = estimate_offset(root, clip, site)
+    if ncc < MIN_OFFSET_NCC:
+        raise ValueError(f"{site.path}: no offset_{clip:02d} for clip {clip}, and the estimate "
+                         f"({dx:.2f}, {dy:.2f}) m matches the reference zebra poorly (ncc "
+                         f"{ncc:.2f} < {MIN_OFFSET_NCC}): annotate offset_{clip:02d}")
+    warnings.warn(f"{site.path}: no offset_{clip:02d} for clip {clip}; using the offset "
+                  f"estimated from its background: {dx:.2f} {dy:.2f} m (ncc {ncc:.2f}); it "
+                  "is recorded in the pairs' metadata as 'offset_estimated_m'",
+                  OffsetEstimatedWarning, stacklevel=3)
+    return (dx, dy), {"offset_estimated_m": [round(dx, 3), round(dy, 3)],
+                      "offset_ncc": round(ncc, 3)}
 
 
 def estimate_offset(root: Path, clip: int, site: DutSite | None = None, res: float = 0.05
