@@ -103,9 +103,9 @@ def atomic_write_many(files: Mapping[str | os.PathLike[str], bytes]) -> None:
             done.append(target)
     except BaseException:
         for target in done:  # roll back what was already renamed
-            bak = backups.get(target)
-            if bak is not None:
-                os.replace(bak, target)
+            old = backups.get(target)
+            if old is not None:
+                os.replace(old, target)
             else:
                 os.unlink(target)
         raise
