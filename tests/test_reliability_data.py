@@ -321,3 +321,32 @@ def test_clip_without_offset_or_background_is_a_clear_error(tmp_path: Path) -> N
     with pytest.raises(ValueError, match=r"my_site\.txt: no offset_14 for clip 14, and it "
                                          r"cannot be estimated: .*intersection_14_ratio"):
         dut.clip_offset(tmp_path, 14, site)
+
+
+def test_unwritable_out_is_refused_before_any_work(tmp_path: Path, capsys, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    import data.canonical as canonical
+
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    # root may write anywhere, so the permission answer is simulated for this folder
+    real = os.access
+    monkeypatch.setattr(canonical.os, "access",
+                        lambda p, m: False if Path(p) == ro else real(p, m))
+    missing = tmp_path / "missing.csv"  # would fail later: the --out check comes first
+    assert main(["--source", "canonical", "--root", str(missing), "--out",
+                 str(ro / "x.csv")]) == 2
+    assert "ro: folder is not writable" in capsys.readouterr().err
+    assert list(ro.iterdir()) == []
+
+
+@needs_dut
+def test_re_extracting_the_dut_set_keeps_all_its_pairs(tmp_path: Path) -> None:
+    first = tmp_path / "dut.csv"
+    assert main(["--source", "dut", "--root", str(ROOT), "--out", str(first)]) == 0
+    again = tmp_path / "again.csv"
+    assert main(["--source", "canonical", "--root", str(first), "--out", str(again)]) == 0
+    a, b = load_set(first), load_set(again)
+    assert len(a) >= 5  # the vehicles that yield (e.g. dut11) are among them
+    assert [p.pair_id for p in b] == [p.pair_id for p in a]
+    assert again.read_bytes() == first.read_bytes()
+    assert [p.meta for p in b] == [p.meta for p in a]
