@@ -390,7 +390,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                          "or the canonical CSV for --source canonical")
     ap.add_argument("--window", type=float, default=6.0, help="synchronised window kept (s)")
     ap.add_argument("--strict", action="store_true",
-                    help="the paper's one-to-one matching (default: relaxed crowd matching)")
+                    help="the paper's one-to-one matching (default: relaxed crowd matching; "
+                         "--source canonical pairs are already matched: always one-to-one)")
     ap.add_argument("--per-vehicle", type=int, default=1,
                     help="relaxed: pedestrians kept per vehicle (0 = all)")
     ap.add_argument("--out", required=True, help="canonical CSV to write (meta.json beside it)")

@@ -63,7 +63,9 @@ def _dut_panel(ax, p: Pair, root: str | None) -> bool:  # type: ignore[no-untype
     site = dut.load_site()
     clip = int(str(p.meta["clip"]).removeprefix("dut"))
     fmap = dut.frame_from_meta(site, p.meta)
-    off = site.offsets[clip]
+    # the offset the extraction used: estimated (recorded in the pair) or annotated
+    est = p.meta.get("offset_estimated_m")
+    off = (float(est[0]), float(est[1])) if est is not None else site.offsets[clip]
     ratio = dut.ratio(r, clip)
     im = plt.imread(dut.clip_files(r, clip)["background"])
     ax.imshow(im)

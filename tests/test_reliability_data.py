@@ -4,6 +4,7 @@ extraction CLI's output checks and re-extraction (13). See docs/reliability.md."
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import stat
@@ -350,3 +351,22 @@ def test_re_extracting_the_dut_set_keeps_all_its_pairs(tmp_path: Path) -> None:
     assert [p.pair_id for p in b] == [p.pair_id for p in a]
     assert again.read_bytes() == first.read_bytes()
     assert [p.meta for p in b] == [p.meta for p in a]
+
+
+@needs_dut
+def test_pair_of_an_estimated_clip_can_be_plotted_on_its_background(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from data import plot
+
+    assert ROOT is not None
+    site = dut.load_site()
+    site = dataclasses.replace(site, offsets={k: v for k, v in site.offsets.items() if k != 4})
+    with pytest.warns(dut.OffsetEstimatedWarning):
+        res = extract_pairs(dut.load_clips(ROOT, clips=[4], site=site), strict=False)
+    f = tmp_path / "est.csv"
+    write_set(res.set, f)
+    monkeypatch.setattr(dut, "load_site", lambda *a, **k: site)  # the site the user has
+    fig = tmp_path / "p.png"
+    assert plot.main([str(f), "--pair", res.set.pairs[0].pair_id, "--root", str(ROOT),
+                      "--out", str(fig)]) == 0
+    assert fig.stat().st_size > 10_000
