@@ -14,6 +14,7 @@ left, on a collision (both terminate) or at the time limit (both truncate).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -62,9 +63,18 @@ class CrossingEnv(ParallelEnv):
         start_sampler: source of start states (default: the embedded generator; a data
             set's ``StartStateKDE`` also fits).
         population: fix the population (mu, sigma) instead of drawing it per episode.
+        render_mode: None (default: no renderer is ever created, nothing is paid per
+            step) or "rgb_array": ``render()`` returns the current state as an
+            (height, width * views, 3) uint8 image (docs/ecosystem.md).
+        render_view: the view(s) ``render()`` shows: "top" (default), "pedestrian",
+            "driver", or several ("top,pedestrian" or a list) side by side. The
+            attribute ``render_view`` may be changed between calls.
+        render_width, render_height: px per view.
     """
 
-    metadata = {"name": "pedmujoco_crossing_v0", "render_modes": []}
+    # PettingZoo's ParallelEnv convention: render_modes and render_fps (frames per
+    # simulated second, 1 / dt; the instance's own dt overrides this default's 0.1 s).
+    metadata = {"name": "pedmujoco_crossing_v0", "render_modes": ["rgb_array"], "render_fps": 10}
 
     def __init__(
         self,
@@ -73,9 +83,25 @@ class CrossingEnv(ParallelEnv):
         start_sampler: StartSampler | None = None,
         population: Population | None = None,
         scene: CrossingScene | None = None,
+        render_mode: str | None = None,
+        render_view: str | Sequence[str] = "top",
+        render_width: int = 320,  # px
+        render_height: int = 240,  # px
     ) -> None:
         self.variant = get_variant(variant)
         self.config = config or SimConfig()
+        self.metadata = dict(type(self).metadata, render_fps=1.0 / self.config.dt)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode {render_mode!r} is not supported; "
+                             f"render_modes: {self.metadata['render_modes']} or None")
+        self.render_mode = render_mode
+        self.render_view = render_view
+        self.render_size = (int(render_width), int(render_height))
+        self._renderer: Any = None  # pedmujoco.env_render.LiveRenderer, made by the first render()
+        if render_mode is not None:
+            from pedmujoco.env_render import parse_render_views
+
+            parse_render_views(render_view)  # a bad view name fails here, not at the first frame
         self.sim = BatchSim(1, self.variant, self.config, scene)
         self.start_sampler = start_sampler or EmbeddedStartSampler(self.config.geometry)
         self.population = population
@@ -171,8 +197,19 @@ class CrossingEnv(ParallelEnv):
         return np.array([s.ped_x[0], s.ped_y[0], s.gait.speed[0], s.ped_heading[0], s.gaze[0],
                          s.veh_x[0], s.veh_y[0], s.veh_speed[0], s.veh_accel[0], s.t[0]])
 
-    def render(self) -> None:
-        return None
+    def render(self) -> np.ndarray | None:
+        """The current state from ``render_view`` as an RGB uint8 array, or None when
+        ``render_mode`` is None (PettingZoo/Gymnasium convention)."""
+        if self.render_mode is None:
+            return None
+        from pedmujoco.env_render import LiveRenderer, parse_render_views
+
+        views = parse_render_views(self.render_view)
+        if self._renderer is None:
+            self._renderer = LiveRenderer(self.sim, *self.render_size)
+        return self._renderer.frame(views)
 
     def close(self) -> None:
-        return None
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
