@@ -2,6 +2,8 @@
 
 Names are imported lazily so that ``python -m pedmujoco.<module>`` runs each module
 once (no runpy double-import warning) and importing the package stays cheap.
+Importing the package registers the single-agent Gymnasium ids
+(``pedmujoco/Pedestrian-VMC-v0``, ...; :mod:`pedmujoco.registration`).
 """
 
 from __future__ import annotations
@@ -22,6 +24,10 @@ _EXPORTS = {
 }
 
 __all__ = list(_EXPORTS)
+
+from pedmujoco.registration import register_all as _register_all  # noqa: E402
+
+_register_all()
 
 
 def __getattr__(name: str) -> Any:

@@ -28,6 +28,7 @@ from pedmujoco.start_states import EmbeddedStartSampler, StartSampler, StartStat
 from pedmujoco.variants import Variant, get_variant
 
 PED, VEH = "pedestrian", "vehicle"
+RENDER_MODES = ("rgb_array",)  # no "human": these machines have no display (docs/ecosystem.md)
 
 
 def action_spaces(variant: Variant, cfg: SimConfig) -> dict[str, spaces.Box]:
@@ -74,7 +75,7 @@ class CrossingEnv(ParallelEnv):
 
     # PettingZoo's ParallelEnv convention: render_modes and render_fps (frames per
     # simulated second, 1 / dt; the instance's own dt overrides this default's 0.1 s).
-    metadata = {"name": "pedmujoco_crossing_v0", "render_modes": ["rgb_array"], "render_fps": 10}
+    metadata = {"name": "pedmujoco_crossing_v0", "render_modes": list(RENDER_MODES), "render_fps": 10}
 
     def __init__(
         self,
@@ -91,9 +92,9 @@ class CrossingEnv(ParallelEnv):
         self.variant = get_variant(variant)
         self.config = config or SimConfig()
         self.metadata = dict(type(self).metadata, render_fps=1.0 / self.config.dt)
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+        if render_mode is not None and render_mode not in RENDER_MODES:
             raise ValueError(f"render_mode {render_mode!r} is not supported; "
-                             f"render_modes: {self.metadata['render_modes']} or None")
+                             f"render_modes: {RENDER_MODES} or None")
         self.render_mode = render_mode
         self.render_view = render_view
         self.render_size = (int(render_width), int(render_height))

@@ -21,9 +21,6 @@ from pedmujoco import render as R
 from pedmujoco.scene import CrossingScene
 from pedmujoco.sim import BatchSim
 
-RENDER_MODES = ("rgb_array",)
-"""Render modes ``CrossingEnv`` supports (no "human": these machines have no display)."""
-
 
 def parse_render_views(views: str | Sequence[str]) -> tuple[str, ...]:
     """``"top"``, ``"top,pedestrian"`` or ``["top", "driver"]`` -> checked view names."""
