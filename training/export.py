@@ -1,4 +1,4 @@
-"""``python -m training.export RUN_DIR --out DIR``: each agent's deterministic actor for use without this package.
+"""``python -m training.export RUN_DIR --out DIR``: each agent's deterministic actor, usable with torch alone.
 
 Why: AV-testing users want the trained pedestrian (or driver) inside their own
 simulator, with nothing but torch. For each agent the folder holds
