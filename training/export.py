@@ -79,6 +79,11 @@ class PhysicalActor(nn.Module):
     ``low + (tanh(mu(latent_pi(obs))) + 1) / 2 * (high - low)`` (SB3's ``unscale_action``).
     """
 
+    act_low: torch.Tensor  # buffers, declared for mypy: action bounds (physical units)
+    act_high: torch.Tensor
+    obs_low: torch.Tensor  # feature table low, physical units
+    obs_span: torch.Tensor  # high - low
+
     def __init__(self, latent_pi: nn.Module, mu: nn.Module, act_low: torch.Tensor,
                  act_high: torch.Tensor, obs_low: torch.Tensor, obs_high: torch.Tensor) -> None:
         super().__init__()
