@@ -36,7 +36,7 @@ import warnings
 from collections.abc import Sequence
 from importlib import metadata
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
 from stable_baselines3 import SAC
@@ -79,10 +79,11 @@ class PhysicalActor(nn.Module):
     ``low + (tanh(mu(latent_pi(obs))) + 1) / 2 * (high - low)`` (SB3's ``unscale_action``).
     """
 
-    act_low: torch.Tensor  # buffers, declared for mypy: action bounds (physical units)
-    act_high: torch.Tensor
-    obs_low: torch.Tensor  # feature table low, physical units
-    obs_span: torch.Tensor  # high - low
+    if TYPE_CHECKING:  # buffers, declared for mypy only (TorchScript infers them)
+        act_low: torch.Tensor  # action bounds, physical units
+        act_high: torch.Tensor
+        obs_low: torch.Tensor  # feature table low, physical units
+        obs_span: torch.Tensor  # high - low
 
     def __init__(self, latent_pi: nn.Module, mu: nn.Module, act_low: torch.Tensor,
                  act_high: torch.Tensor, obs_low: torch.Tensor, obs_high: torch.Tensor) -> None:
