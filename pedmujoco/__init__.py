@@ -21,6 +21,7 @@ _EXPORTS = {
     "VARIANTS": "pedmujoco.variants",
     "Variant": "pedmujoco.variants",
     "get_variant": "pedmujoco.variants",
+    "single_agent": "pedmujoco.wrappers",
 }
 
 __all__ = list(_EXPORTS)
