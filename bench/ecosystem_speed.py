@@ -66,7 +66,8 @@ def main() -> None:
     print(f"CrossingEnv VMC, render_mode=None:          {best(_joint_rate, None, a.steps):8.0f} steps/s")
     print(f"CrossingEnv VMC, render_mode='rgb_array':   {best(_joint_rate, 'rgb_array', a.steps):8.0f} "
           "steps/s (no render() calls)")
-    print(f"render() top view 320x240:                  {min(_frame_ms('top', a.frames) for _ in range(3)):8.1f} ms")
+    top_ms = min(_frame_ms("top", a.frames) for _ in range(3))
+    print(f"render() top view 320x240:                  {top_ms:8.1f} ms")
     print(f"render() top,pedestrian,driver 3x320x240:   "
           f"{min(_frame_ms('top,pedestrian,driver', a.frames) for _ in range(3)):8.1f} ms")
     print(f"Pedestrian-VMC-v0 vs IDM driver:            {best(_single_rate, a.steps):8.0f} steps/s")
