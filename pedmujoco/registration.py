@@ -16,15 +16,20 @@ from pedmujoco.variants import VARIANTS
 ENTRY_POINT = "pedmujoco.wrappers:SingleAgentCrossingEnv"
 
 
+def env_id(agent: str, variant: str) -> str:
+    """``("pedestrian", "VMC")`` -> ``pedmujoco/Pedestrian-VMC-v0``."""
+    return f"pedmujoco/{agent.capitalize()}-{variant}-v0"
+
+
 def env_ids() -> list[str]:
     """Every registered id, pedestrian and vehicle, in variant order."""
-    return [f"pedmujoco/{agent.capitalize()}-{v}-v0" for v in VARIANTS for agent in ("pedestrian", "vehicle")]
+    return [env_id(agent, v) for v in VARIANTS for agent in ("pedestrian", "vehicle")]
 
 
 def register_all() -> None:
     """Register every id once (a second import or call changes nothing)."""
     for v in VARIANTS:
         for agent in ("pedestrian", "vehicle"):
-            gid = f"pedmujoco/{agent.capitalize()}-{v}-v0"
+            gid = env_id(agent, v)
             if gid not in registry:
                 register(id=gid, entry_point=ENTRY_POINT, kwargs={"variant": v, "agent": agent})

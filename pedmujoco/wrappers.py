@@ -28,10 +28,10 @@ from typing import Any, SupportsFloat
 import gymnasium as gym
 import numpy as np
 
+from pedmujoco import registration
 from pedmujoco.env import PED, VEH, CrossingEnv
 from pedmujoco.params import Population
 from pedmujoco.policy import JointPolicy
-from pedmujoco.registration import register_all
 from pedmujoco.scripted import scripted_partner
 from pedmujoco.sim import SimConfig
 from pedmujoco.start_states import StartSampler
@@ -146,7 +146,7 @@ def single_agent(variant: str | Variant = "VMC", agent: str = PED,
 
 def env_id(agent: str, variant: str) -> str:
     """Registered id: ``pedmujoco/Pedestrian-VMC-v0``, ``pedmujoco/Vehicle-NC-v0``."""
-    return f"pedmujoco/{agent.capitalize()}-{get_variant(variant).name}-v0"
+    return registration.env_id(agent, get_variant(variant).name)
 
 
-register_all()  # already done by ``import pedmujoco``; idempotent
+registration.register_all()  # already done by ``import pedmujoco``; idempotent

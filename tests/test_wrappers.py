@@ -21,7 +21,7 @@ from pedmujoco.scripted import STOP_MARGIN, CrossingPedestrian, YieldingDriver
 from pedmujoco.sim import SimConfig
 from pedmujoco.start_states import StartState
 from pedmujoco.variants import VARIANTS
-from pedmujoco.wrappers import SingleAgentCrossingEnv, single_agent
+from pedmujoco.wrappers import SingleAgentCrossingEnv, env_id, single_agent
 from pedmujoco.zones import ped_at_goal
 
 
@@ -39,6 +39,10 @@ def test_every_variant_has_both_ids_registered() -> None:
         for agent in ("Pedestrian", "Vehicle"):
             assert f"pedmujoco/{agent}-{v}-v0" in gym.registry
     assert len(env_ids()) == 2 * len(VARIANTS)
+    # An id makes the env it names: learner and variant.
+    env = gym.make(env_id("vehicle", "VC_gaze")).unwrapped
+    assert isinstance(env, SingleAgentCrossingEnv)
+    assert env.agent == VEH and env.variant.name == "VC_gaze" and env.env.variant.acuity
 
 
 @pytest.mark.parametrize("gid", ["pedmujoco/Pedestrian-VMC-v0", "pedmujoco/Vehicle-VMC-v0"])
@@ -149,7 +153,7 @@ def test_crossing_pedestrian_walks_to_the_zebra_and_across() -> None:
     assert crossed_at is not None and abs(crossed_at) <= g.crossing_width / 2
 
 
-def test_a_trained_style_joint_policy_is_a_partner_and_a_bad_one_is_refused() -> None:
+def test_any_joint_policy_is_a_partner_and_a_bad_one_is_refused() -> None:
     env = single_agent("VC", "vehicle", RandomPolicy("VC", seed=0))
     env.reset(seed=0)
     env.step(env.action_space.sample())
