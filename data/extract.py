@@ -348,17 +348,23 @@ def format_stages(stages: dict[str, int]) -> str:
 
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m data.extract", description=__doc__.split("\n")[0])
-    ap.add_argument("--source", required=True, choices=["dut", "canonical"])
+    ap.add_argument("--source", required=True, choices=["dut", "cqut", "canonical"])
     ap.add_argument("--root", default=None,
                     help="DUT folder (default $PEDMUJOCO_DUT or ../shared/data/dut), "
                          "or the canonical CSV for --source canonical")
-    ap.add_argument("--window", type=float, default=6.0, help="synchronised window kept (s)")
+    ap.add_argument("--window", type=float, default=None,
+                    help="synchronised window kept (s; default 6, CQUT 4: its events are short)")
     ap.add_argument("--strict", action="store_true",
                     help="the paper's one-to-one matching (default: relaxed crowd matching)")
     ap.add_argument("--per-vehicle", type=int, default=1,
                     help="relaxed: pedestrians kept per vehicle (0 = all)")
     ap.add_argument("--out", required=True, help="canonical CSV to write (meta.json beside it)")
     args = ap.parse_args(argv)
+    if args.source == "cqut":
+        from data import cqut
+
+        return cqut.main(args.root, args.window, args.out)
+    args.window = 6.0 if args.window is None else args.window
     try:
         if args.source == "dut":
             from data import dut
