@@ -21,8 +21,10 @@ last 3 empty), no time column. Why each step:
 - the crossing frame is built from the vehicle's path near the conflict point (where
   the pedestrian's path meets the vehicle's): a straight line fitted to the
   vehicle's path within ``FIT_HALF_LENGTH_M`` of arc length of that point is the
-  lane centre; events whose path there deviates from that line by more than
-  ``MAX_HEADING_CHANGE_DEG`` are too curved for a straight approach and are dropped;
+  lane centre; events whose path turns by more than ``MAX_HEADING_CHANGE_DEG`` over
+  that stretch are too curved for a straight approach and are dropped. A vehicle
+  track that ends before the pedestrian's path (it stopped, or left the view) is
+  continued straight for at most ``MAX_EXTRAPOLATION_M`` to find the conflict point;
 - tracks are resampled to 0.1 s (linear interpolation on one event-wide grid), and
   the site geometry is estimated from all kept events (see ``estimate_site``).
 
@@ -32,8 +34,8 @@ Matching is one-to-one by construction (one pedestrian, one vehicle per event).
 from __future__ import annotations
 
 import math
-import sys
 import os
+import sys
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -530,8 +532,8 @@ def estimate_site(events: Sequence[Event]) -> SiteEstimate:
     conflict point and the mean travel direction of the vehicles there.
 
     - lane width: the 5-95 % range of the vehicles' lateral positions where their paths
-      cross the road's cross-section through the median conflict point, plus one vehicle width (1.8 m), i.e. the band the vehicles' bodies
-      sweep;
+      cross the road's cross-section through the median conflict point, plus one
+      vehicle width (1.8 m), i.e. the band the vehicles' bodies sweep;
     - crossing width (zebra extent along the road): the 5-95 % range of where the
       pedestrians cross the vehicles' paths, along the road (at least 2 m);
     - kerbs: the slip lane's edges, ``+-lane_width/2`` (pedestrians wait at the lane edge;
