@@ -97,9 +97,20 @@ def resolve_root(root: str | os.PathLike[str] | None = None) -> Path:
 
 
 def data_files(root: Path) -> list[Path]:
-    """The event files of a CQUT folder (README and licence excluded)."""
-    return sorted(f for f in root.glob(FILE_GLOB)
-                  if f.is_file() and f.name.upper() not in ("README.TXT", "LICENSE.TXT"))
+    """The event files of a CQUT folder (README and licence excluded). Where both
+    ``X.txt`` and ``X_v2.txt`` exist only ``X_v2.txt`` is read: the upstream
+    repository's revision of the same recording, which would otherwise count its
+    events twice (see ``superseded_files``)."""
+    files = sorted(f for f in root.glob(FILE_GLOB)
+                   if f.is_file() and f.name.upper() not in ("README.TXT", "LICENSE.TXT"))
+    gone = set(superseded_files(files))
+    return [f for f in files if f not in gone]
+
+
+def superseded_files(files: Sequence[Path]) -> list[Path]:
+    """``X.txt`` of every ``X_v2.txt`` present."""
+    names = {f.name.lower() for f in files}
+    return [f for f in files if f"{f.stem.lower()}_v2{f.suffix.lower()}" in names]
 
 
 # --------------------------------------------------------------------------- raw reading
@@ -426,6 +437,7 @@ class ReadReport:
     """Events read and dropped per reason (first location of each kind kept)."""
 
     files: list[str] = field(default_factory=list)
+    superseded: list[str] = field(default_factory=list)
     events: int = 0
     dropped: dict[str, int] = field(default_factory=lambda: dict.fromkeys(DROP_REASONS, 0))
     examples: dict[str, str] = field(default_factory=dict)
@@ -456,7 +468,8 @@ class ReadReport:
         return out
 
     def to_dict(self) -> dict[str, Any]:
-        return {"files": self.files, "stages": self.stages(), "dropped": dict(self.dropped),
+        return {"files": self.files, "superseded": self.superseded, "stages": self.stages(),
+                "dropped": dict(self.dropped),
                 "first_drop_of_each_kind": dict(self.examples),
                 "sampling_intervals_s": dict(self.intervals),
                 "thresholds": thresholds()}
@@ -478,9 +491,12 @@ def thresholds() -> dict[str, Any]:
 def read_events(root: str | os.PathLike[str] | None = None,
                 files: Sequence[Path] | None = None) -> tuple[list[Event], ReadReport]:
     """Every event of every file under the CQUT root that passes the reader's checks."""
+    superseded: list[str] = []
     if files is None:
-        files = data_files(resolve_root(root))
-    rep = ReadReport(files=[Path(f).name for f in files])
+        r = resolve_root(root)
+        files = data_files(r)
+        superseded = [f.name for f in superseded_files(sorted(r.glob(FILE_GLOB)))]
+    rep = ReadReport(files=[Path(f).name for f in files], superseded=superseded)
     out: list[Event] = []
     for path in files:
         stem = Path(path).stem
@@ -602,15 +618,34 @@ def to_clips(events: Sequence[Event], site: SiteGeometry) -> list[Clip]:
 class Loaded(NamedTuple):
     clips: list[Clip]
     report: ReadReport
-    site: SiteEstimate
+    sites: dict[str, SiteEstimate]  # per file: one file is one recording site
+
+
+def estimate_sites(events: Sequence[Event]) -> dict[str, SiteEstimate]:
+    """One site per file (each upstream file is one recording, in its own ground
+    frame); a file with too few events to estimate takes the pooled estimate."""
+    by_file: dict[str, list[Event]] = {}
+    for e in events:
+        by_file.setdefault(e.file, []).append(e)
+    pooled: SiteEstimate | None = None
+    out = {}
+    for name, evs in by_file.items():
+        try:
+            out[name] = estimate_site(evs)
+        except ValueError:
+            pooled = pooled or estimate_site(events)
+            out[name] = SiteEstimate(pooled.site, {**pooled.basis, "pooled_over_files": 1.0})
+    return out
 
 
 def load_clips(root: str | os.PathLike[str] | None = None,
                files: Sequence[Path] | None = None) -> Loaded:
-    """Read, check, frame and resample every event; estimate the site."""
+    """Read, check, frame and resample every event; estimate each file's site."""
     events, rep = read_events(root, files)
-    est = estimate_site(events)
-    return Loaded(to_clips(events, est.site), rep, est)
+    sites = estimate_sites(events)
+    clips = [c for name, est in sites.items()
+             for c in to_clips([e for e in events if e.file == name], est.site)]
+    return Loaded(clips, rep, sites)
 
 
 def extract(root: str | os.PathLike[str] | None = None, window_s: float = 6.0,
@@ -623,7 +658,7 @@ def extract(root: str | os.PathLike[str] | None = None, window_s: float = 6.0,
     loaded = load_clips(root, files)
     res = extract_pairs(loaded.clips, strict=True, window_s=window_s, source="cqut", **kw)
     res.set.extra["reader"] = loaded.report.to_dict()
-    res.set.extra["site_basis"] = loaded.site.basis
+    res.set.extra["site_basis"] = {name: est.basis for name, est in loaded.sites.items()}
     return res, loaded
 
 
@@ -644,11 +679,16 @@ def main(root: str | None, window_s: float | None, out: str) -> int:
         return 2
     rep = loaded.report
     print(f"cqut reader ({', '.join(rep.files)}): {format_stages(rep.stages())}")
+    if rep.superseded:
+        print(f"  not read (a _v2 revision is present): {', '.join(rep.superseded)}")
     drops = ", ".join(f"{k} {v}" for k, v in rep.dropped.items() if v)
     print(f"  dropped: {drops or 'none'}; sampling intervals (s): {rep.intervals}")
-    g = loaded.site.site
-    print(f"  site: lane width {g.lane_width} m, crossing width {g.crossing_width} m "
-          f"(from {loaded.site.basis})")
+    for name, est in loaded.sites.items():
+        g, b = est.site, est.basis
+        print(f"  site of {name}: lane width {g.lane_width} m (vehicle centres spread "
+              f"{b['vehicle_lateral_range_m']} m + {VEHICLE_WIDTH_M} m), crossing width "
+              f"{g.crossing_width} m (where pedestrians cross, 5-95 %), kerbs +-{g.lane_width / 2} m "
+              f"(pedestrians wait at y = {b['ped_wait_y_median']} m)")
     print(f"cqut (strict, window {window_s} s): {format_stages(res.stages)}")
     print(f"wrote {len(res.set)} pairs to {out}")
     return 0

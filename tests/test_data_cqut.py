@@ -50,7 +50,7 @@ def _write(path: Path, events: list[list[list[str]]]) -> Path:
 @pytest.fixture()
 def fixture_file(tmp_path: Path) -> Path:
     good01 = _rows(1, 0.1, 6.0)  # 0.1 s, pedestrian crossing towards +ACROSS
-    good02 = _rows(2, 0.2, 6.0, ped_sign=-1.0)  # 0.2 s, walking the other way: a reflection
+    good02 = _rows(2, 0.2, 6.0, ped_sign=-1.0)  # 0.2 s, walking the other way
     good02[3][12] = "#DIV/0!"  # in the PET column, which the reader does not use: kept
     div0 = _rows(3, 0.2, 6.0)
     div0[5][3] = "#DIV/0!"  # pedestrian speed
@@ -94,7 +94,9 @@ def test_fixture_frame_time_axis_and_drop_counts(fixture_file: Path) -> None:
         assert np.allclose(np.diff(vx), -0.5, atol=1e-3)  # towards -x at 5 m/s
         assert np.allclose(np.cos(fm.headings(e.veh.heading)), -1.0, atol=1e-6)
         assert np.allclose(np.sin(fm.headings(e.ped.heading)), 1.0, atol=1e-6)
-    assert not by_id[1].frame.fmap.reflected and by_id[2].frame.fmap.reflected
+    # the frame's +y is the vehicle's right (it drives towards -x): event 1's pedestrian
+    # walks to the vehicle's left (+ACROSS), so its frame is a reflection; event 2's is not
+    assert by_id[1].frame.fmap.reflected and not by_id[2].frame.fmap.reflected
 
 
 def test_fixture_extraction_writes_a_loadable_set(fixture_file: Path, tmp_path: Path) -> None:
@@ -159,3 +161,43 @@ def test_real_extraction_yields_150_pairs_of_4s(tmp_path: Path) -> None:
         assert p.veh_x[0] > 0 and p.ped_y[0] < 0
     lane = s.site.lane_width
     assert 3.0 <= lane <= 7.0  # a single (wide) slip lane, not a multi-lane road
+
+
+def test_cli_reads_a_folder_skips_superseded_files_and_uses_the_env_var(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``--root`` or ``$PEDMUJOCO_CQUT`` take an upstream-like folder: ``X_v2.txt``
+    replaces ``X.txt``; each file gets its own site; the stage counts are printed."""
+    from data.extract import main
+
+    root = tmp_path / "CQUT-PVI"
+    root.mkdir()
+    _write(root / "CP1.txt", [_rows(1, 0.2, 6.0), _rows(2, 0.2, 6.0)])
+    _write(root / "CP1_v2.txt", [_rows(1, 0.1, 6.0), _rows(2, 0.2, 6.0, ped_sign=-1.0),
+                                 _rows(3, 0.2, 6.0, radius=15.0)])
+    _write(root / "NCP1.txt", [_rows(7, 0.2, 6.0), _rows(8, 0.1, 6.0, veh_speed=6.0)])
+    (root / "README.txt").write_text("not data\n")
+    monkeypatch.setenv(cqut.ENV_VAR, str(root))
+    out = tmp_path / "c.csv"
+    assert main(["--source", "cqut", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "events 5 -> cells_ok 5" in text and "straight 4" in text
+    assert "not read (a _v2 revision is present): CP1.txt" in text
+    assert "pairs 4" in text
+    s = load_set(out)
+    assert sorted(p.meta["file"] for p in s) == ["CP1_v2.txt"] * 2 + ["NCP1.txt"] * 2
+    assert set(s.extra["site_basis"]) == {"CP1_v2.txt", "NCP1.txt"}
+
+
+def test_cli_error_names_the_file_and_row(tmp_path: Path,
+                                          capsys: pytest.CaptureFixture[str]) -> None:
+    from data.extract import main
+
+    rows = _rows(1, 0.1, 2.0)
+    rows[4] = rows[4] + ["surplus"]
+    _write(tmp_path / "CP1.txt", [rows])
+    assert main(["--source", "cqut", "--root", str(tmp_path), "--out",
+                 str(tmp_path / "c.csv")]) == 2
+    err = capsys.readouterr().err
+    assert "CP1.txt: row 5, column 16: cell beyond the 13 data cells" in err
+    assert not (tmp_path / "c.csv").exists()
