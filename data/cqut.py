@@ -42,6 +42,7 @@ from pathlib import Path
 from typing import Any, NamedTuple
 
 import numpy as np
+from scipy.ndimage import uniform_filter1d
 
 from data.canonical import MAX_SPEED, DataFormatError
 from data.extract import Clip, FrameMap, Track
@@ -399,15 +400,20 @@ def _headings(x: np.ndarray, y: np.ndarray, v: np.ndarray, v_min: float,
 
 def resample(cells: dict[str, np.ndarray], dt_raw: float, dt: float = DT,
              ped_default_heading: float = 0.0) -> tuple[np.ndarray, dict[str, Track]]:
-    """Tracks of both agents on ``t = k * dt`` (event time, first row at t = 0)."""
+    """Tracks of both agents on ``t = k * dt`` (event time, first row at t = 0), by
+    linear interpolation; raw series finer than ``dt`` are box-averaged over ``dt`` first."""
     n = len(cells["ped_x"])
     t_raw = np.arange(n) * dt_raw
     k = np.arange(0, int(math.floor(t_raw[-1] / dt + 1e-9)) + 1)
     tk = k * dt
+    width = int(round(dt / dt_raw))  # raw samples per output step
     tracks = {}
     for agent, v_min, default in (("ped", PED_MOVING_SPEED, ped_default_heading),
                                   ("veh", VEH_MOVING_SPEED, 0.0)):
         x, y, v = cells[f"{agent}_x"], cells[f"{agent}_y"], cells[f"{agent}_speed"]
+        if width > 1:  # finer than dt (1/30 s events): average over one output step first,
+            # so that frame-to-frame noise is not sampled into the 0.1 s series
+            x, y, v = (uniform_filter1d(a, width, mode="nearest") for a in (x, y, v))
         h = _headings(x, y, v, v_min, default)
         hx, hy = np.interp(tk, t_raw, np.cos(h)), np.interp(tk, t_raw, np.sin(h))
         tracks[agent] = Track(agent, 0, k, np.interp(tk, t_raw, x), np.interp(tk, t_raw, y),
