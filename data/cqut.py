@@ -162,7 +162,7 @@ def read_file(path: Path) -> list[RawEvent]:
                 )
             try:
                 ev = int(float(rec[0]))
-            except ValueError:
+            except (ValueError, OverflowError):  # OverflowError: "inf"
                 raise DataFormatError(
                     f"{name}: row {row_no}, column 'event': not an event id: {rec[0]!r}"
                 ) from None
@@ -546,7 +546,7 @@ def _safe(stem: str) -> str:
 
 class SiteEstimate(NamedTuple):
     site: SiteGeometry
-    basis: dict[str, float]  # the figures the geometry was derived from
+    basis: dict[str, Any]  # the figures the geometry was derived from (None: no such figure)
 
 
 def estimate_site(events: Sequence[Event]) -> SiteEstimate:
@@ -595,7 +595,7 @@ def estimate_site(events: Sequence[Event]) -> SiteEstimate:
     basis = {
         "vehicle_lateral_range_m": round(lat_range, 3),
         "crossing_along_range_m": round(along_range, 3),
-        "ped_wait_y_median": round(float(np.median(waits)), 3) if waits else math.nan,
+        "ped_wait_y_median": round(float(np.median(waits)), 3) if waits else None,
         "site_centre_x": round(float(centre[0]), 3), "site_centre_y": round(float(centre[1]), 3),
         "road_direction_deg": round(math.degrees(math.atan2(mean_dir[1], mean_dir[0])), 2),
         "events": len(events), "vehicles_through_section": len(lat_list),
@@ -640,7 +640,7 @@ def estimate_sites(events: Sequence[Event]) -> dict[str, SiteEstimate]:
             out[name] = estimate_site(evs)
         except ValueError:
             pooled = pooled or estimate_site(events)
-            out[name] = SiteEstimate(pooled.site, {**pooled.basis, "pooled_over_files": 1.0})
+            out[name] = SiteEstimate(pooled.site, {**pooled.basis, "pooled_over_files": True})
     return out
 
 

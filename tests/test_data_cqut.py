@@ -130,10 +130,11 @@ def test_structure_errors_name_file_row_and_column(tmp_path: Path) -> None:
     a, b = _rows(1, 0.1, 1.0), _rows(2, 0.1, 1.0)
     with pytest.raises(DataFormatError, match=r"row 23, column 'event': rows of event 1"):
         cqut.read_file(_write(tmp_path / "CP9.txt", [a, b, a[:1]]))
-    bad = _rows(1, 0.1, 1.0)
-    bad[0][0] = "x"
-    with pytest.raises(DataFormatError, match=r"row 1, column 'event'"):
-        cqut.read_file(_write(tmp_path / "CP9.txt", [bad]))
+    for text in ("x", "inf", "1.5"):
+        bad = _rows(1, 0.1, 1.0)
+        bad[0][0] = text
+        with pytest.raises(DataFormatError, match=r"row 1, column 'event'"):
+            cqut.read_file(_write(tmp_path / "CP9.txt", [bad]))
 
 
 def test_root_without_data_is_a_clear_error(tmp_path: Path) -> None:
