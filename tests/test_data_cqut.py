@@ -110,6 +110,11 @@ def test_fixture_extraction_writes_a_loadable_set(fixture_file: Path, tmp_path: 
         assert len(p) == 41 and p.t[-1] == pytest.approx(4.0)
         assert p.veh_x[0] > 0 and p.ped_y[0] < 0 and np.all(np.diff(p.veh_x) < 0)
     assert s.extra["reader"]["dropped"]["curved_path"] == 1
+    from data.plot import main as plot_main  # no background image exists for CQUT
+
+    png = tmp_path / "pair.png"
+    assert plot_main([str(out), "--pair", s.pairs[0].pair_id, "--out", str(png)]) == 0
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def test_path_of_radius_15m_is_curved_and_a_gentle_one_is_not() -> None:
@@ -162,6 +167,11 @@ def test_real_extraction_yields_150_pairs_of_4s(tmp_path: Path) -> None:
         assert p.veh_x[0] > 0 and p.ped_y[0] < 0
     lane = s.site.lane_width
     assert 3.0 <= lane <= 7.0  # a single (wide) slip lane, not a multi-lane road
+    # the simulator's start-state model takes the set as it is (training uses it)
+    from data.kde import PhysicalBounds, StartStateKDE
+
+    kde = StartStateKDE.from_set(s)
+    assert all(PhysicalBounds().valid(x) for x in kde.sample_n(np.random.default_rng(0), 50))
 
 
 def test_cli_reads_a_folder_skips_superseded_files_and_uses_the_env_var(
