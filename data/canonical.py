@@ -1,367 +1,74 @@
-"""The canonical interaction format: one CSV per data set plus ``<name>.meta.json``.
+"""The canonical interaction format: one CSV per data set plus ``<name>.meta.json``;
+this module is its loader and its public API.
 
 Every command (extraction, plotting, KDE, fitting, evaluation) reads this format,
 so a data set only has to be converted once. The reader validates every cell and
 names the file, row and column of the first problem, because a silent NaN or a
 unit slip in real data would otherwise surface much later as a bad fit.
 See ``docs/data-format.md`` for the specification.
+
+The format's types and constants live in ``data.canonical_format``, the checks the
+loader runs in ``data.canonical_checks`` and the writer in ``data.canonical_write``;
+every public name is importable from here (``from data.canonical import load_set,
+write_set, Pair, ...``).
 """
 
 from __future__ import annotations
 
 import csv
 import io
-import json
-import math
 import os
-import re
-from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from pedmujoco.atomic import atomic_write_many
+from data.canonical_checks import (
+    T0_TOL,
+    check_header,
+    check_pair_entry,
+    check_value,
+    load_meta,
+    location,
+    parse_float,
+    read_text,
+)
+from data.canonical_format import (
+    COLUMNS,
+    FORMAT_NAME,
+    FORMAT_VERSION,
+    FRAME_NOTE,
+    MAX_SPEED,
+    REQUIRED_PAIR_META,
+    SPEED_COLUMNS,
+    STATE_COLUMNS,
+    DataFormatError,
+    InteractionSet,
+    Pair,
+    make_set,
+    meta_path,
+)
+from data.canonical_write import check_set_destination, write_set
 from pedmujoco.geometry import SiteGeometry
-from pedmujoco.start_states import StartState
 
-FORMAT_NAME = "pedmujoco-interactions"
-FORMAT_VERSION = 1
-
-STATE_COLUMNS: tuple[str, ...] = (
-    "ped_x",
-    "ped_y",
-    "ped_speed",
-    "ped_heading",
-    "veh_x",
-    "veh_y",
-    "veh_speed",
-    "veh_heading",
-)
-COLUMNS: tuple[str, ...] = ("pair_id", "t", *STATE_COLUMNS)
-SPEED_COLUMNS = ("ped_speed", "veh_speed")
-MAX_SPEED = 60.0  # m/s; anything faster is a unit error (km/h, px/frame), not a road user
-REQUIRED_PAIR_META = (
-    "clip",
-    "ped_track_id",
-    "veh_track_id",
-    "time_offset_s",
-    "n_others_within_10m",
-)
-_ID_RE = re.compile(r"^[A-Za-z0-9_.\-]+$")
-_FLOAT_FMT = "{:.6f}"  # micrometres / microradians: fixed so that load -> write is byte-identical
-FRAME_NOTE = (
-    "crossing frame (DESIGN.md s.1): origin at the crossing point, x along the road, vehicle "
-    "lane centre at y=0, vehicle drives from +x towards -x, pedestrian crosses towards +y. "
-    "ped_heading: rad from +y, positive towards +x. veh_heading: rad, math convention "
-    "(from +x, counter-clockwise) wrapped to [0, 2*pi), so straight approach = pi."
-)
-
-
-class DataFormatError(ValueError):
-    """A canonical file (or a raw file a reader converts) breaks the format; the
-    message names the file, the row (1-based line number, header = 1) and the column."""
-
-
-def _where(path: Path | str, row: int | None = None, column: str | None = None) -> str:
-    s = str(path)
-    if row is not None:
-        s += f": row {row}"
-    if column is not None:
-        s += f", column {column!r}"
-    return s
-
-
-@dataclass(frozen=True, eq=False)
-class Pair:
-    """One pedestrian-vehicle interaction, sampled every ``dt`` seconds, crossing frame.
-
-    ``t`` is time since the pair's start (s); ``meta["time_offset_s"]`` places it in
-    the original clip. Arrays all have the same length.
-    """
-
-    pair_id: str
-    source: str
-    dt: float  # s
-    site: SiteGeometry
-    t: np.ndarray  # s
-    ped_x: np.ndarray  # m
-    ped_y: np.ndarray  # m
-    ped_speed: np.ndarray  # m/s
-    ped_heading: np.ndarray  # rad, from +y, positive towards +x
-    veh_x: np.ndarray  # m, vehicle centre
-    veh_y: np.ndarray  # m, lateral offset from the lane centre
-    veh_speed: np.ndarray  # m/s, magnitude
-    veh_heading: np.ndarray  # rad, math convention in [0, 2 pi); pi = towards -x
-    meta: dict[str, Any] = field(default_factory=dict)
-
-    def __post_init__(self) -> None:
-        n = len(self.t)
-        for c in ("t", *STATE_COLUMNS):
-            a = np.asarray(getattr(self, c), dtype=float)
-            if a.shape != (n,):
-                raise ValueError(f"pair {self.pair_id}: {c} has shape {a.shape}, expected ({n},)")
-            object.__setattr__(self, c, a)
-
-    def __len__(self) -> int:
-        return len(self.t)
-
-    @property
-    def duration(self) -> float:
-        """Seconds from the first to the last sample."""
-        return float(self.t[-1] - self.t[0]) if len(self.t) else 0.0
-
-    @property
-    def veh_accel(self) -> np.ndarray:
-        """Vehicle acceleration along its direction of travel (m/s^2), central speed
-        differences (one-sided at the ends). The evaluator starts rollouts with it, so
-        that a braking vehicle in the data is not restarted at constant speed."""
-        if len(self.veh_speed) < 2:
-            return np.zeros_like(self.veh_speed)
-        return np.gradient(self.veh_speed, self.dt)
-
-    def start_state(self, index: int = 0) -> StartState:
-        """The true state at sample ``index`` as the simulator's start state."""
-        return StartState(
-            ped_x=float(self.ped_x[index]),
-            ped_y=float(self.ped_y[index]),
-            ped_speed=float(self.ped_speed[index]),
-            ped_heading=float(self.ped_heading[index]),
-            veh_x=float(self.veh_x[index]),
-            veh_speed=float(self.veh_speed[index]),
-            veh_accel=float(self.veh_accel[index]),
-        )
-
-    def slice(self, start: int, stop: int, pair_id: str | None = None) -> Pair:
-        """Samples ``start:stop`` with time re-based to 0 and the offset moved into meta."""
-        meta = dict(self.meta)
-        meta["time_offset_s"] = float(meta.get("time_offset_s", 0.0)) + float(
-            self.t[start] - self.t[0]
-        )
-        cols = {c: getattr(self, c)[start:stop] for c in STATE_COLUMNS}
-        t = np.round(np.arange(stop - start) * self.dt, 9)
-        return Pair(pair_id or self.pair_id, self.source, self.dt, self.site, t, meta=meta, **cols)
-
-
-@dataclass(frozen=True, eq=False)
-class InteractionSet:
-    """All pairs of one data set, with the set-level site (the one simulators use)."""
-
-    source: str
-    dt: float  # s
-    site: SiteGeometry
-    pairs: list[Pair]
-    extra: dict[str, Any] = field(default_factory=dict)
-    """Free-form provenance (e.g. extraction settings and stage counts), kept verbatim."""
-
-    def __len__(self) -> int:
-        return len(self.pairs)
-
-    def __iter__(self):  # type: ignore[no-untyped-def]
-        return iter(self.pairs)
-
-    def by_id(self, pair_id: str) -> Pair:
-        for p in self.pairs:
-            if p.pair_id == pair_id:
-                return p
-        raise KeyError(f"no pair {pair_id!r}; known: {[p.pair_id for p in self.pairs][:10]}...")
-
-
-def meta_path(csv_path: str | os.PathLike[str]) -> Path:
-    """``foo.csv`` -> ``foo.meta.json`` (beside it)."""
-    p = Path(csv_path)
-    stem = p.name[:-4] if p.name.endswith(".csv") else p.name
-    return p.with_name(stem + ".meta.json")
-
-
-# --------------------------------------------------------------------------- writing
-
-
-def _csv_text(pairs: Iterable[Pair]) -> str:
-    lines = [",".join(COLUMNS)]
-    for p in pairs:
-        if not _ID_RE.match(p.pair_id):
-            raise ValueError(f"pair id {p.pair_id!r} must match {_ID_RE.pattern}")
-        cols = [p.t, *(getattr(p, c) for c in STATE_COLUMNS)]
-        for i in range(len(p)):
-            lines.append(",".join([p.pair_id, *(_FLOAT_FMT.format(float(c[i])) for c in cols)]))
-    return "\n".join(lines) + "\n"
-
-
-def _meta_dict(s: InteractionSet) -> dict[str, Any]:
-    pairs = []
-    for p in s.pairs:
-        entry = {"pair_id": p.pair_id, **p.meta}
-        if p.site != s.site:
-            entry["site"] = p.site.to_dict()
-        pairs.append(entry)
-    return {
-        "format": FORMAT_NAME,
-        "format_version": FORMAT_VERSION,
-        "source": s.source,
-        "dt": s.dt,
-        "frame": FRAME_NOTE,
-        "site": s.site.to_dict(),
-        "extra": s.extra,
-        "pairs": pairs,
-    }
-
-
-def check_set_destination(csv_path: str | os.PathLike[str]) -> Path:
-    """Refuse, before any work, a destination where the CSV + meta.json pair cannot be
-    written: a folder (``--out sub/`` or an existing folder named like the CSV), a meta
-    path that is a folder, a parent that is a file, or a parent folder that is not
-    writable. Raises ValueError naming the path; returns the CSV path."""
-    raw = os.fspath(csv_path)
-    p = Path(raw)
-    if raw.endswith(("/", os.sep)) or p.is_dir():
-        raise ValueError(f"{raw}: is a folder; name the CSV file to write, e.g. "
-                         f"{os.path.join(raw, 'set.csv')}")
-    m = meta_path(p)
-    if m.is_dir():
-        raise ValueError(f"{m}: is a folder; the meta file of {p} cannot be written there")
-    parent = p.parent
-    while not parent.exists() and parent != parent.parent:
-        parent = parent.parent  # the nearest existing ancestor (missing folders are created)
-    if not parent.is_dir():
-        raise ValueError(f"{parent}: is not a folder; cannot write {p} inside it")
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise ValueError(f"{parent}: folder is not writable; cannot write {p}")
-    return p
-
-
-def write_set(s: InteractionSet, csv_path: str | os.PathLike[str]) -> None:
-    """Write ``csv_path`` and its ``.meta.json`` as one unit: the destination is checked
-    first, both files are rendered in memory and written to temporary files, then
-    renamed; a failed rename puts the other file back (``atomic_write_many``)."""
-    csv_path = check_set_destination(csv_path)
-    for p in s.pairs:
-        if abs(p.dt - s.dt) > 1e-12:
-            raise ValueError(f"pair {p.pair_id}: dt {p.dt} != set dt {s.dt}")
-    csv_text = _csv_text(s.pairs)
-    meta_text = json.dumps(_meta_dict(s), indent=2, sort_keys=True) + "\n"
-    atomic_write_many({csv_path: csv_text.encode("utf-8"),
-                       meta_path(csv_path): meta_text.encode("utf-8")})
-
-
-# --------------------------------------------------------------------------- reading
-
-
-def _is_number(v: Any) -> bool:
-    """A JSON number: ``true``/``false`` are not numbers (Python counts bool as int)."""
-    return isinstance(v, (int, float)) and not isinstance(v, bool)
-
-
-def _read_text(path: Path, header_fields: bool = False) -> str:
-    """The file's text, UTF-8 with or without a byte-order mark (spreadsheet programs
-    write "CSV UTF-8" with one). A byte that is not UTF-8 is an error naming the row
-    and, for a CSV, the column it sits in."""
-    data = path.read_bytes()
-    try:
-        return data.decode("utf-8-sig")
-    except UnicodeDecodeError as e:
-        row = data.count(b"\n", 0, e.start) + 1
-        line_start = data.rfind(b"\n", 0, e.start) + 1
-        where = f"{path}: row {row}"
-        if header_fields and row > 1:
-            header = data[: data.find(b"\n")].decode("utf-8-sig", "replace").strip().split(",")
-            k = data.count(b",", line_start, e.start)
-            if k < len(header):
-                where += f", column {header[k].strip()!r}"
-        raise DataFormatError(
-            f"{where}: byte 0x{data[e.start]:02x} is not UTF-8 (save the file as UTF-8)"
-        ) from None
-
-
-def _load_meta(path: Path) -> dict[str, Any]:
-    if not path.exists():
-        raise DataFormatError(f"{path}: meta file missing (it must sit beside the CSV)")
-    try:
-        meta = json.loads(_read_text(path))
-    except json.JSONDecodeError as e:
-        raise DataFormatError(f"{path}: row {e.lineno}, column {e.colno}: bad JSON: {e.msg}") from e
-    if not isinstance(meta, dict):
-        raise DataFormatError(f"{path}: must hold a JSON object, got {type(meta).__name__}")
-    for key in ("format", "format_version", "source", "dt", "site", "pairs"):
-        if key not in meta:
-            raise DataFormatError(f"{path}: missing key {key!r}")
-    if (meta["format"] != FORMAT_NAME or not _is_number(meta["format_version"])
-            or meta["format_version"] != FORMAT_VERSION):
-        raise DataFormatError(
-            f"{path}: format {meta['format']!r} v{meta['format_version']!r}, expected "
-            f"{FORMAT_NAME!r} v{FORMAT_VERSION}"
-        )
-    dt = meta["dt"]
-    if not (_is_number(dt) and math.isfinite(dt) and dt > 0):
-        raise DataFormatError(f"{path}: key 'dt' must be a positive number (s), got {dt!r}")
-    if not isinstance(meta["site"], dict):
-        raise DataFormatError(f"{path}: key 'site' must be an object, got {meta['site']!r}")
-    pairs = meta["pairs"]
-    if not isinstance(pairs, list) or not all(isinstance(e, dict) for e in pairs):
-        raise DataFormatError(
-            f"{path}: key 'pairs' must be a list of objects (one per pair), got "
-            f"{json.dumps(pairs)[:80]}"
-        )
-    return meta
-
-
-def _check_pair_entry(mpath: Path, i: int, e: dict[str, Any]) -> str:
-    """Validate one ``pairs[i]`` entry of meta.json; return its pair id."""
-    pid = e.get("pair_id")
-    if not isinstance(pid, str) or not _ID_RE.match(pid):
-        raise DataFormatError(f"{mpath}: pairs[{i}]: bad pair_id {pid!r}")
-    missing = [k for k in REQUIRED_PAIR_META if k not in e]
-    if missing:
-        raise DataFormatError(f"{mpath}: pairs[{i}] ({pid}): missing key(s) {missing}")
-    off = e["time_offset_s"]
-    if not (_is_number(off) and math.isfinite(off)):
-        raise DataFormatError(f"{mpath}: pairs[{i}] ({pid}): 'time_offset_s' must be a number "
-                              f"(s), got {off!r}")
-    n = e["n_others_within_10m"]
-    if not (isinstance(n, int) and not isinstance(n, bool) and n >= 0):
-        raise DataFormatError(f"{mpath}: pairs[{i}] ({pid}): 'n_others_within_10m' must be a "
-                              f"count >= 0, got {n!r}")
-    return pid
-
-
-def _check_header(csv_path: Path, header: list[str]) -> list[int]:
-    """Column indices of COLUMNS; a missing or a duplicated column is an error."""
-    seen: set[str] = set()
-    for h in header:
-        if h in seen:
-            raise DataFormatError(f"{_where(csv_path, 1, h)}: duplicated column")
-        seen.add(h)
-    for c in COLUMNS:
-        if c not in seen:
-            raise DataFormatError(f"{_where(csv_path, 1, c)}: missing column")
-    return [header.index(c) for c in COLUMNS]
-
-
-_TWO_PI = 2.0 * math.pi
-_ANGLE_TOL = 1e-5  # rad: the writer rounds to 1e-6, so a wrapped 2*pi may print as 6.283185
-_T0_TOL = 1e-6  # s
-
-
-def _check_value(c: str, v: float, where: str) -> None:
-    """Range of one cell (docs/data-format.md, "Frame and conventions")."""
-    if c in SPEED_COLUMNS and not (0.0 <= v <= MAX_SPEED):
-        raise DataFormatError(f"{where}: speed {v} outside [0, {MAX_SPEED}] m/s")
-    if c == "veh_heading" and not (-_ANGLE_TOL <= v <= _TWO_PI + _ANGLE_TOL):
-        raise DataFormatError(f"{where}: heading {v} rad outside [0, 2*pi) (math convention, "
-                              "wrapped; a straight approach is pi)")
-    if c == "ped_heading" and not (abs(v) <= math.pi + _ANGLE_TOL):
-        raise DataFormatError(f"{where}: heading {v} rad outside [-pi, pi] (from +y)")
-
-
-def _parse_float(text: str, where: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise DataFormatError(f"{where}: not a number: {text!r}") from None
-    if not math.isfinite(v):
-        raise DataFormatError(f"{where}: value {text!r} is not finite")
-    return v
+__all__ = [
+    "COLUMNS",
+    "FORMAT_NAME",
+    "FORMAT_VERSION",
+    "FRAME_NOTE",
+    "MAX_SPEED",
+    "REQUIRED_PAIR_META",
+    "SPEED_COLUMNS",
+    "STATE_COLUMNS",
+    "DataFormatError",
+    "InteractionSet",
+    "Pair",
+    "check_set_destination",
+    "load_set",
+    "make_set",
+    "meta_path",
+    "write_set",
+]
 
 
 def load_set(csv_path: str | os.PathLike[str]) -> InteractionSet:
@@ -369,12 +76,12 @@ def load_set(csv_path: str | os.PathLike[str]) -> InteractionSet:
     naming file, row and column on the first problem."""
     csv_path = Path(csv_path)
     mpath = meta_path(csv_path)
-    meta = _load_meta(mpath)
+    meta = load_meta(mpath)
     dt = float(meta["dt"])
     site = SiteGeometry.from_dict(meta["site"], where=f"{mpath}: site")
     entries: dict[str, dict[str, Any]] = {}
     for i, e in enumerate(meta["pairs"]):
-        pid = _check_pair_entry(mpath, i, e)
+        pid = check_pair_entry(mpath, i, e)
         if pid in entries:
             raise DataFormatError(f"{mpath}: pairs[{i}]: duplicate pair_id {pid!r}")
         entries[pid] = e
@@ -385,22 +92,22 @@ def load_set(csv_path: str | os.PathLike[str]) -> InteractionSet:
         raise DataFormatError(f"{csv_path}: is a folder, not a CSV file")
     rows: dict[str, list[list[float]]] = {}
     order: list[str] = []
-    reader = csv.reader(io.StringIO(_read_text(csv_path, header_fields=True), newline=""))
+    reader = csv.reader(io.StringIO(read_text(csv_path, header_fields=True), newline=""))
     header = next(reader, None)
     if header is None:
-        raise DataFormatError(f"{_where(csv_path, 1)}: empty file, no header")
+        raise DataFormatError(f"{location(csv_path, 1)}: empty file, no header")
     header = [h.strip() for h in header]
-    idx = _check_header(csv_path, header)
+    idx = check_header(csv_path, header)
     last_t: dict[str, float] = {}
     for line_no, rec in enumerate(reader, start=2):
         if len(rec) != len(header):
             raise DataFormatError(
-                f"{_where(csv_path, line_no)}: {len(rec)} fields, header has {len(header)}"
+                f"{location(csv_path, line_no)}: {len(rec)} fields, header has {len(header)}"
             )
         pid = rec[idx[0]].strip()
         if pid not in entries:
             raise DataFormatError(
-                f"{_where(csv_path, line_no, 'pair_id')}: unknown pair {pid!r} "
+                f"{location(csv_path, line_no, 'pair_id')}: unknown pair {pid!r} "
                 f"(not listed in {mpath.name})"
             )
         if pid not in rows:
@@ -408,30 +115,30 @@ def load_set(csv_path: str | os.PathLike[str]) -> InteractionSet:
             order.append(pid)
         elif order[-1] != pid:
             raise DataFormatError(
-                f"{_where(csv_path, line_no, 'pair_id')}: rows of pair {pid!r} are not "
+                f"{location(csv_path, line_no, 'pair_id')}: rows of pair {pid!r} are not "
                 "contiguous"
             )
         vals = []
         for c, j in zip(COLUMNS[1:], idx[1:], strict=True):
-            where = _where(csv_path, line_no, c)
-            v = _parse_float(rec[j], where)
-            _check_value(c, v, where)
+            where = location(csv_path, line_no, c)
+            v = parse_float(rec[j], where)
+            check_value(c, v, where)
             vals.append(v)
         t = vals[0]
         if pid in last_t:
             step = t - last_t[pid]
             if step <= 0:
                 raise DataFormatError(
-                    f"{_where(csv_path, line_no, 't')}: time does not increase "
+                    f"{location(csv_path, line_no, 't')}: time does not increase "
                     f"({last_t[pid]} -> {t})"
                 )
             if abs(step - dt) > 1e-3 * dt + 1e-6:
                 raise DataFormatError(
-                    f"{_where(csv_path, line_no, 't')}: time step {step:.6f} s != dt {dt}"
+                    f"{location(csv_path, line_no, 't')}: time step {step:.6f} s != dt {dt}"
                 )
-        elif abs(t) > _T0_TOL:
+        elif abs(t) > T0_TOL:
             raise DataFormatError(
-                f"{_where(csv_path, line_no, 't')}: pair {pid!r} starts at t = {t} s; t is "
+                f"{location(csv_path, line_no, 't')}: pair {pid!r} starts at t = {t} s; t is "
                 "the time since the pair's start and must start at 0 (the pair's place in "
                 "its clip goes into meta.json 'time_offset_s')"
             )
@@ -456,23 +163,3 @@ def load_set(csv_path: str | os.PathLike[str]) -> InteractionSet:
     return InteractionSet(
         source=str(meta["source"]), dt=dt, site=site, pairs=pairs, extra=meta.get("extra", {})
     )
-
-
-def make_set(
-    pairs: Sequence[Pair],
-    source: str,
-    dt: float,
-    site: SiteGeometry | None = None,
-    extra: Mapping[str, Any] | None = None,
-) -> InteractionSet:
-    """Build a set; the set-level site defaults to the most common pair site, so the
-    simulator uses the geometry most pairs share."""
-    if site is None:
-        if not pairs:
-            site = SiteGeometry()
-        else:
-            counts: dict[SiteGeometry, int] = {}
-            for p in pairs:
-                counts[p.site] = counts.get(p.site, 0) + 1
-            site = max(counts, key=lambda g: counts[g])
-    return InteractionSet(source, dt, site, list(pairs), dict(extra or {}))
