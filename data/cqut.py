@@ -29,6 +29,12 @@ last 3 empty), no time column. Why each step:
   the site geometry is estimated from all kept events (see ``estimate_site``).
 
 Matching is one-to-one by construction (one pedestrian, one vehicle per event).
+
+This module is the pipeline (``read_events``, ``load_clips``, ``extract``) and the
+command line (``main``); the steps live in ``data.cqut_read`` (files, parsing, cell
+checks), ``data.cqut_sampling`` (sampling interval, position outliers, resampling)
+and ``data.cqut_frame`` (conflict point, crossing frame, site estimate). Their public
+names are importable from here.
 """
 
 from __future__ import annotations
@@ -41,401 +47,62 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, NamedTuple
 
-import numpy as np
-from scipy.ndimage import uniform_filter1d
-
-from data.canonical import MAX_SPEED, DataFormatError
-from data.extract import Clip, FrameMap, Track
+from data.canonical import MAX_SPEED, write_set
+from data.cqut_frame import (
+    FIT_HALF_LENGTH_M,
+    MAX_EXTRAPOLATION_M,
+    MAX_HEADING_CHANGE_DEG,
+    MIN_FIT_LENGTH_M,
+    VEHICLE_WIDTH_M,
+    Event,
+    EventFrame,
+    SiteEstimate,
+    conflict_point,
+    estimate_site,
+    estimate_sites,
+    event_frame,
+)
+from data.cqut_read import (
+    COLUMNS,
+    DEFAULT_ROOT,
+    ENV_VAR,
+    FILE_GLOB,
+    RawEvent,
+    data_files,
+    read_file,
+    resolve_root,
+    superseded_files,
+)
+from data.cqut_sampling import (
+    CANDIDATE_INTERVALS_S,
+    DT,
+    JUMP_FACTOR,
+    JUMP_SLACK,
+    MAX_RATIO_SPREAD,
+    MIN_MOVING_STEPS,
+    PED_MOVING_SPEED,
+    SNAP_TOLERANCE,
+    VEH_MOVING_SPEED,
+    Interval,
+    estimate_interval,
+    find_jump,
+    resample,
+)
+from data.extract import Clip, FrameMap, Track, extract_pairs, format_stages
 from pedmujoco.geometry import SiteGeometry
 
-DT = 0.1  # s, resampled step
-PROJECT_ROOT = Path(__file__).resolve().parents[1]
-DEFAULT_ROOT = PROJECT_ROOT / ".." / "shared" / "data" / "cqut"
-ENV_VAR = "PEDMUJOCO_CQUT"
-FILE_GLOB = "*.txt"
-N_CELLS = 13  # cells holding data; any further cells must be empty
-COLUMNS = (
-    "event", "ped_x", "ped_y", "ped_speed", "ped_accel", "ped_wait",
-    "veh_x", "veh_y", "veh_speed", "veh_accel", "veh_wait", "distance", "pet",
-)
-USED_COLUMNS = ("ped_x", "ped_y", "ped_speed", "veh_x", "veh_y", "veh_speed")
-SPEED_COLUMNS = ("ped_speed", "veh_speed")
-
-VIDEO_FPS = 30.0  # frames per second of the drone video (upstream README)
-CANDIDATE_INTERVALS_S = (1 / 30, 0.1, 0.2)  # s: 1, 3 and 6 video frames
-SNAP_TOLERANCE = 0.15  # relative distance of the estimate to a candidate interval
-MAX_RATIO_SPREAD = 0.5  # interquartile range / median of the per-step interval estimates
-PED_MOVING_SPEED = 0.3  # m/s: steps slower than this carry no interval information
-VEH_MOVING_SPEED = 1.0  # m/s
-MIN_MOVING_STEPS = 5  # pooled over both agents
-JUMP_FACTOR = 3.0  # a step may cover at most this times the faster recorded speed ...
-JUMP_SLACK = 2.0  # ... plus this (m/s); the speed cells are noisy (and capped at 3.5 m/s for
-# pedestrians), so only a displacement far beyond them is a position outlier
-FIT_HALF_LENGTH_M = 8.0  # m of vehicle path either side of the conflict point for the line fit
-MIN_FIT_LENGTH_M = 4.0  # m of path needed in that stretch
-MAX_HEADING_CHANGE_DEG = 20.0  # deg over that stretch (16 m: a turn radius above ~46 m)
-MAX_EXTRAPOLATION_M = 10.0  # m the vehicle's path may be continued straight to meet the ped's
-VEHICLE_WIDTH_M = 1.8  # m, DESIGN.md section 1, added to the spread of vehicle centres
-MIN_CROSSING_WIDTH_M = 2.0  # m, floor for the estimated crossing extent
-SECTION_HALF_LENGTH_M = 10.0  # m either side of the site centre, across the road
-SPREAD_PERCENTILES = (5.0, 95.0)  # robust extent of a spread of positions
+__all__ = [
+    "COLUMNS", "DEFAULT_ROOT", "DEFAULT_WINDOW_S", "DROP_REASONS", "DT", "ENV_VAR", "FILE_GLOB",
+    "Event", "EventFrame", "Interval", "Loaded", "RawEvent", "ReadReport", "SiteEstimate",
+    "conflict_point", "data_files", "estimate_interval", "estimate_site", "estimate_sites",
+    "event_frame", "extract", "find_jump", "load_clips", "main", "read_events", "read_file",
+    "resample", "resolve_root", "superseded_files", "thresholds", "to_clips",
+]
 
 DROP_REASONS = (
     "bad_cell", "speed_above_60", "interval_unknown", "interval_ambiguous",
     "interval_inconsistent", "position_jump", "no_conflict", "short_path", "curved_path",
 )
-
-
-def resolve_root(root: str | os.PathLike[str] | None = None) -> Path:
-    """``root`` if given, else ``$PEDMUJOCO_CQUT``, else ``../shared/data/cqut``.
-    ``root`` may be this folder or the upstream ``CQUT-PVI/`` folder (any ``*.txt``)."""
-    if root is None:
-        root = os.environ.get(ENV_VAR) or DEFAULT_ROOT
-    p = Path(root)
-    if not p.is_dir() or not data_files(p):
-        raise FileNotFoundError(f"{p}: no CQUT-PVI data here (expected {FILE_GLOB} event files)")
-    return p.resolve()
-
-
-def data_files(root: Path) -> list[Path]:
-    """The event files of a CQUT folder (README and licence excluded). Where both
-    ``X.txt`` and ``X_v2.txt`` exist only ``X_v2.txt`` is read: the upstream
-    repository's revision of the same recording, which would otherwise count its
-    events twice (see ``superseded_files``)."""
-    files = sorted(f for f in root.glob(FILE_GLOB)
-                   if f.is_file() and f.name.upper() not in ("README.TXT", "LICENSE.TXT"))
-    gone = set(superseded_files(files))
-    return [f for f in files if f not in gone]
-
-
-def superseded_files(files: Sequence[Path]) -> list[Path]:
-    """``X.txt`` of every ``X_v2.txt`` present."""
-    names = {f.name.lower() for f in files}
-    return [f for f in files if f"{f.stem.lower()}_v2{f.suffix.lower()}" in names]
-
-
-# --------------------------------------------------------------------------- raw reading
-
-
-class RawEvent(NamedTuple):
-    """One event's rows as read: columns ``COLUMNS[1:]`` (NaN where a cell is bad)."""
-
-    file: str
-    event: int
-    first_row: int  # 1-based line number of the event's first row
-    cells: dict[str, np.ndarray]
-    defect: tuple[str, str] | None  # (drop reason, "file: row R, column 'c': ...") or None
-
-
-def _cell(text: str) -> float:
-    """A cell's value; NaN for an empty cell, a spreadsheet error or any non-number."""
-    try:
-        return float(text)
-    except ValueError:
-        return math.nan
-
-
-def read_file(path: Path) -> list[RawEvent]:
-    """All events of one CQUT file. Structural problems raise DataFormatError
-    (file, row, column); bad values in used cells mark the event's ``defect``."""
-    name = str(path)
-    rows: dict[int, list[list[float]]] = {}
-    first_row: dict[int, int] = {}
-    defect: dict[int, tuple[str, str]] = {}
-    last: int | None = None
-    with open(path, encoding="utf-8-sig", newline="") as f:
-        for row_no, line in enumerate(f, start=1):
-            line = line.rstrip("\r\n")
-            if not line.strip():
-                continue
-            rec = line.split("\t")
-            if len(rec) < N_CELLS:
-                raise DataFormatError(
-                    f"{name}: row {row_no}: {len(rec)} cells, expected {N_CELLS} (16 with the "
-                    "empty tail)"
-                )
-            extra = [i for i, c in enumerate(rec[N_CELLS:], start=N_CELLS) if c.strip()]
-            if extra:
-                raise DataFormatError(
-                    f"{name}: row {row_no}, column {extra[0]}: cell beyond the {N_CELLS} data "
-                    f"cells is not empty: {rec[extra[0]]!r}"
-                )
-            try:
-                ev = int(float(rec[0]))
-            except (ValueError, OverflowError):  # OverflowError: "inf"
-                raise DataFormatError(
-                    f"{name}: row {row_no}, column 'event': not an event id: {rec[0]!r}"
-                ) from None
-            if ev != float(rec[0]):
-                raise DataFormatError(
-                    f"{name}: row {row_no}, column 'event': not an integer: {rec[0]!r}"
-                )
-            if ev != last:
-                if ev in rows:
-                    raise DataFormatError(
-                        f"{name}: row {row_no}, column 'event': rows of event {ev} are not "
-                        "contiguous"
-                    )
-                rows[ev], first_row[ev] = [], row_no
-                last = ev
-            vals = [_cell(c) for c in rec[1:N_CELLS]]
-            if ev not in defect:
-                for c, text, v in zip(COLUMNS[1:], rec[1:N_CELLS], vals, strict=True):
-                    if c not in USED_COLUMNS:
-                        continue
-                    where = f"{name}: row {row_no}, column {c!r}"
-                    if not math.isfinite(v):
-                        defect[ev] = ("bad_cell", f"{where}: not a finite number: {text!r}")
-                        break
-                    if c in SPEED_COLUMNS and v > MAX_SPEED:
-                        defect[ev] = ("speed_above_60", f"{where}: speed {v} m/s > {MAX_SPEED}")
-                        break
-                    if c in SPEED_COLUMNS and v < 0:
-                        defect[ev] = ("bad_cell", f"{where}: negative speed {v}")
-                        break
-            rows[ev].append(vals)
-    if not rows:
-        raise DataFormatError(f"{name}: no rows")
-    out = []
-    for ev, r in rows.items():
-        a = np.asarray(r, dtype=float)
-        cells = {c: a[:, i] for i, c in enumerate(COLUMNS[1:])}
-        out.append(RawEvent(name, ev, first_row[ev], cells, defect.get(ev)))
-    return out
-
-
-# --------------------------------------------------------------------------- sampling interval
-
-
-class Interval(NamedTuple):
-    estimate: float  # s, median displacement / speed (NaN when unknown)
-    snapped: float | None  # s, the candidate interval, or None when dropped
-    reason: str | None  # drop reason, or None
-
-
-def _step_ratios(x: np.ndarray, y: np.ndarray, v: np.ndarray, v_min: float) -> np.ndarray:
-    d = np.hypot(np.diff(x), np.diff(y))
-    vm = 0.5 * (v[1:] + v[:-1])
-    ok = vm >= v_min
-    return d[ok] / vm[ok]
-
-
-def _snap(est: float, candidates: Sequence[float], tol: float) -> float | None:
-    near = [c for c in candidates if abs(est / c - 1.0) <= tol]
-    return near[0] if len(near) == 1 else None
-
-
-def estimate_interval(
-    cells: dict[str, np.ndarray],
-    candidates: Sequence[float] = CANDIDATE_INTERVALS_S,
-    tol: float = SNAP_TOLERANCE,
-) -> Interval:
-    """Sampling interval of one event (see the module docstring)."""
-    rp = _step_ratios(cells["ped_x"], cells["ped_y"], cells["ped_speed"], PED_MOVING_SPEED)
-    rv = _step_ratios(cells["veh_x"], cells["veh_y"], cells["veh_speed"], VEH_MOVING_SPEED)
-    pooled = np.r_[rp, rv]
-    if len(pooled) < MIN_MOVING_STEPS:
-        return Interval(math.nan, None, "interval_unknown")
-    est = float(np.median(pooled))
-    snapped = _snap(est, candidates, tol)
-    if snapped is None:
-        return Interval(est, None, "interval_ambiguous")
-    q1, q3 = np.percentile(pooled, [25, 75])
-    if (q3 - q1) / est > MAX_RATIO_SPREAD:
-        return Interval(est, None, "interval_inconsistent")
-    for r in (rp, rv):
-        if len(r) >= 3 and _snap(float(np.median(r)), candidates, tol) != snapped:
-            return Interval(est, None, "interval_inconsistent")
-    return Interval(est, snapped, None)
-
-
-def find_jump(cells: dict[str, np.ndarray], dt: float) -> tuple[str, int] | None:
-    """(agent, step index) of the first step the recorded speeds cannot explain."""
-    for agent in ("ped", "veh"):
-        x, y, v = cells[f"{agent}_x"], cells[f"{agent}_y"], cells[f"{agent}_speed"]
-        implied = np.hypot(np.diff(x), np.diff(y)) / dt  # m/s
-        allowed = JUMP_FACTOR * np.maximum(v[1:], v[:-1]) + JUMP_SLACK
-        bad = np.flatnonzero((implied > allowed) | (implied > MAX_SPEED))
-        if len(bad):
-            return agent, int(bad[0])
-    return None
-
-
-# --------------------------------------------------------------------------- crossing frame
-
-
-def _arc_length(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    return np.r_[0.0, np.cumsum(np.hypot(np.diff(x), np.diff(y)))]
-
-
-def _intersections(p: np.ndarray, q: np.ndarray, p_ray: bool = False,
-                   q_ray: bool = False) -> list[tuple[float, float]]:
-    """Crossings of polylines ``p`` and ``q`` (arrays (n, 2)) as (u, w): fractional
-    segment indices along each. A "ray" is a 2-point polyline unbounded beyond its
-    first point (its fraction may exceed 1)."""
-    p0, r = p[:-1], np.diff(p, axis=0)  # (m, 2)
-    q0, s = q[:-1], np.diff(q, axis=0)  # (n, 2)
-    qp = q0[None, :, :] - p0[:, None, :]  # (m, n, 2)
-    den = r[:, None, 0] * s[None, :, 1] - r[:, None, 1] * s[None, :, 0]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = (qp[..., 0] * s[None, :, 1] - qp[..., 1] * s[None, :, 0]) / den
-        w = (qp[..., 0] * r[:, None, 1] - qp[..., 1] * r[:, None, 0]) / den
-    ok = np.isfinite(t) & np.isfinite(w) & (t >= 0) & (w >= 0)
-    if not p_ray:
-        ok &= t <= 1
-    if not q_ray:
-        ok &= w <= 1
-    i, j = np.nonzero(ok)
-    return sorted((float(a + t[a, b]), float(b + w[a, b])) for a, b in zip(i, j, strict=True))
-
-
-def _chord_angle(pts: np.ndarray) -> float:
-    d = pts[-1] - pts[0]
-    return math.atan2(d[1], d[0])
-
-
-class EventFrame(NamedTuple):
-    fmap: FrameMap
-    conflict: tuple[float, float]  # m, site frame
-    direction: tuple[float, float]  # unit vector of the vehicle's travel at the conflict point
-    heading_change_deg: float  # over the fitted stretch of the vehicle's path
-    deviation_m: float  # largest distance of the fitted stretch from its line
-    extrapolated_m: float  # how far beyond the vehicle's last sample the conflict point lies
-
-
-def conflict_point(ped: np.ndarray, veh: np.ndarray) -> tuple[np.ndarray, float] | None:
-    """Where the pedestrian's path meets the vehicle's (site frame) and its arc length
-    along the vehicle's path. Tried in order: the two paths as recorded; the vehicle's
-    path continued straight beyond its last sample (a vehicle that stops before the
-    crossing, or whose track ends there); the pedestrian's overall line continued
-    (a pedestrian who waits before the vehicle's path). None if none meets."""
-    arc = _arc_length(veh[:, 0], veh[:, 1])
-    hits = _intersections(ped, veh)
-    if hits:
-        w = hits[0][1]
-        j = min(int(w), len(veh) - 2)
-        f = w - j
-        return veh[j] + f * (veh[j + 1] - veh[j]), float(arc[j] + f * (arc[j + 1] - arc[j]))
-    tail = veh[arc >= arc[-1] - FIT_HALF_LENGTH_M]
-    if len(tail) >= 2 and np.hypot(*(tail[-1] - tail[0])) > 1e-6:
-        d = (tail[-1] - tail[0]) / np.hypot(*(tail[-1] - tail[0]))
-        ray = np.array([veh[-1], veh[-1] + d])
-        for p, p_ray in ((ped, False), (ped[[0, -1]], True)):
-            if p_ray and np.hypot(*(p[1] - p[0])) < 1e-6:
-                continue
-            hits = _intersections(p, ray, p_ray=p_ray, q_ray=True)
-            if hits and hits[0][1] <= MAX_EXTRAPOLATION_M:
-                w = hits[0][1]
-                return veh[-1] + w * d, float(arc[-1] + w)
-    if np.hypot(*(ped[-1] - ped[0])) > 1e-6:
-        hits = _intersections(ped[[0, -1]], veh, p_ray=True)
-        if hits:
-            w = hits[0][1]
-            j = min(int(w), len(veh) - 2)
-            f = w - j
-            return veh[j] + f * (veh[j + 1] - veh[j]), float(arc[j] + f * (arc[j + 1] - arc[j]))
-    return None
-
-
-def event_frame(cells: dict[str, np.ndarray]) -> tuple[EventFrame | None, str | None]:
-    """Crossing frame of one event from the vehicle's path near the conflict point,
-    or (None, drop reason)."""
-    ped = np.c_[cells["ped_x"], cells["ped_y"]]
-    veh = np.c_[cells["veh_x"], cells["veh_y"]]
-    veh = veh[np.r_[True, np.hypot(*np.diff(veh, axis=0).T) > 1e-9]]
-    if len(veh) < 2 or len(ped) < 2:
-        return None, "short_path"
-    got = conflict_point(ped, veh)
-    if got is None:
-        return None, "no_conflict"
-    c, s_c = got
-    arc = _arc_length(veh[:, 0], veh[:, 1])
-    s_ref = min(s_c, float(arc[-1]))
-    sel = np.abs(arc - s_ref) <= FIT_HALF_LENGTH_M
-    if sel.sum() < 3 or np.ptp(arc[sel]) < MIN_FIT_LENGTH_M:
-        return None, "short_path"
-    pts = veh[sel]
-    mid = np.searchsorted(arc[sel], 0.5 * (arc[sel][0] + arc[sel][-1]))
-    turn = _chord_angle(pts[mid:]) - _chord_angle(pts[: mid + 1])
-    turn_deg = abs(math.degrees(math.remainder(turn, 2 * math.pi)))
-    mean = pts.mean(axis=0)
-    _, _, vt = np.linalg.svd(pts - mean, full_matrices=False)
-    d = vt[0]
-    if d @ (pts[-1] - pts[0]) < 0:
-        d = -d
-    normal = np.array([-d[1], d[0]])
-    deviation = float(np.max(np.abs((pts - mean) @ normal)))
-    if turn_deg > MAX_HEADING_CHANGE_DEG:
-        return None, "curved_path"
-    origin = mean + d * float((c - mean) @ d)
-    ex = -d  # the vehicle drives towards -x
-    ey = np.array([-ex[1], ex[0]])
-    if (ped[-1] - ped[0]) @ ey < 0:
-        ey = -ey  # reflection: the pedestrian crosses towards +y
-    fmap = FrameMap((float(origin[0]), float(origin[1])),
-                    ((float(ex[0]), float(ex[1])), (float(ey[0]), float(ey[1]))))
-    return EventFrame(fmap, (float(c[0]), float(c[1])), (float(d[0]), float(d[1])), turn_deg,
-                      deviation, max(0.0, s_c - float(arc[-1]))), None
-
-
-# --------------------------------------------------------------------------- resampling
-
-
-def _headings(x: np.ndarray, y: np.ndarray, v: np.ndarray, v_min: float,
-              default: float) -> np.ndarray:
-    """Direction of motion (rad, math convention) from central position differences;
-    held from the nearest moving sample while the agent stands still."""
-    gx, gy = np.gradient(x), np.gradient(y)
-    moving = (v >= v_min) & (np.hypot(gx, gy) > 1e-9)
-    if not moving.any():
-        return np.full(len(x), default)
-    h = np.arctan2(gy, gx)
-    idx = np.flatnonzero(moving)
-    nearest = idx[np.clip(np.searchsorted(idx, np.arange(len(x))), 0, len(idx) - 1)]
-    prev = idx[np.clip(np.searchsorted(idx, np.arange(len(x))) - 1, 0, len(idx) - 1)]
-    pick = np.where(np.abs(prev - np.arange(len(x))) <= np.abs(nearest - np.arange(len(x))),
-                    prev, nearest)
-    return h[pick]
-
-
-def resample(cells: dict[str, np.ndarray], dt_raw: float, dt: float = DT,
-             ped_default_heading: float = 0.0) -> tuple[np.ndarray, dict[str, Track]]:
-    """Tracks of both agents on ``t = k * dt`` (event time, first row at t = 0), by
-    linear interpolation; raw series finer than ``dt`` are box-averaged over ``dt`` first."""
-    n = len(cells["ped_x"])
-    t_raw = np.arange(n) * dt_raw
-    k = np.arange(0, int(math.floor(t_raw[-1] / dt + 1e-9)) + 1)
-    tk = k * dt
-    width = int(round(dt / dt_raw))  # raw samples per output step
-    tracks = {}
-    for agent, v_min, default in (("ped", PED_MOVING_SPEED, ped_default_heading),
-                                  ("veh", VEH_MOVING_SPEED, 0.0)):
-        x, y, v = cells[f"{agent}_x"], cells[f"{agent}_y"], cells[f"{agent}_speed"]
-        if width > 1:  # finer than dt (1/30 s events): average over one output step first,
-            # so that frame-to-frame noise is not sampled into the 0.1 s series
-            x, y, v = (uniform_filter1d(a, width, mode="nearest") for a in (x, y, v))
-        h = _headings(x, y, v, v_min, default)
-        hx, hy = np.interp(tk, t_raw, np.cos(h)), np.interp(tk, t_raw, np.sin(h))
-        tracks[agent] = Track(agent, 0, k, np.interp(tk, t_raw, x), np.interp(tk, t_raw, y),
-                              np.interp(tk, t_raw, v), np.arctan2(hy, hx))
-    return tk, tracks
-
-
-# --------------------------------------------------------------------------- events and site
-
-
-@dataclass
-class Event:
-    """One event that passed every reader check, resampled, with its frame."""
-
-    clip: str
-    file: str
-    event: int
-    dt_raw: float  # s, snapped sampling interval
-    dt_estimate: float  # s
-    frame: EventFrame
-    ped: Track
-    veh: Track
 
 
 @dataclass
@@ -544,65 +211,6 @@ def _safe(stem: str) -> str:
     return "".join(ch if ch.isalnum() or ch in "_.-" else "-" for ch in stem)
 
 
-class SiteEstimate(NamedTuple):
-    site: SiteGeometry
-    basis: dict[str, Any]  # the figures the geometry was derived from (None: no such figure)
-
-
-def estimate_site(events: Sequence[Event]) -> SiteEstimate:
-    """Site geometry from the kept events, in one common site frame: the median
-    conflict point and the mean travel direction of the vehicles there.
-
-    - lane width: the 5-95 % range of the vehicles' lateral positions where their paths
-      cross the road's cross-section through the median conflict point, plus one
-      vehicle width (1.8 m), i.e. the band the vehicles' bodies sweep;
-    - crossing width (zebra extent along the road): the 5-95 % range of where the
-      pedestrians cross the vehicles' paths, along the road (at least 2 m);
-    - kerbs: the slip lane's edges, ``+-lane_width/2`` (pedestrians wait at the lane edge;
-      ``basis["ped_wait_y_median"]`` reports where, in the pairs' frames).
-    """
-    if len(events) < 2:
-        raise ValueError(f"site estimate needs at least 2 events, got {len(events)}")
-    dirs = np.array([e.frame.direction for e in events])
-    mean_dir = dirs.mean(axis=0)
-    mean_dir /= np.linalg.norm(mean_dir)
-    normal = np.array([-mean_dir[1], mean_dir[0]])
-    origins = np.array([e.frame.fmap.origin for e in events])
-    centre = np.median(origins, axis=0)
-    section = np.array([centre - SECTION_HALF_LENGTH_M * normal,
-                        centre + SECTION_HALF_LENGTH_M * normal])
-    lat_list = []
-    for e in events:  # where each vehicle's path crosses the road's cross-section there
-        hits = _intersections(section, np.c_[e.veh.x, e.veh.y])
-        if hits:
-            lat_list.append((hits[0][0] - 0.5) * 2 * SECTION_HALF_LENGTH_M)
-    if len(lat_list) < 2:
-        raise ValueError(f"site estimate: only {len(lat_list)} vehicle paths cross the site centre")
-    lat = np.asarray(lat_list)
-    along = (np.array([e.frame.conflict for e in events]) - centre) @ mean_dir
-    lo, hi = SPREAD_PERCENTILES
-    lat_range = float(np.diff(np.percentile(lat, [lo, hi]))[0])
-    along_range = float(np.diff(np.percentile(along, [lo, hi]))[0])
-    lane = round(lat_range + VEHICLE_WIDTH_M, 2)
-    crossing = round(max(along_range, MIN_CROSSING_WIDTH_M), 2)
-    waits = []
-    for e in events:
-        _, py = e.frame.fmap.positions(e.ped.x, e.ped.y)
-        still = (e.ped.speed < 0.2) & (py < 0)
-        waits.extend(py[still].tolist())
-    site = SiteGeometry(lane_width=lane, crossing_width=crossing,
-                        kerb_near_y=-lane / 2, kerb_far_y=lane / 2)
-    basis = {
-        "vehicle_lateral_range_m": round(lat_range, 3),
-        "crossing_along_range_m": round(along_range, 3),
-        "ped_wait_y_median": round(float(np.median(waits)), 3) if waits else None,
-        "site_centre_x": round(float(centre[0]), 3), "site_centre_y": round(float(centre[1]), 3),
-        "road_direction_deg": round(math.degrees(math.atan2(mean_dir[1], mean_dir[0])), 2),
-        "events": len(events), "vehicles_through_section": len(lat_list),
-    }
-    return SiteEstimate(site, basis)
-
-
 def to_clips(events: Sequence[Event], site: SiteGeometry) -> list[Clip]:
     """Pipeline input: one clip per event, its frame fixed by the reader."""
     clips = []
@@ -627,23 +235,6 @@ class Loaded(NamedTuple):
     sites: dict[str, SiteEstimate]  # per file: one file is one recording site
 
 
-def estimate_sites(events: Sequence[Event]) -> dict[str, SiteEstimate]:
-    """One site per file (each upstream file is one recording, in its own ground
-    frame); a file with too few events to estimate takes the pooled estimate."""
-    by_file: dict[str, list[Event]] = {}
-    for e in events:
-        by_file.setdefault(e.file, []).append(e)
-    pooled: SiteEstimate | None = None
-    out = {}
-    for name, evs in by_file.items():
-        try:
-            out[name] = estimate_site(evs)
-        except ValueError:
-            pooled = pooled or estimate_site(events)
-            out[name] = SiteEstimate(pooled.site, {**pooled.basis, "pooled_over_files": True})
-    return out
-
-
 def load_clips(root: str | os.PathLike[str] | None = None,
                files: Sequence[Path] | None = None) -> Loaded:
     """Read, check, frame and resample every event; estimate each file's site."""
@@ -659,8 +250,6 @@ def extract(root: str | os.PathLike[str] | None = None, window_s: float = 6.0,
     """Reader + the project's pipeline (strict matching: events are one-to-one).
     Returns (ExtractionResult, Loaded); the reader's report and the site's basis go
     into the set's ``extra`` beside the pipeline's settings and stages."""
-    from data.extract import extract_pairs
-
     loaded = load_clips(root, files)
     res = extract_pairs(loaded.clips, strict=True, window_s=window_s, source="cqut", **kw)
     res.set.extra["reader"] = loaded.report.to_dict()
@@ -673,9 +262,6 @@ DEFAULT_WINDOW_S = 4.0  # s: CQUT events are short (median ~6 s); 6 s keeps abou
 
 def main(root: str | None, window_s: float | None, out: str) -> int:
     """``python -m data.extract --source cqut``: read, extract, write, print the counts."""
-    from data.canonical import write_set
-    from data.extract import format_stages
-
     window_s = DEFAULT_WINDOW_S if window_s is None else window_s
     try:
         res, loaded = extract(root, window_s)
