@@ -7,7 +7,9 @@ path within ``FIT_HALF_LENGTH_M`` of arc length of that point is the lane centre
 a path turning by more than ``MAX_HEADING_CHANGE_DEG`` over that stretch is too
 curved for a straight approach. A vehicle track that ends before the pedestrian's
 path is continued straight for at most ``MAX_EXTRAPOLATION_M`` to find the conflict
-point. The site geometry is estimated from all kept events (``estimate_site``).
+point. ``Event`` is one framed, resampled event, the record the site estimate and
+the pipeline share; the site geometry is estimated from all kept events
+(``estimate_site``, ``estimate_sites``).
 """
 
 from __future__ import annotations
