@@ -23,18 +23,13 @@ of rollout ``R`` is also called ``R`` and holds simulation time in seconds):
 
 Open with ``rerun OUT.rrd``. Read back offline with ``rerun rrd print OUT.rrd``.
 
-CLI::
-
-    python -m pedmujoco.record --run RUN_DIR [--data PATH --pair ID | --seed S] \
-        [--rollouts N] [--frames] --rrd OUT.rrd
+The command line that loads a run and records it is ``python -m training.views record``.
 """
 
 from __future__ import annotations
 
-import argparse
 import math
 import os
-import sys
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -42,6 +37,8 @@ import numpy as np
 import rerun as rr
 
 from pedmujoco.atomic import atomic_path
+from pedmujoco.gl import render_safely
+from pedmujoco.render import EpisodeRenderer
 from pedmujoco.trace import EpisodeTrace
 from pedmujoco.vision import eccentricity_deg
 
@@ -175,8 +172,6 @@ def _log_rollout(rec: rr.RecordingStream, trace: EpisodeTrace, i: int,
 
 
 def _egocentric_frames(trace: EpisodeTrace) -> dict[str, list[np.ndarray]]:
-    from pedmujoco.render import EpisodeRenderer
-
     with EpisodeRenderer(trace, FRAME_WIDTH, FRAME_HEIGHT) as r:
         return {agent: [r.view(k, agent) for k in range(trace.n_steps + 1)]
                 for agent in ("pedestrian", "driver")}
@@ -201,34 +196,9 @@ def record_rollouts(traces: Sequence[EpisodeTrace], rrd_path: str | os.PathLike[
         _log_site(rec, traces[0])
         rendered: list[dict[str, list[np.ndarray]] | None] = [None] * len(traces)
         if frames:
-            from pedmujoco.render import render_safely
-
             rendered = [render_safely(_egocentric_frames, t) for t in traces]
         for i, (trace, fr) in enumerate(zip(traces, rendered, strict=True)):
             _log_rollout(rec, trace, i, fr)
         rec.flush()
         rec.disconnect()
     return out
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    from pedmujoco.render import add_episode_arguments, episodes_from_args
-
-    p = argparse.ArgumentParser(prog="python -m pedmujoco.record", description=__doc__.split("\n")[0])
-    add_episode_arguments(p)
-    p.add_argument("--rollouts", type=int, default=1,
-                   help="number of rollouts (seeds S, S+1, ...), each on its own timeline")
-    p.add_argument("--frames", action="store_true", help="add rendered pedestrian and driver views")
-    p.add_argument("--rrd", type=Path, required=True, help="output .rrd file")
-    args = p.parse_args(argv)
-    if args.rollouts < 1:
-        p.error("--rollouts must be >= 1")
-    traces = episodes_from_args(args, n=args.rollouts)
-    out = record_rollouts(traces, args.rrd, frames=args.frames)
-    print(f"wrote {len(traces)} rollout(s), {sum(t.n_steps + 1 for t in traces)} states, to {out}; "
-          f"open with: rerun {out}", file=sys.stdout)
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

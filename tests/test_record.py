@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import pedmujoco.render as R
+import pedmujoco.gl as G
 from pedmujoco.policy import ConstantPolicy, RandomPolicy
 from pedmujoco.record import record_rollouts, rollout_name
 from pedmujoco.scene import CrossingScene
@@ -92,8 +92,8 @@ def test_each_rollout_has_its_own_timeline(traces, tmp_path):
 
 def test_frames_are_recorded_when_gl_works(traces, tmp_path):
     try:
-        R.make_renderer(CrossingScene().model, 32, 24).close()
-    except R.GLUnavailable as e:
+        G.make_renderer(CrossingScene().model, 32, 24).close()
+    except G.GLUnavailable as e:
         pytest.skip(f"no OpenGL backend here, frames cannot be rendered: {e}")
     short = run_episode(ConstantPolicy("NC"), seed=6, config=SimConfig(max_time=1.0))  # 10 steps
     rows = _rows_per_entity(record_rollouts([short], tmp_path / "f.rrd", frames=True))
@@ -105,8 +105,8 @@ def test_no_gl_still_writes_the_recording_and_warns_once(traces, tmp_path, monke
     def broken(*a, **k):
         raise RuntimeError("no display")
 
-    monkeypatch.setattr(R.mujoco, "Renderer", broken)
-    monkeypatch.setattr(R, "_warned", set())
+    monkeypatch.setattr(G.mujoco, "Renderer", broken)
+    monkeypatch.setattr(G, "_warned", set())
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         rrd = record_rollouts(traces, tmp_path / "nogl.rrd", frames=True)

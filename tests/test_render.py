@@ -10,6 +10,8 @@ import mujoco
 import numpy as np
 import pytest
 
+import pedmujoco.camera as C
+import pedmujoco.gl as G
 import pedmujoco.render as R
 from pedmujoco.policy import ConstantPolicy, RandomPolicy
 from pedmujoco.scene import CrossingScene
@@ -24,8 +26,8 @@ W, H = 320, 240  # px
 def scene_and_renderer():
     scene = CrossingScene()
     try:
-        r = R.make_renderer(scene.model, W, H)
-    except R.GLUnavailable as e:
+        r = G.make_renderer(scene.model, W, H)
+    except G.GLUnavailable as e:
         pytest.skip(f"no OpenGL backend on this machine, nothing can be rendered: {e}")
     yield scene, r
     r.close()
@@ -117,7 +119,7 @@ def test_segmentation_eccentricity_matches_the_environment_within_1_deg(scene_an
     camera sits 0.3 m ahead of the body centre, which the env takes as the eye.
     """
     scene, _ = scene_and_renderer
-    big = R.make_renderer(scene.model, 640, 480)  # finer pixels: centroid quantisation << 0.1 deg
+    big = G.make_renderer(scene.model, 640, 480)  # finer pixels: centroid quantisation << 0.1 deg
     rng = np.random.default_rng(8)
     errors = []
     try:
@@ -130,7 +132,7 @@ def test_segmentation_eccentricity_matches_the_environment_within_1_deg(scene_an
             offset = math.radians(rng.uniform(-25.0, 25.0))
             gaze = _bearing(px, py, vx, 0.0) - offset - heading
             _pose(scene, px, py, heading, gaze, vx)
-            got = R.rendered_vehicle_eccentricity(big, scene)
+            got = C.rendered_vehicle_eccentricity(big, scene)
             assert got is not None
             want = float(eccentricity_deg(px, py, heading + gaze, vx, 0.0))
             errors.append(got[0] - want)
@@ -142,9 +144,9 @@ def test_segmentation_eccentricity_matches_the_environment_within_1_deg(scene_an
 
 def test_horizontal_angle_is_half_the_horizontal_field_of_view_at_the_image_edge():
     # fovy 90 deg at 4:3: tan(half hfov) = 4/3 -> 53.13 deg at the right edge, 0 at the centre.
-    assert R.horizontal_angle_deg(W / 2, W, H, 90.0) == 0.0
-    assert math.isclose(R.horizontal_angle_deg(W, W, H, 90.0), math.degrees(math.atan(4 / 3)))
-    assert math.isclose(R.horizontal_angle_deg(0, W, H, 90.0), -math.degrees(math.atan(4 / 3)))
+    assert C.horizontal_angle_deg(W / 2, W, H, 90.0) == 0.0
+    assert math.isclose(C.horizontal_angle_deg(W, W, H, 90.0), math.degrees(math.atan(4 / 3)))
+    assert math.isclose(C.horizontal_angle_deg(0, W, H, 90.0), -math.degrees(math.atan(4 / 3)))
 
 
 # --- outputs ---------------------------------------------------------------------------
@@ -158,13 +160,13 @@ def test_png_frames_one_per_state(scene_and_renderer, tmp_path):
 # --- no GL never crashes training or evaluation ------------------------------------------
 def test_render_failure_warns_once_and_returns_none(monkeypatch):
     def no_gl(*a, **k):
-        raise R.GLUnavailable("no OpenGL backend (test)")
+        raise G.GLUnavailable("no OpenGL backend (test)")
 
-    monkeypatch.setattr(R, "_warned", set())
+    monkeypatch.setattr(G, "_warned", set())
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        assert R.render_safely(no_gl) is None
-        assert R.render_safely(no_gl) is None
+        assert G.render_safely(no_gl) is None
+        assert G.render_safely(no_gl) is None
     assert len([w for w in caught if "rendering disabled" in str(w.message)]) == 1
 
 
@@ -172,10 +174,10 @@ def test_missing_backend_gives_a_clear_error(monkeypatch):
     def broken(*a, **k):
         raise RuntimeError("eglInitialize failed")
 
-    monkeypatch.setattr(R.mujoco, "Renderer", broken)
-    with pytest.raises(R.GLUnavailable, match="no OpenGL backend.*MUJOCO_GL"):
-        R.make_renderer(CrossingScene().model)
+    monkeypatch.setattr(G.mujoco, "Renderer", broken)
+    with pytest.raises(G.GLUnavailable, match="no OpenGL backend.*MUJOCO_GL"):
+        G.make_renderer(CrossingScene().model)
     trace = run_episode(ConstantPolicy("NC"), seed=0)
     with pytest.warns(RuntimeWarning, match="rendering disabled"):
-        monkeypatch.setattr(R, "_warned", set())
-        assert R.render_safely(R.render_episode, trace, ["top"], frames_dir="unused") is None
+        monkeypatch.setattr(G, "_warned", set())
+        assert G.render_safely(R.render_episode, trace, ["top"], frames_dir="unused") is None

@@ -1,0 +1,154 @@
+"""The import graph of the project follows its layers: pedmujoco <- data <- training <- fitting.
+
+Why a test: an upward import (the simulator reaching into training to load a run) makes the
+core impossible to use, test or reason about without everything above it, and such arrows
+creep back in silently. The graph is read from the source with ``ast`` (module-level and
+function-level imports alike), so nothing is imported to check it.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+LAYERS = ("pedmujoco", "data", "training", "fitting")
+"""Lowest first: a module may import its own package or any package to its left."""
+MAX_LINES = 400
+
+
+def _module_name(path: Path) -> str:
+    rel = path.relative_to(ROOT).with_suffix("")
+    parts = list(rel.parts)
+    if parts[-1] == "__init__":
+        parts = parts[:-1]
+    return ".".join(parts)
+
+
+def project_files() -> dict[str, Path]:
+    """Module name -> source file, for every module of the four packages."""
+    return {_module_name(p): p for pkg in LAYERS for p in sorted((ROOT / pkg).rglob("*.py"))}
+
+
+def _resolve(name: str, modules: set[str]) -> str | None:
+    """The project module an imported dotted name refers to (longest known prefix)."""
+    parts = name.split(".")
+    for k in range(len(parts), 0, -1):
+        cand = ".".join(parts[:k])
+        if cand in modules:
+            return cand
+    return None
+
+
+def imports_of(module: str, path: Path, modules: set[str]) -> set[str]:
+    """Project modules imported anywhere in ``path`` (module level or inside functions)."""
+    tree = ast.parse(path.read_text(), filename=str(path))
+    package = module if path.name == "__init__.py" else module.rpartition(".")[0]
+    out: set[str] = set()
+    for node in ast.walk(tree):
+        names: list[str] = []
+        if isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                anchor = package.split(".")
+                anchor = anchor[: len(anchor) - (node.level - 1)]
+                base = ".".join([*anchor, base] if base else anchor)
+            # "from pkg import mod" names a submodule; "from mod import name" names mod.
+            names = [f"{base}.{a.name}" for a in node.names] + [base]
+        for n in names:
+            target = _resolve(n, modules)
+            if target is not None and target != module:
+                out.add(target)
+    return out
+
+
+def import_graph() -> dict[str, set[str]]:
+    files = project_files()
+    mods = set(files)
+    graph = {m: imports_of(m, p, mods) for m, p in files.items()}
+    # A package's __init__ importing its own submodules is not an edge between modules
+    # (importing pkg.sub always runs pkg/__init__ first); other edges of __init__ count.
+    for m in list(graph):
+        if m in LAYERS:
+            graph[m] = {t for t in graph[m] if not t.startswith(m + ".")}
+    return graph
+
+
+def _layer(module: str) -> int:
+    return LAYERS.index(module.split(".")[0])
+
+
+def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
+    """One cycle of ``graph`` as a list of nodes (first = last), or None."""
+    colour: dict[str, int] = {}
+    stack: list[str] = []
+
+    def visit(n: str) -> list[str] | None:
+        colour[n] = 1
+        stack.append(n)
+        for t in sorted(graph.get(n, ())):
+            if colour.get(t) == 1:
+                return stack[stack.index(t):] + [t]
+            if colour.get(t) is None:
+                found = visit(t)
+                if found:
+                    return found
+        stack.pop()
+        colour[n] = 2
+        return None
+
+    for n in sorted(graph):
+        if colour.get(n) is None:
+            found = visit(n)
+            if found:
+                return found
+    return None
+
+
+def test_the_graph_sees_function_level_and_relative_imports(tmp_path: Path) -> None:
+    """The walker must see what the layer test relies on, or the test below proves nothing."""
+    src = tmp_path / "m.py"
+    src.write_text("def f():\n    from training.policy import load_run\n    import fitting.bo\n"
+                   "from . import geometry\n")
+    mods = {"pedmujoco.m", "pedmujoco.geometry", "training.policy", "fitting.bo"}
+    assert imports_of("pedmujoco.m", src, mods) == {"pedmujoco.geometry", "training.policy", "fitting.bo"}
+    assert find_cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == ["a", "b", "c", "a"]
+    assert find_cycle({"a": {"b"}, "b": set()}) is None
+
+
+def test_the_graph_covers_the_packages() -> None:
+    g = import_graph()
+    assert {"pedmujoco.sim", "data.canonical", "training.sac", "fitting.fit"} <= set(g)
+    assert "pedmujoco.sim" in g["training.sac"] or any("pedmujoco" in t for t in g["training.sac"])
+
+
+def test_no_import_points_down_the_layers() -> None:
+    g = import_graph()
+    bad = sorted(f"{m} -> {t}" for m, ts in g.items() for t in ts if _layer(t) > _layer(m))
+    assert not bad, "imports against the layers pedmujoco <- data <- training <- fitting:\n" + "\n".join(bad)
+
+
+def test_no_import_cycle_between_modules() -> None:
+    cycle = find_cycle(import_graph())
+    assert cycle is None, "import cycle: " + " -> ".join(cycle or [])
+
+
+def test_no_import_cycle_between_packages() -> None:
+    g = import_graph()
+    pg: dict[str, set[str]] = {p: set() for p in LAYERS}
+    for m, ts in g.items():
+        for t in ts:
+            if t.split(".")[0] != m.split(".")[0]:
+                pg[m.split(".")[0]].add(t.split(".")[0])
+    cycle = find_cycle(pg)
+    assert cycle is None, "package cycle: " + " -> ".join(cycle or [])
+
+
+@pytest.mark.parametrize("module", sorted(project_files()))
+def test_no_module_over_400_lines(module: str) -> None:
+    n = len(project_files()[module].read_text().splitlines())
+    assert n <= MAX_LINES, f"{module}: {n} lines > {MAX_LINES}; split it by job"
