@@ -1,10 +1,12 @@
-"""Site geometry of the crossing, in the crossing frame (DESIGN.md section 1).
+"""Site geometry and body dimensions, in the crossing frame (docs/design.md "Frame").
 
 Origin = crossing point (centre of the zebra). ``x`` runs along the road, ``y``
 across it. The vehicle drives along the lane centre ``y = 0`` from ``+x``
 towards ``-x``; the pedestrian crosses towards ``+y``. Every number the scene,
 the env and the data readers use lives here, so that a data set's site (its
-``meta.json``) can replace the defaults in one place.
+``meta.json``) can replace the defaults in one place. The agents' body dimensions
+(:class:`AgentDims`, with the eye heights of eq. (1)) are pure data too and live here,
+so modules that only need a number (zones, the simulator) do not import MuJoCo.
 """
 
 from __future__ import annotations
@@ -75,3 +77,27 @@ class SiteGeometry:
             return cls(**{k: float(v) for k, v in d.items()})
         except (TypeError, ValueError) as e:
             raise ValueError(f"{where}: {e}") from e
+
+
+PED_EYE_HEIGHT = 1.6  # m, pedestrian eye height over the ground (paper, eq. 1)
+DRIVER_EYE_HEIGHT = 1.2  # m, driver eye height over the ground (paper, eq. 1)
+
+
+@dataclass(frozen=True)
+class AgentDims:
+    """Body dimensions of both agents (docs/design.md "Frame"), metres."""
+
+    ped_radius: float = 0.25
+    ped_height: float = 1.7
+    ped_eye_height: float = PED_EYE_HEIGHT  # eq. (1) and the eye camera
+    veh_length: float = 4.5
+    veh_width: float = 1.8
+    veh_height: float = 1.5
+    driver_eye_height: float = DRIVER_EYE_HEIGHT
+
+    def __post_init__(self) -> None:
+        for name, v in self.__dict__.items():
+            if not (v > 0):
+                raise ValueError(f"AgentDims.{name} must be > 0, got {v!r}")
+        if self.ped_height < 2 * self.ped_radius:
+            raise ValueError("AgentDims.ped_height must be >= 2 * ped_radius")

@@ -11,41 +11,19 @@ dropped by MuJoCo, free joints are not). Nothing outside this module indexes
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
 import mujoco
 import numpy as np
 
-from pedmujoco.geometry import SiteGeometry
+from pedmujoco.geometry import AgentDims, SiteGeometry
 from pedmujoco.numeric import any_true, const
-from pedmujoco.vision import DRIVER_EYE_HEIGHT, PED_EYE_HEIGHT
 
 _KERB_WIDTH = 0.2  # m, across the road
 _KERB_HEIGHT = 0.15  # m
 _LINE_WIDTH = 0.1  # m, painted lane edge
 _BROADPHASE_MARGIN = 0.5  # m, added to the bodies' half extents before asking MuJoCo
-
-
-@dataclass(frozen=True)
-class AgentDims:
-    """Body dimensions of both agents (DESIGN.md section 1), metres."""
-
-    ped_radius: float = 0.25
-    ped_height: float = 1.7
-    ped_eye_height: float = PED_EYE_HEIGHT  # eq. (1) and the eye camera
-    veh_length: float = 4.5
-    veh_width: float = 1.8
-    veh_height: float = 1.5
-    driver_eye_height: float = DRIVER_EYE_HEIGHT
-
-    def __post_init__(self) -> None:
-        for name, v in self.__dict__.items():
-            if not (v > 0):
-                raise ValueError(f"AgentDims.{name} must be > 0, got {v!r}")
-        if self.ped_height < 2 * self.ped_radius:
-            raise ValueError("AgentDims.ped_height must be >= 2 * ped_radius")
 
 
 def scene_xml_path() -> Path:

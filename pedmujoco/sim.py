@@ -12,22 +12,19 @@ terminate.
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
 
 from pedmujoco import zones
 from pedmujoco.driver import integrate_vehicle, lowpass_accel
-from pedmujoco.geometry import SiteGeometry
 from pedmujoco.numeric import ONE, PI, TWO_PI, ZERO, any_true, const
 from pedmujoco.observations import Feature, Normaliser, pedestrian_features, vehicle_features
-from pedmujoco.params import PARAM_NAMES, Population
+from pedmujoco.params import PARAM_NAMES
 from pedmujoco.perception import BatchKalman
-from pedmujoco.rewards import RewardConfig, pedestrian_terms, total, vehicle_terms
-from pedmujoco.scene import AgentDims, CrossingScene
-from pedmujoco.start_states import StartSampler, StartState
+from pedmujoco.rewards import pedestrian_terms, total, vehicle_terms
+from pedmujoco.scene import CrossingScene
+from pedmujoco.sim_config import ActionBounds, EpisodeDraws, SimConfig, action_bounds, draw_episode
 from pedmujoco.variants import Variant
 from pedmujoco.vision import (
     acuity_noise_factor,
@@ -35,6 +32,11 @@ from pedmujoco.vision import (
     position_noise_sd,
 )
 from pedmujoco.walking import BallisticGait
+
+__all__ = ["ActionBounds", "BatchSim", "EpisodeDraws", "Percept", "SimConfig", "StepInfo", "action_bounds",
+           "draw_episode"]
+"""SimConfig, ActionBounds, EpisodeDraws and their functions live in pedmujoco.sim_config; they
+are re-exported here because every caller of the simulator needs them with it."""
 
 _MIN_SD = const(1e-3)  # m, floor on the observation noise so the Kalman update stays regular
 
@@ -70,75 +72,6 @@ class Percept(NamedTuple):
     vel: np.ndarray  # (N, 3) m/s, along +x / +y (an approaching vehicle has vel < 0)
     pos_var: np.ndarray  # (N, 3) m^2
     vel_var: np.ndarray  # (N, 3) (m/s)^2
-
-
-@dataclass(frozen=True)
-class SimConfig:
-    """Everything the paper or DESIGN.md fixes about the simulation, one place."""
-
-    dt: float = 0.1  # s, control step
-    max_time: float = 20.0  # s, truncation
-    ped_speed_max: float = 2.5  # m/s
-    ped_turn_max: float = math.radians(30)  # rad per decision
-    gaze_max: float = math.radians(90)  # rad, relative to the body
-    veh_accel_min: float = -5.0  # m/s^2
-    veh_accel_max: float = 3.0  # m/s^2
-    ped_speed_belief_sd: float = 0.3  # m/s, initial belief sd of the pedestrian's speed
-    veh_speed_belief_sd: float = 1.5  # m/s, initial belief sd of the vehicle's speed
-    ped_accel_sd: float = 1.0  # m/s^2, Kalman process noise for a pedestrian target
-    veh_accel_sd: float = 2.0  # m/s^2, Kalman process noise for a vehicle target
-    geometry: SiteGeometry = field(default_factory=SiteGeometry)
-    dims: AgentDims = field(default_factory=AgentDims)
-    reward: RewardConfig = field(default_factory=RewardConfig)
-
-    @property
-    def max_steps(self) -> int:
-        return int(round(self.max_time / self.dt))
-
-
-class ActionBounds(NamedTuple):
-    """Physical action ranges; actions outside them are clipped."""
-
-    ped_low: np.ndarray  # speed (m/s), heading change (rad)[, gaze (rad, relative to the body)]
-    ped_high: np.ndarray
-    veh_low: np.ndarray  # target acceleration (m/s^2), shape (1,)
-    veh_high: np.ndarray
-
-
-def action_bounds(variant: Variant, cfg: SimConfig) -> ActionBounds:
-    """The action Box of each agent: gaze is an action only in variants with acuity."""
-    k = 3 if variant.acuity else 2
-    return ActionBounds(
-        np.array([0.0, -cfg.ped_turn_max, -cfg.gaze_max][:k]),
-        np.array([cfg.ped_speed_max, cfg.ped_turn_max, cfg.gaze_max][:k]),
-        np.array([cfg.veh_accel_min]), np.array([cfg.veh_accel_max]),
-    )
-
-
-class EpisodeDraws(NamedTuple):
-    """Every random number of one episode, drawn at reset."""
-
-    population: Population
-    individual: dict[str, float]  # nu_ped, w_ped (pedestrian); nu_veh, w_veh (vehicle)
-    start: StartState
-    belief_z: np.ndarray  # (6,) standard normals for the initial beliefs
-    noise_z: np.ndarray  # (max_steps + 1, 3) observation noise per step, columns as PERCEIVED
-
-
-def draw_episode(
-    rng: np.random.Generator,
-    sampler: StartSampler,
-    n_steps: int,
-    population: Population | None = None,
-    start: StartState | None = None,
-) -> EpisodeDraws:
-    """Draw one episode in a fixed order from its generator (seeding contract)."""
-    pop = population if population is not None else Population.sample(rng)
-    indiv = pop.draw_individual(rng)
-    st = start if start is not None else sampler.sample(rng)
-    belief_z = rng.standard_normal(6)
-    noise_z = rng.standard_normal((n_steps + 1, 3))
-    return EpisodeDraws(pop, indiv, st, belief_z, noise_z)
 
 
 class StepInfo(NamedTuple):

@@ -26,9 +26,6 @@ from pedmujoco.numeric import ONE, PI, TWO_PI, const
 ArrayLike = npt.ArrayLike
 FloatArray = npt.NDArray[np.float64]
 
-PED_EYE_HEIGHT = 1.6  # m, pedestrian eye height over the ground (paper, eq. 1)
-DRIVER_EYE_HEIGHT = 1.2  # m, driver eye height over the ground (paper, eq. 1)
-
 MIN_DISTANCE = 0.1  # m; inter-agent distance d is clipped to this before eq. (1)
 """Eq. (1) has h/d -> inf as d -> 0; below 10 cm the agents overlap anyway."""
 

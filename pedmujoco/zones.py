@@ -10,8 +10,7 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-from pedmujoco.geometry import SiteGeometry
-from pedmujoco.scene import AgentDims
+from pedmujoco.geometry import AgentDims, SiteGeometry
 
 NONYIELD_ZONE = 5.0  # m, extent of the zone before the zebra (paper, "Vehicle agent")
 NEAR_CROSSING_X = 2.0  # m, pedestrian within this of the zebra along x

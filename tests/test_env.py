@@ -9,9 +9,9 @@ import pytest
 from pettingzoo.test import parallel_api_test
 
 from pedmujoco import CrossingEnv, Population, StartState, get_variant
+from pedmujoco.geometry import AgentDims
 from pedmujoco.params import PARAM_NAMES
 from pedmujoco.policy import RandomPolicy
-from pedmujoco.scene import AgentDims
 from pedmujoco.sim import BatchSim, SimConfig, draw_episode
 from pedmujoco.start_states import EmbeddedStartSampler
 from pedmujoco.variants import VARIANTS

@@ -6,8 +6,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from pedmujoco.geometry import SiteGeometry
-from pedmujoco.scene import AgentDims, CrossingScene, scene_xml_path
+from pedmujoco.geometry import AgentDims, SiteGeometry
+from pedmujoco.scene import CrossingScene, scene_xml_path
 
 OBJS = {
     "body": (mujoco.mjtObj.mjOBJ_BODY, "nbody"),

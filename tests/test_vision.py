@@ -5,9 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from pedmujoco.geometry import DRIVER_EYE_HEIGHT, PED_EYE_HEIGHT
 from pedmujoco.vision import (
-    DRIVER_EYE_HEIGHT,
-    PED_EYE_HEIGHT,
     VisualNoise,
     acuity_noise_factor,
     eccentricity_deg,
