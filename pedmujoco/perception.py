@@ -21,12 +21,15 @@ same filter for ``N`` environments in plain numpy, checked against it in
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import numpy as np
 import numpy.typing as npt
 from filterpy.common import Q_discrete_white_noise
 from filterpy.kalman import KalmanFilter
 
 from pedmujoco.numeric import const
+from pedmujoco.state_dict import get_arrays, set_arrays
 
 FloatArray = npt.NDArray[np.float64]
 IndexLike = npt.ArrayLike  # bool mask (N,) or integer indices (k,)
@@ -151,6 +154,15 @@ class BatchKalman:
         self._p00 = np.ones(shape)  # m^2
         self._p01 = np.zeros(shape)  # m^2/s
         self._p11 = np.ones(shape)  # m^2/s^2
+
+    STATE = ("_xp", "_xv", "_p00", "_p01", "_p11")
+    """The arrays that make up the bank's state: means and the per-axis 2x2 covariances."""
+
+    def state_dict(self) -> dict[str, FloatArray]:
+        return get_arrays(self, self.STATE)
+
+    def load_state_dict(self, state: Mapping[str, FloatArray]) -> None:
+        set_arrays(self, self.STATE, state, "BatchKalman")
 
     def reset(self, mask_or_indices: IndexLike, mean: npt.ArrayLike,
               cov: npt.ArrayLike) -> None:

@@ -12,7 +12,7 @@ terminate.
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -20,11 +20,11 @@ from pedmujoco import zones
 from pedmujoco.driver import integrate_vehicle, lowpass_accel
 from pedmujoco.numeric import ONE, PI, TWO_PI, ZERO, any_true, const
 from pedmujoco.observations import Feature, Normaliser, pedestrian_features, vehicle_features
-from pedmujoco.params import PARAM_NAMES
 from pedmujoco.perception import BatchKalman
 from pedmujoco.rewards import pedestrian_terms, total, vehicle_terms
 from pedmujoco.scene import CrossingScene
 from pedmujoco.sim_config import ActionBounds, EpisodeDraws, SimConfig, action_bounds, draw_episode
+from pedmujoco.state_dict import get_arrays, set_arrays
 from pedmujoco.variants import Variant
 from pedmujoco.vision import (
     acuity_noise_factor,
@@ -52,11 +52,30 @@ _PERCEPT_ROWS = ("veh_x_est", "ped_x_est", "ped_y_est",  # Percept.pos, columns 
                  "veh_speed_est", "ped_vx_est", "ped_vy_est",  # .vel (vehicle speed = -vel)
                  "veh_x_var", "ped_x_var", "ped_y_var",  # .pos_var
                  "veh_speed_var", "ped_vx_var", "ped_vy_var")  # .vel_var
-_EPISODE_ROWS = ("nu_ped", "nu_veh",  # first: eq. (1) reads rows [:2]; all constant over an episode
-                 "w_ped", "w_veh",
-                 "mu_nu_ped", "sigma_nu_ped", "mu_w_ped", "sigma_w_ped",
-                 "mu_nu_veh", "sigma_nu_veh", "mu_w_veh", "sigma_w_veh")
-RAW_ROWS = _STATE_ROWS + _PERCEPT_ROWS + _EPISODE_ROWS
+EPISODE_ROWS = ("nu_ped", "nu_veh",  # constant over an episode; eq. (1) reads nu_ped..nu_veh by name
+                "w_ped", "w_veh",
+                "mu_nu_ped", "sigma_nu_ped", "mu_w_ped", "sigma_w_ped",
+                "mu_nu_veh", "sigma_nu_veh", "mu_w_veh", "sigma_w_veh")
+"""The per-episode values (individual parameters, population statistics), each stored once,
+as one row of ``BatchSim.episode``; read them with ``BatchSim.episode_value(name)``."""
+RAW_ROWS = _STATE_ROWS + _PERCEPT_ROWS + EPISODE_ROWS
+_EPISODE_ROW = {name: r for r, name in enumerate(EPISODE_ROWS)}
+
+
+def _row_span(first: str, last: str) -> slice:
+    """Rows ``first``..``last`` of ``EPISODE_ROWS`` as a slice (a view, no copy per step)."""
+    a, b = _EPISODE_ROW[first], _EPISODE_ROW[last]
+    if b != a + 1:
+        raise ValueError(f"EPISODE_ROWS must hold {first} and {last} next to each other")
+    return slice(a, b + 1)
+
+
+_NU_ROWS = _row_span("nu_ped", "nu_veh")  # eq. (1): rows (observer pedestrian, observer driver)
+SIM_STATE_VERSION = 1
+"""Version of :meth:`BatchSim.state_dict`'s layout; bump it when the named arrays change."""
+_SIM_ARRAYS = ("t", "ped_x", "ped_y", "ped_heading", "gaze", "veh_x", "veh_y", "veh_speed", "veh_accel",
+               "veh_target", "steps", "ped_done", "veh_done", "ended", "collided", "nonyield_given",
+               "veh_in_zone", "noise_z", "episode")
 _RAW_SIGN = np.array([-1.0 if name == "veh_speed_est" else 1.0 for name in RAW_ROWS])[:, None]
 
 
@@ -72,6 +91,14 @@ class Percept(NamedTuple):
     vel: np.ndarray  # (N, 3) m/s, along +x / +y (an approaching vehicle has vel < 0)
     pos_var: np.ndarray  # (N, 3) m^2
     vel_var: np.ndarray  # (N, 3) (m/s)^2
+
+
+def _episode_draw(d: EpisodeDraws, name: str) -> float:
+    """The value of ``EPISODE_ROWS`` entry ``name`` in one episode's draws."""
+    for prefix, table in (("mu_", d.population.mu), ("sigma_", d.population.sigma)):
+        if name.startswith(prefix):
+            return float(table[name[len(prefix):]])
+    return float(d.individual[name])
 
 
 class StepInfo(NamedTuple):
@@ -118,13 +145,10 @@ class BatchSim:
         b = lambda: np.zeros(n, dtype=bool)  # noqa: E731
         self.ped_done, self.veh_done, self.ended, self.collided = b(), b(), b(), b()
         self.nonyield_given, self.veh_in_zone = b(), b()
-        self.params = {p: z() for p in PARAM_NAMES}
-        self.pop_mu = {p: z() for p in PARAM_NAMES}
-        self.pop_sigma = {p: z() for p in PARAM_NAMES}
         self.noise_z = np.zeros((n, c.max_steps + 1, len(PERCEIVED)))
-        # Rows of the raw feature matrix, from params and populations at reset. A plain
-        # array, not views of params: checkpoints pickle the sim, which would split views.
-        self._episode_rows = np.zeros((len(_EPISODE_ROWS), n))
+        # The per-episode values, rows as EPISODE_ROWS: the one copy eq. (1), the effort and
+        # low-pass weights, the observations and the traces all read (by name).
+        self.episode = np.zeros((len(EPISODE_ROWS), n))
         zeros3 = np.zeros((n, len(PERCEIVED)))
         self.percept = Percept(zeros3, zeros3, zeros3, zeros3)  # set by _perceive
 
@@ -141,11 +165,7 @@ class BatchSim:
         for a in (self.ped_done, self.veh_done, self.ended, self.collided, self.nonyield_given):
             a[i] = False
         self.veh_in_zone[i] = bool(zones.veh_in_nonyield_zone(s.veh_x, self.cfg.geometry, self.cfg.dims))
-        for p in PARAM_NAMES:
-            self.params[p][i] = d.individual[p]
-            self.pop_mu[p][i] = d.population.mu[p]
-            self.pop_sigma[p][i] = d.population.sigma[p]
-        self._episode_rows[:, i] = [self._episode_value(name)[i] for name in _EPISODE_ROWS]
+        self.episode[:, i] = [_episode_draw(d, name) for name in EPISODE_ROWS]
         self.noise_z[i] = d.noise_z
         self.gait.reset(np.array([i]), np.array([s.ped_speed]))
         if self.variant.kalman:
@@ -199,14 +219,14 @@ class BatchSim:
             self.gaze = np.where(ped_live, a[:, 2], self.gaze)
         if not v.ped_effort:
             return np.zeros(self.n)
-        return self.params["w_ped"] * np.where(new_step, effort_u, ZERO)
+        return self.episode[_EPISODE_ROW["w_ped"]] * np.where(new_step, effort_u, ZERO)
 
     def _actuate_vehicle(self, a: np.ndarray, veh_live: np.ndarray) -> None:
         b = self.action_bounds
         target = np.minimum(np.maximum(a[:, 0], b.veh_low), b.veh_high)
         self.veh_target = np.where(veh_live, target, self.veh_target)
         if self.variant.veh_lowpass:
-            new = lowpass_accel(self.veh_accel, self.veh_target, self.params["w_veh"])
+            new = lowpass_accel(self.veh_accel, self.veh_target, self.episode[_EPISODE_ROW["w_veh"]])
         else:
             new = self.veh_target
         self.veh_accel = np.where(veh_live, new, self.veh_accel)
@@ -247,7 +267,7 @@ class BatchSim:
         """
         d = np.hypot(self.ped_x - self.veh_x, self.ped_y - self.veh_y)
         d_long = np.abs(np.array((self.veh_x, self.ped_y)))
-        nu = self._episode_rows[:2]  # rad, rows nu_ped, nu_veh: (observer, N)
+        nu = self.episode[_NU_ROWS]  # rad, rows nu_ped, nu_veh: (observer, N)
         sd = position_noise_sd(d_long, d, self._eye_height, nu)  # (observer, N)
         sd_ped, sd_drv = sd
         if self.variant.acuity:
@@ -362,12 +382,37 @@ class BatchSim:
         self._ped_rows = np.array([RAW_ROWS.index(n) for n in self.ped_norm.names])
         self._veh_rows = np.array([RAW_ROWS.index(n) for n in self.veh_norm.names])
 
-    def _episode_value(self, name: str) -> np.ndarray:
-        """(N,) a parameter (``nu_ped``) or a population statistic (``mu_nu_ped``)."""
-        for prefix, table in (("mu_", self.pop_mu), ("sigma_", self.pop_sigma)):
-            if name.startswith(prefix):
-                return table[name[len(prefix):]]
-        return self.params[name]
+    def episode_value(self, name: str) -> np.ndarray:
+        """(N,) a parameter (``nu_ped``) or a population statistic (``mu_nu_ped``), by name."""
+        try:
+            return self.episode[_EPISODE_ROW[name]]
+        except KeyError:
+            raise KeyError(f"unknown per-episode value {name!r}; known: {', '.join(EPISODE_ROWS)}") from None
+
+    # --- checkpoints ---------------------------------------------------------------
+    def state_dict(self) -> dict[str, object]:
+        """Everything that changes while stepping, by name (copies): what a checkpoint saves.
+
+        Construction inputs (variant, config, scene) are not state: the loader builds the
+        sim from the run's saved settings and then loads this into it."""
+        p = self.percept
+        return {"version": SIM_STATE_VERSION, "n": self.n, "variant": self.variant.name,
+                "arrays": get_arrays(self, _SIM_ARRAYS),
+                "percept": {k: np.array(v, copy=True) for k, v in p._asdict().items()},
+                "gait": self.gait.state_dict(), "belief": self.belief.state_dict()}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Inverse of :meth:`state_dict`; a state of another version, size or variant is refused."""
+        if state.get("version") != SIM_STATE_VERSION:
+            raise ValueError(f"BatchSim state version {state.get('version')!r}, this code reads "
+                             f"{SIM_STATE_VERSION}")
+        if state.get("n") != self.n or state.get("variant") != self.variant.name:
+            raise ValueError(f"BatchSim state of {state.get('n')} {state.get('variant')} episodes, "
+                             f"this sim has {self.n} {self.variant.name}")
+        set_arrays(self, _SIM_ARRAYS, state["arrays"], "BatchSim")
+        self.percept = Percept(**{k: np.array(v, dtype=float) for k, v in state["percept"].items()})
+        self.gait.load_state_dict(state["gait"])
+        self.belief.load_state_dict(state["belief"])
 
     def _raw_matrix(self) -> np.ndarray:
         """(len(RAW_ROWS), N): every observable quantity, rows as RAW_ROWS."""
@@ -375,7 +420,7 @@ class BatchSim:
         state = np.array((self.t, self.ped_x, self.ped_y, self.gait.speed, self.ped_heading,
                           self.gaze, self.gait.step_time_left, self.veh_x, self.veh_speed,
                           self.veh_accel, self.veh_target))
-        return np.concatenate((state, p.pos.T, p.vel.T, p.pos_var.T, p.vel_var.T, self._episode_rows))
+        return np.concatenate((state, p.pos.T, p.vel.T, p.pos_var.T, p.vel_var.T, self.episode))
 
     def raw_features(self) -> dict[str, np.ndarray]:
         """Every observable feature of both agents by name, physical units, (N,) each."""

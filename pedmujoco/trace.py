@@ -174,9 +174,9 @@ def run_episode(
         veh_action=np.array(veh_actions).reshape(-1, 1),
         ped_terms={k: np.array(x) for k, x in ped_terms.items()},
         veh_terms={k: np.array(x) for k, x in veh_terms.items()},
-        params={p: float(s.params[p][0]) for p in PARAM_NAMES},
-        population_mu={p: float(s.pop_mu[p][0]) for p in PARAM_NAMES},
-        population_sigma={p: float(s.pop_sigma[p][0]) for p in PARAM_NAMES},
+        params={p: float(s.episode_value(p)[0]) for p in PARAM_NAMES},
+        population_mu={p: float(s.episode_value(f"mu_{p}")[0]) for p in PARAM_NAMES},
+        population_sigma={p: float(s.episode_value(f"sigma_{p}")[0]) for p in PARAM_NAMES},
         outcome={
             "collision": bool(s.collided[0]),
             "ped_at_goal": bool(s.ped_done[0] and not s.collided[0]),

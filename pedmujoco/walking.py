@@ -25,10 +25,13 @@ Decisions where the paper is silent (DESIGN.md section 2):
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import numpy as np
 import numpy.typing as npt
 
 from pedmujoco.numeric import HALF, ZERO, any_true, const
+from pedmujoco.state_dict import get_arrays, set_arrays
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -105,6 +108,15 @@ class BallisticGait:
         self.step_target: FloatArray = np.zeros(self.n_envs)
         self.step_accel: FloatArray = np.zeros(self.n_envs)
         self.step_time_left: FloatArray = np.zeros(self.n_envs)
+
+    STATE = ("speed", "step_target", "step_accel", "step_time_left")
+    """The arrays that make up the gait's state (checkpoints save exactly these)."""
+
+    def state_dict(self) -> dict[str, FloatArray]:
+        return get_arrays(self, self.STATE)
+
+    def load_state_dict(self, state: Mapping[str, FloatArray]) -> None:
+        set_arrays(self, self.STATE, state, "BallisticGait")
 
     def reset(self, idx: npt.NDArray[np.intp] | npt.NDArray[np.bool_] | slice,
               speed: float | FloatArray) -> None:

@@ -60,8 +60,9 @@ def test_observe_is_the_feature_tables_applied_to_the_raw_features(variant: str)
     n_envs = 8
     sim = BatchSim(n_envs, get_variant(variant))
     rngs = [np.random.default_rng(50 + i) for i in range(n_envs)]
-    for i in range(n_envs):
-        sim.reset_one(i, draw_episode(rngs[i], EmbeddedStartSampler(), sim.cfg.max_steps))
+    draws = [draw_episode(rngs[i], EmbeddedStartSampler(), sim.cfg.max_steps) for i in range(n_envs)]
+    for i, d in enumerate(draws):
+        sim.reset_one(i, d)
     pol = RandomPolicy(variant, seed=1)
     for _ in range(60):
         ap, av = pol.act(np.zeros((n_envs, 1)), np.zeros((n_envs, 1)))
@@ -81,15 +82,21 @@ def test_observe_is_the_feature_tables_applied_to_the_raw_features(variant: str)
              "ped_vx_est": sim.ped_est[:, 2], "ped_vy_est": sim.ped_est[:, 3],
              "ped_x_var": sim.ped_var[:, 0], "ped_y_var": sim.ped_var[:, 1],
              "ped_vx_var": sim.ped_var[:, 2], "ped_vy_var": sim.ped_var[:, 3],
-             "w_ped": sim.params["w_ped"], "nu_veh": sim.params["nu_veh"],
-             "mu_nu_ped": sim.pop_mu["nu_ped"], "sigma_w_ped": sim.pop_sigma["w_ped"]}
+             # per-episode rows: what was drawn at reset, not what the sim stored
+             "w_ped": [d.individual["w_ped"] for d in draws], "nu_veh": [d.individual["nu_veh"] for d in draws],
+             "mu_nu_ped": [d.population.mu["nu_ped"] for d in draws],
+             "sigma_w_ped": [d.population.sigma["w_ped"] for d in draws]}
     for name, value in named.items():
         np.testing.assert_array_equal(raw[name], value, err_msg=name)
     np.testing.assert_array_equal(raw["veh_speed_est"], -sim.percept.vel[:, 0])  # a speed, not a velocity
     if not get_variant(variant).noise:
         np.testing.assert_array_equal(raw["veh_speed_est"], sim.veh_speed)
-    np.testing.assert_array_equal(raw["nu_ped"], sim.params["nu_ped"])
-    np.testing.assert_array_equal(raw["sigma_w_veh"], sim.pop_sigma["w_veh"])
+    np.testing.assert_array_equal(raw["nu_ped"], [d.individual["nu_ped"] for d in draws])
+    np.testing.assert_array_equal(raw["sigma_w_veh"], [d.population.sigma["w_veh"] for d in draws])
+    for name in ("nu_ped", "mu_w_veh"):
+        np.testing.assert_array_equal(sim.episode_value(name), raw[name], err_msg=name)
+    with pytest.raises(KeyError, match="unknown per-episode value 'nu'"):
+        sim.episode_value("nu")
 
 
 @pytest.mark.parametrize("variant", ["NC", "MC", "VC", "VMC"])
@@ -210,7 +217,7 @@ def test_eq1_uses_the_scenes_eye_height(eye_height: float) -> None:
     env.reset(seed=3, options={"start_state": StartState(0.0, -4.0, 1.2, 0.0, 30.0, 10.0)})
     s = env.sim
     d = math.hypot(s.ped_x[0] - s.veh_x[0], s.ped_y[0] - s.veh_y[0])
-    sd = position_noise_sd(abs(s.veh_x[0]), d, eye_height, s.params["nu_ped"][0])
+    sd = position_noise_sd(abs(s.veh_x[0]), d, eye_height, s.episode_value("nu_ped")[0])
     assert s.veh_x_var[0] == pytest.approx(max(sd, 1e-3) ** 2, rel=1e-12)
     assert env.sim.scene.model.body("pedestrian_head").pos[2] == pytest.approx(eye_height)
 
