@@ -73,7 +73,7 @@ def test_dt_mismatch_names_the_pair(tmp_path: Path, capsys: pytest.CaptureFixtur
 
 def test_run_folder_of_another_variant_is_refused(tmp_path: Path,
                                                   capsys: pytest.CaptureFixture[str]) -> None:
-    from training.sac import RUN_FORMAT
+    from training.run_dir import RUN_FORMAT
 
     run = tmp_path / "run_mc"
     run.mkdir()

@@ -17,15 +17,17 @@ import numpy as np
 
 from pedmujoco.sim import BatchSim, draw_episode
 from training.config import TrainConfig
+from training.evaluator import evaluate_policy_batch
 from training.policy import load_run
-from training.sac import evaluate_policy_batch, load_site, start_run
+from training.sac import start_run
+from training.site import training_site
 
 
 def score_on_fresh_states(run_dir: Path, episodes: int, seed: int) -> dict[str, float]:
     """Success of the run's deterministic policies on ``episodes`` new start states."""
     pol = load_run(run_dir)
     cfg = TrainConfig.from_dict(pol.config["settings"])
-    site = load_site(cfg)
+    site = training_site(cfg)
     rng = np.random.default_rng([seed, 99])  # a stream the trainer never draws from
     draws = [draw_episode(np.random.default_rng(int(rng.integers(2**63))), site.sampler,
                           site.sim_cfg.max_steps) for _ in range(episodes)]

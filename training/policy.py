@@ -19,7 +19,7 @@ from pedmujoco.env import PED, VEH
 from pedmujoco.observations import pedestrian_features, vehicle_features
 from pedmujoco.sim import SimConfig
 from pedmujoco.variants import Variant, get_variant
-from training.sac import CHECKPOINT, RunError, read_run_config, sim_config_from_run
+from training.run_dir import CHECKPOINT, RunError, read_run_config, sim_config_from_run
 
 
 def _width(space: gym.spaces.Space) -> int:

@@ -1,0 +1,69 @@
+"""One SB3 ``SAC`` per agent, built on that agent's spaces, and saved atomically.
+
+Why a stand-in env: SB3 builds a model from an env's spaces, but the transitions come
+from the trainer's joint episodes, so the env is never stepped.
+"""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+from stable_baselines3 import SAC
+
+from pedmujoco.atomic import atomic_write_bytes
+from pedmujoco.env import PED, VEH, action_spaces
+from pedmujoco.sim import BatchSim, SimConfig
+from pedmujoco.variants import get_variant
+from training.config import TrainConfig
+
+Spaces = dict[str, tuple[gym.spaces.Box, gym.spaces.Box]]
+"""Per agent: (observation Box in [0, 1], physical action Box)."""
+
+
+class AgentSpaces(gym.Env):
+    """A single-agent stand-in holding one agent's spaces, so SB3 can build its SAC.
+
+    It is never stepped: transitions come from the joint episodes of the trainer."""
+
+    def __init__(self, obs_space: gym.spaces.Box, act_space: gym.spaces.Box) -> None:
+        self.observation_space = obs_space
+        self.action_space = act_space
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):  # type: ignore[override]
+        return np.zeros(self.observation_space.shape or (), np.float32), {}
+
+    def step(self, action):  # type: ignore[no-untyped-def]
+        raise RuntimeError("AgentSpaces is a stand-in for SB3; the trainer steps the joint episodes")
+
+
+def agent_spaces(cfg: TrainConfig, sim_cfg: SimConfig) -> Spaces:
+    v = get_variant(cfg.variant)
+    probe = BatchSim(1, v, sim_cfg)
+    acts = action_spaces(v, sim_cfg)
+    return {
+        PED: (gym.spaces.Box(0.0, 1.0, (len(probe.ped_norm.names),), np.float32), acts[PED]),
+        VEH: (gym.spaces.Box(0.0, 1.0, (len(probe.veh_norm.names),), np.float32), acts[VEH]),
+    }
+
+
+def _ent_coef(cfg: TrainConfig) -> str | float:
+    return cfg.ent_coef if cfg.ent_coef.startswith("auto") else float(cfg.ent_coef)
+
+
+def make_model(cfg: TrainConfig, obs_space: gym.spaces.Box, act_space: gym.spaces.Box,
+               seed: int) -> SAC:
+    return SAC(
+        "MlpPolicy", AgentSpaces(obs_space, act_space),
+        learning_rate=cfg.learning_rate, buffer_size=cfg.buffer_size, batch_size=cfg.batch_size,
+        gamma=cfg.gamma, tau=cfg.tau, ent_coef=_ent_coef(cfg), learning_starts=0,
+        policy_kwargs={"net_arch": list(cfg.net_arch)}, seed=seed, device="cpu", verbose=0,
+    )
+
+
+def save_model_atomic(model: SAC, path: Path) -> None:
+    buf = io.BytesIO()
+    model.save(buf)
+    atomic_write_bytes(path, buf.getvalue())
