@@ -24,9 +24,10 @@ import numpy as np
 import torch
 
 from data.canonical import load_set, make_set
+from data.sim_config import sim_config_for
 from fitting.features import FEATURES, compute_features
 from fitting.metrics import RealReference, composite, displacement_errors, feature_nll
-from fitting.rollout import Objective, full_segments, rollout, sim_config_for, split_segments
+from fitting.rollout import Objective, full_segments, rollout, split_segments
 from pedmujoco.env import PED, VEH, CrossingEnv
 from pedmujoco.params import Population
 from pedmujoco.variants import get_variant

@@ -39,6 +39,7 @@ from typing import Any
 
 import numpy as np
 
+from data.sim_config import sim_config_for
 from fitting import figures
 from fitting.features import FEATURES, KEY_FEATURES, compute_features, states_from_pairs
 from fitting.metrics import (
@@ -52,11 +53,13 @@ from fitting.metrics import (
     outcome_shares,
     reverse_nll,
 )
-from fitting.rollout import Rollouts, Segment, full_segments, replay, rollout, sim_config_for
+from fitting.rollout import Rollouts, Segment, full_segments, replay, rollout
 from pedmujoco.atomic import atomic_write_text
 from pedmujoco.params import Population
 from pedmujoco.policy import ConstantPolicy, JointPolicy, RandomPolicy
 from pedmujoco.variants import VARIANTS, get_variant
+from training.bc_io import is_bc_dir, load_bc
+from training.policy import load_run
 
 
 class EvaluationError(ValueError):
@@ -117,15 +120,11 @@ def load_policy(name: str, spec: str, data: Any) -> JointPolicy | None:
     d = Path(spec)
     if not d.is_dir():
         raise EvaluationError(f"model {name}: {d} is not a folder (nor 'replay', 'constant:V', 'random:V')")
-    if (d / "bc.json").is_file():
-        from training.bc import load_bc
-
+    if is_bc_dir(d):
         try:
             return load_bc(d, config=sim_config_for(data, float(data.dt), 1))
         except (OSError, ValueError) as e:
             raise EvaluationError(f"model {name}: {e}") from e
-    from training.policy import load_run
-
     try:
         return load_run(d, variant=name if name in VARIANTS else None)
     except (OSError, ValueError) as e:  # RunError is a ValueError

@@ -37,7 +37,6 @@ last velocity (``continue_after_goal``); a collision freezes both. The flags
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -45,6 +44,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from data.sim_config import sim_config_for
 from fitting.features import States, states_from_pairs
 from pedmujoco.params import Population
 from pedmujoco.policy import JointPolicy
@@ -137,18 +137,6 @@ def check_dt(policy: JointPolicy, segments: Sequence[Segment], what: str = "poli
                 f"pair {s.pair_id}: dt {s.pair.dt} s differs from the {what}'s control step "
                 f"{dt} s; resample the data or use a policy trained at this dt")
     return dt
-
-
-def sim_config_for(data: Any, dt: float, horizon_steps: int, base: SimConfig | None = None) -> SimConfig:
-    """A SimConfig at the data's site and ``dt``, long enough for ``horizon_steps``."""
-    cfg = base or SimConfig()
-    site = getattr(data, "site", None)
-    if site is not None:
-        cfg = dataclasses.replace(cfg, geometry=site)
-    cfg = dataclasses.replace(cfg, dt=dt)
-    if cfg.max_steps < horizon_steps:
-        cfg = dataclasses.replace(cfg, max_time=horizon_steps * dt)
-    return cfg
 
 
 def _continue_at_constant_velocity(x: np.ndarray, y: np.ndarray, speed: np.ndarray,

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from data.canonical import Pair, load_set, make_set, write_set
+from fitting import bc_eval
 from pedmujoco.observations import Normaliser, pedestrian_features, vehicle_features
 from pedmujoco.params import Population
 from pedmujoco.policy import JointPolicy
@@ -122,7 +123,7 @@ def test_inverted_actions_are_the_generating_policy(syn):
 def test_replaying_inverted_actions_reproduces_the_trajectories(syn):
     """Closed loop with the inverted actions retraces the data: the inversion is exact."""
     policy = LinearPolicy()
-    report = bc.evaluate(syn, _as_bc_like(policy))
+    report = bc_eval.evaluate(syn, _as_bc_like(policy))
     assert report["closed_loop_replay"]["ped_ade_m"] < 1e-4
     assert report["closed_loop_replay"]["veh_ade_m"] < 1e-4
     assert report["one_step_position_replay"]["ped_pos_err_m"] < 1e-5
@@ -143,7 +144,7 @@ def test_bc_recovers_linear_policy(syn, trained):
     """One-step MSE close to zero: R^2 > 0.99 on every action, and the closed loop
     stays within a few centimetres of the data (the policy, not just the labels, is learnt)."""
     policy, _, _ = trained
-    r = bc.evaluate(syn, policy)
+    r = bc_eval.evaluate(syn, policy)
     a = r["one_step_actions"]
     for name in ("ped_speed_cmd", "ped_turn", "veh_accel_cmd"):
         assert a[f"{name}_r2"] > 0.99, (name, a)
@@ -173,6 +174,8 @@ def test_cli_writes_a_folder_that_loads_to_the_same_policy(syn_path, tmp_path):
     rc = bc.main(["--data", str(syn_path), "--out", str(out), "--ped-epochs", "30",
                   "--veh-epochs", "40", "--early-stop-fold", "0"])
     assert rc == 0
+    assert not (out / "report.json").exists()  # training writes no evaluation
+    assert bc_eval.main(["--data", str(syn_path), "--bc", str(out)]) == 0
     meta = json.loads((out / "bc.json").read_text())
     assert meta["format"] == bc.FORMAT and meta["variant"] == "NC" and meta["dt"] == 0.1
     assert meta["features"]["vehicle"] == list(VEH_FEATURES)
@@ -185,7 +188,7 @@ def test_cli_writes_a_folder_that_loads_to_the_same_policy(syn_path, tmp_path):
     report = json.loads((out / "report.json").read_text())
     loaded = bc.load_bc(out)
     syn = load_set(syn_path)
-    again = bc.evaluate(syn, loaded)
+    again = bc_eval.evaluate(syn, loaded)
     assert again["one_step_actions"] == pytest.approx(report["all_pairs"]["one_step_actions"], rel=1e-6)
     assert again["closed_loop"] == pytest.approx(report["all_pairs"]["closed_loop"], rel=1e-6)
     # The evaluator takes the folder and, rolling the same deterministic policy out,

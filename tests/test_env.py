@@ -83,7 +83,8 @@ def test_observe_is_the_feature_tables_applied_to_the_raw_features(variant: str)
              "ped_x_var": sim.ped_var[:, 0], "ped_y_var": sim.ped_var[:, 1],
              "ped_vx_var": sim.ped_var[:, 2], "ped_vy_var": sim.ped_var[:, 3],
              # per-episode rows: what was drawn at reset, not what the sim stored
-             "w_ped": [d.individual["w_ped"] for d in draws], "nu_veh": [d.individual["nu_veh"] for d in draws],
+             "w_ped": [d.individual["w_ped"] for d in draws],
+             "nu_veh": [d.individual["nu_veh"] for d in draws],
              "mu_nu_ped": [d.population.mu["nu_ped"] for d in draws],
              "sigma_w_ped": [d.population.sigma["w_ped"] for d in draws]}
     for name, value in named.items():

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from data.canonical import Pair, make_set
-from fitting.rollout import Objective, full_segments, rollout, sim_config_for, split_segments
+from data.sim_config import sim_config_for
+from fitting.rollout import Objective, full_segments, rollout, split_segments
 from pedmujoco.env import PED, VEH, CrossingEnv
 from pedmujoco.geometry import SiteGeometry
 from pedmujoco.params import Population

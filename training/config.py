@@ -9,13 +9,12 @@ run folder's ``config.json``, so a run can be resumed, loaded and audited.
 from __future__ import annotations
 
 import argparse
-import ast
 import dataclasses
-import inspect
 from collections.abc import Sequence
 from dataclasses import dataclass, fields
 from typing import Any
 
+from pedmujoco.settings_cli import add_fields, field_docs
 from pedmujoco.variants import VARIANTS, get_variant
 
 
@@ -129,39 +128,15 @@ PRESETS: dict[str, dict[str, Any]] = {
 }
 
 
-def field_docs() -> dict[str, str]:
-    """The attribute docstrings of TrainConfig, used as the --help text of each option."""
-    tree = ast.parse(inspect.getsource(TrainConfig))
-    body = tree.body[0].body  # type: ignore[attr-defined]
-    docs: dict[str, str] = {}
-    for a, b in zip(body, body[1:], strict=False):
-        if (isinstance(a, ast.AnnAssign) and isinstance(a.target, ast.Name)
-                and isinstance(b, ast.Expr) and isinstance(b.value, ast.Constant)):
-            docs[a.target.id] = " ".join(str(b.value.value).split())
-    return docs
-
-
-def _arg_name(name: str) -> str:
-    return "--" + name.replace("_", "-")
-
-
 def build_parser(prog: str = "python -m training.sac") -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog=prog, description="Train pedestrian and vehicle SAC agents "
                                 "together from the same joint episodes.")
-    docs = field_docs()
-    for f in fields(TrainConfig):
-        help_ = f"{docs.get(f.name, '')} (default: {f.default!r})"
-        if f.name == "rerun_every":
-            p.add_argument("--rerun", "--rerun-every", dest="rerun_every", type=int, default=None,
-                           metavar="N", help=help_)
-        elif f.name == "net_arch":
-            p.add_argument(_arg_name(f.name), type=int, nargs="+", default=None, help=help_)
-        elif f.name == "variant":
-            p.add_argument(_arg_name(f.name), type=str, default=None, help=help_ +
-                           f"; known: {', '.join(VARIANTS)}")
-        else:
-            typ = type(f.default)
-            p.add_argument(_arg_name(f.name), type=typ, default=None, help=help_)
+    docs = field_docs(TrainConfig)
+    add_fields(p, TrainConfig, given_only=True, skip=("rerun_every", "variant"))
+    p.add_argument("--variant", type=str, default=None,
+                   help=f"{docs['variant']} (default: 'VMC'); known: {', '.join(VARIANTS)}")
+    p.add_argument("--rerun", "--rerun-every", dest="rerun_every", type=int, default=None, metavar="N",
+                   help=f"{docs['rerun_every']} (default: 0)")
     p.add_argument("--preset", choices=sorted(PRESETS), default=None,
                    help="'paper': the paper's table (net [256,128,64], lr 1e-3, gamma 0.995, batch 8192)")
     p.add_argument("--out", default=None, help="run folder (default runs/<variant>-<seed>-<time>); "
