@@ -27,7 +27,8 @@ from data.canonical import load_set, make_set
 from data.sim_config import sim_config_for
 from fitting.features import FEATURES, compute_features
 from fitting.metrics import RealReference, composite, displacement_errors, feature_nll
-from fitting.rollout import Objective, full_segments, rollout, split_segments
+from fitting.objective import Objective
+from fitting.rollout import full_segments, rollout, split_segments
 from pedmujoco.env import PED, VEH, CrossingEnv
 from pedmujoco.params import Population
 from pedmujoco.variants import get_variant

@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from data.canonical import MAX_SPEED, DataFormatError
-from data.extract import Clip, FrameMap, Track
+from data.tracks import Clip, FrameMap, Track
 from pedmujoco.geometry import SiteGeometry
 
 FPS = 23.976  # frames per second of the DUT videos
@@ -294,7 +294,7 @@ def estimate_offset(root: Path, clip: int, site: DutSite | None = None, res: flo
                     ) -> tuple[float, float, float]:
     """Step 2 of dut_site.txt: the clip's shift against the reference clip's zebra
     (normalised cross-correlation of high-passed backgrounds). Returns (dx, dy, ncc)."""
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # deferred: only the offset estimate reads images
     from scipy import ndimage, signal
 
     site = site or load_site()

@@ -1,10 +1,11 @@
 """The paper's extraction pipeline (Methods, "Dataset"), as one parameterised function.
 
 Input: clips of resampled tracks in a site frame, and for each (vehicle, pedestrian)
-a map into the crossing frame (DESIGN.md section 1). Output: canonical pairs and the
+a map into the crossing frame (docs/design.md "Frame"). Output: canonical pairs and the
 number of candidates surviving each stage (the paper reports 311 -> 77 -> 34).
 
-Stages, with the paper's thresholds as defaults (every one a keyword argument):
+Stages, with the paper's thresholds as defaults (the fields of :class:`ExtractionSettings`,
+also accepted as keyword arguments of :func:`extract_pairs`):
 
 1. links: a vehicle within ``veh_upstream`` m upstream (0 <= x <= 25) while the
    pedestrian is within ``ped_max_dx`` m of the crossing along x (|x| <= 20) and at
@@ -32,72 +33,18 @@ CLI: ``python -m data.extract --source dut [--root PATH] [--window 6] [--strict]
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any, NamedTuple
 
 import numpy as np
 
-from data.canonical import InteractionSet, Pair, make_set, write_set
+from data import dut
+from data.canonical import InteractionSet, Pair, load_set, make_set, write_set
+from data.tracks import IDENTITY, Clip, FrameMap, Track
 from pedmujoco.geometry import SiteGeometry
-
-
-class Track(NamedTuple):
-    """One road user's track on a clip-wide time grid ``t = k * dt`` (site frame)."""
-
-    kind: str  # "ped" or "veh"
-    track_id: int | str
-    k: np.ndarray  # integer time index; t = k * dt (s)
-    x: np.ndarray  # m
-    y: np.ndarray  # m
-    speed: np.ndarray  # m/s, >= 0
-    heading: np.ndarray  # rad, math convention in the site frame
-
-
-@dataclass(frozen=True)
-class FrameMap:
-    """Site frame -> crossing frame: ``p_f = A (p - origin)``, A orthonormal (det +-1)."""
-
-    origin: tuple[float, float]
-    A: tuple[tuple[float, float], tuple[float, float]]
-
-    def positions(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        a = self.A
-        dx, dy = x - self.origin[0], y - self.origin[1]
-        return a[0][0] * dx + a[0][1] * dy, a[1][0] * dx + a[1][1] * dy
-
-    def headings(self, h: np.ndarray) -> np.ndarray:
-        """Math-convention heading in the crossing frame."""
-        a = self.A
-        c, s = np.cos(h), np.sin(h)
-        return np.arctan2(a[1][0] * c + a[1][1] * s, a[0][0] * c + a[0][1] * s)
-
-    @property
-    def reflected(self) -> bool:
-        a = self.A
-        return a[0][0] * a[1][1] - a[0][1] * a[1][0] < 0
-
-
-IDENTITY = FrameMap((0.0, 0.0), ((1.0, 0.0), (0.0, 1.0)))
-
-FrameFor = Callable[[Track, Track], "tuple[FrameMap, SiteGeometry, dict[str, Any]] | None"]
-
-
-@dataclass
-class Clip:
-    """Tracks of one recording. ``frame_for(veh, ped)`` returns the crossing frame of
-    that pair, its site and extra metadata, or None when the two cannot form a pair
-    (e.g. the vehicle never drives through the crossing)."""
-
-    clip: str
-    source: str
-    dt: float  # s
-    peds: list[Track]
-    vehs: list[Track]
-    frame_for: FrameFor
-    others: list[Track] = field(default_factory=list)
-    """Road users that cannot be paired but count as 'others within 10 m'."""
 
 
 class ExtractionResult(NamedTuple):
@@ -197,120 +144,165 @@ def _pair_from_window(ln: _Link, sl: slice, pair_id: str) -> Pair:
     )
 
 
-def extract_pairs(
-    clips: Sequence[Clip],
-    *,
-    strict: bool = True,
-    veh_upstream: float = 25.0,  # m, vehicle within this far upstream of the crossing
-    ped_max_dx: float = 20.0,  # m, pedestrian |x| from the crossing point
-    ped_max_behind_kerb: float = 5.0,  # m, pedestrian at most this far behind the near kerb
-    truncate_dx: float = 10.0,  # m, pedestrian zone |x| <= this
-    veh_zone_half_length: float = 25.0,  # m, vehicle zone |x| <= this
-    window_s: float = 6.0,  # s, synchronised window kept; shorter overlaps dropped
-    parked_speed: float = 0.5,  # m/s, a vehicle never faster than this is parked
-    veh_upstream_at_start: bool = True,
-    ped_near_side_at_start: bool = True,
-    veh_lane_margin: float | None = 1.0,  # m beyond the lane edge the vehicle may drift
-    veh_max_heading_dev: float | None = None,  # rad from pi over the window; None = off
-    per_vehicle: int | None = 1,  # relaxed only; None keeps every crossing pedestrian
-    source: str | None = None,
-) -> ExtractionResult:
-    """Run the paper's pipeline over ``clips``; see the module docstring for the stages."""
-    settings = {k: v for k, v in locals().items() if k not in ("clips",)}
+@dataclass(frozen=True)
+class ExtractionSettings:
+    """The pipeline's thresholds; defaults are the paper's (see the module docstring)."""
+
+    strict: bool = True
+    """The paper's one-to-one matching; False = relaxed crowd matching (DUT)."""
+    veh_upstream: float = 25.0
+    """m: the vehicle within this far upstream of the crossing (0 <= x <= this)."""
+    ped_max_dx: float = 20.0
+    """m: the pedestrian's |x| from the crossing point."""
+    ped_max_behind_kerb: float = 5.0
+    """m: the pedestrian at most this far behind the near kerb."""
+    truncate_dx: float = 10.0
+    """m: the pedestrian zone |x| <= this."""
+    veh_zone_half_length: float = 25.0
+    """m: the vehicle zone |x| <= this."""
+    window_s: float = 6.0
+    """s: the synchronised window kept; shorter overlaps are dropped."""
+    parked_speed: float = 0.5
+    """m/s: a vehicle never faster than this is parked."""
+    veh_upstream_at_start: bool = True
+    """The vehicle is upstream (x > 0) at the window start."""
+    ped_near_side_at_start: bool = True
+    """The pedestrian is on the near side (y < 0) at the window start."""
+    veh_lane_margin: float | None = 1.0
+    """m beyond the lane edge the vehicle may drift; None = off."""
+    veh_max_heading_dev: float | None = None
+    """rad from pi over the window; None = off."""
+    per_vehicle: int | None = 1
+    """Relaxed only: pedestrians kept per vehicle; None keeps every crossing pedestrian."""
+    source: str | None = None
+    """Source name of the set; None = the first clip's."""
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+def extract_pairs(clips: Sequence[Clip], settings: ExtractionSettings | None = None,
+                  **overrides: Any) -> ExtractionResult:
+    """Run the paper's pipeline over ``clips``; see the module docstring for the stages.
+
+    ``overrides`` are fields of :class:`ExtractionSettings` (``strict=False``, ...)."""
+    try:
+        cfg = dataclasses.replace(settings or ExtractionSettings(), **overrides)
+    except TypeError as e:
+        raise TypeError(f"extract_pairs: {e}; settings are the fields of ExtractionSettings") from e
     stages = {"pedestrians": 0, "vehicles_moving": 0, "links": 0, "matched": 0, "windowed": 0}
     matched: list[_Link] = []
     for clip in clips:
-        vehs = [v for v in clip.vehs if v.speed.max(initial=0.0) >= parked_speed]
-        stages["pedestrians"] += len(clip.peds)
-        stages["vehicles_moving"] += len(vehs)
-        links: list[_Link] = []
-        for veh in vehs:
-            for ped in clip.peds:
-                ln = _link(clip, veh, ped)
-                if ln is None:
-                    continue
-                s = ln.site
-                ok = (
-                    (ln.vx >= 0)
-                    & (ln.vx <= veh_upstream)
-                    & (np.abs(ln.px) <= ped_max_dx)
-                    & (ln.py >= s.kerb_near_y - ped_max_behind_kerb)
-                    & (ln.py <= s.kerb_far_y)
-                )
-                if ok.any():
-                    links.append(ln)
+        links = _links(clip, cfg, stages)
         stages["links"] += len(links)
-        per_veh: dict[int, list[_Link]] = {}
-        per_ped: dict[int, list[_Link]] = {}
-        for ln in links:
-            per_veh.setdefault(id(ln.veh), []).append(ln)
-            per_ped.setdefault(id(ln.ped), []).append(ln)
-        for ln in links:
-            ln.crowd_size = len(per_veh[id(ln.veh)])
-        if strict:
-            one_veh = [lns[0] for lns in per_ped.values() if len(lns) == 1]
-            cnt: dict[int, int] = {}
-            for ln in one_veh:
-                cnt[id(ln.veh)] = cnt.get(id(ln.veh), 0) + 1
-            matched += [ln for ln in one_veh if cnt[id(ln.veh)] == 1]
-        else:
-            for ln in links:
-                tp = _crossing_time(ln.k, ln.py, clip.dt)
-                if np.isnan(tp):
-                    continue
-                i = int(np.clip(np.searchsorted(ln.k * clip.dt, tp), 0, len(ln.k) - 1))
-                if abs(ln.px[i]) > truncate_dx or not (0.0 <= ln.vx[i] <= veh_upstream):
-                    continue
-                tv = _crossing_time(ln.k, -ln.vx, clip.dt)
-                ln.pet = abs(tp - tv) if not np.isnan(tv) else 1e6 + tp
-                matched.append(ln)
+        matched += _match(clip, links, cfg)
     stages["matched"] = len(matched)
-
-    n_win = int(round(window_s / clips[0].dt)) if clips else 0
-    windowed: list[tuple[_Link, slice]] = []
-    for ln in matched:
-        ped_in = np.flatnonzero(np.abs(ln.px) <= truncate_dx)
-        veh_in = np.flatnonzero(np.abs(ln.vx) <= veh_zone_half_length)
-        if len(ped_in) == 0 or len(veh_in) == 0:
-            continue
-        start, stop = max(ped_in[0], veh_in[0]), min(ped_in[-1], veh_in[-1])
-        if (ln.k[stop] - ln.k[start]) < n_win or stop - start < n_win:
-            continue
-        if veh_upstream_at_start and not ln.vx[start] > 0:
-            continue
-        if ped_near_side_at_start and not ln.py[start] < 0:
-            continue
-        sl = slice(start, start + n_win + 1)
-        if veh_lane_margin is not None and np.any(
-            np.abs(ln.vy[sl]) > ln.site.lane_width / 2 + veh_lane_margin
-        ):
-            continue  # not driving in its lane (e.g. still turning in from a side road)
-        h = ln.fmap.headings(ln.veh.heading[ln.iv[sl]])
-        if veh_max_heading_dev is not None and np.any(
-            np.cos(h - np.pi) < np.cos(veh_max_heading_dev)
-        ):
-            continue  # turning into or out of the road: not an approach along the lane
-        windowed.append((ln, sl))
+    windowed = _windows(matched, int(round(cfg.window_s / clips[0].dt)) if clips else 0, cfg)
     stages["windowed"] = len(windowed)
-
-    if not strict and per_vehicle is not None:
-        groups: dict[int, list[tuple[_Link, slice]]] = {}
-        for item in windowed:
-            groups.setdefault(id(item[0].veh), []).append(item)
-        windowed = [
-            it for g in groups.values() for it in sorted(g, key=lambda it: it[0].pet)[:per_vehicle]
-        ]
+    if not cfg.strict and cfg.per_vehicle is not None:
+        windowed = _closest_per_vehicle(windowed, cfg.per_vehicle)
     stages["pairs"] = len(windowed)
-
     pairs = [
         _pair_from_window(ln, sl, f"{ln.clip.clip}_v{ln.veh.track_id}_p{ln.ped.track_id}")
         for ln, sl in windowed
     ]
     pairs.sort(key=lambda p: p.pair_id)
-    src = source or (clips[0].source if clips else "unknown")
+    src = cfg.source or (clips[0].source if clips else "unknown")
     dt = clips[0].dt if clips else 0.1
-    extra = {"extraction": {"settings": settings, "stages": stages}}
-    return ExtractionResult(make_set(pairs, src, dt, extra=extra), stages, settings)
+    settings_d = cfg.to_dict()
+    extra = {"extraction": {"settings": settings_d, "stages": stages}}
+    return ExtractionResult(make_set(pairs, src, dt, extra=extra), stages, settings_d)
+
+
+def _links(clip: Clip, cfg: ExtractionSettings, stages: dict[str, int]) -> list[_Link]:
+    """Stage 1: (moving vehicle, pedestrian) pairs that are near the crossing at a common time."""
+    vehs = [v for v in clip.vehs if v.speed.max(initial=0.0) >= cfg.parked_speed]
+    stages["pedestrians"] += len(clip.peds)
+    stages["vehicles_moving"] += len(vehs)
+    links: list[_Link] = []
+    for veh in vehs:
+        for ped in clip.peds:
+            ln = _link(clip, veh, ped)
+            if ln is None:
+                continue
+            s = ln.site
+            ok = (
+                (ln.vx >= 0)
+                & (ln.vx <= cfg.veh_upstream)
+                & (np.abs(ln.px) <= cfg.ped_max_dx)
+                & (ln.py >= s.kerb_near_y - cfg.ped_max_behind_kerb)
+                & (ln.py <= s.kerb_far_y)
+            )
+            if ok.any():
+                links.append(ln)
+    per_veh: dict[int, int] = {}
+    for ln in links:
+        per_veh[id(ln.veh)] = per_veh.get(id(ln.veh), 0) + 1
+    for ln in links:
+        ln.crowd_size = per_veh[id(ln.veh)]
+    return links
+
+
+def _match(clip: Clip, links: list[_Link], cfg: ExtractionSettings) -> list[_Link]:
+    """Stage 2: strict one-to-one matching, or the relaxed 'crosses the vehicle's path' rule."""
+    if cfg.strict:
+        per_ped: dict[int, list[_Link]] = {}
+        for ln in links:
+            per_ped.setdefault(id(ln.ped), []).append(ln)
+        one_veh = [lns[0] for lns in per_ped.values() if len(lns) == 1]
+        cnt: dict[int, int] = {}
+        for ln in one_veh:
+            cnt[id(ln.veh)] = cnt.get(id(ln.veh), 0) + 1
+        return [ln for ln in one_veh if cnt[id(ln.veh)] == 1]
+    out = []
+    for ln in links:
+        tp = _crossing_time(ln.k, ln.py, clip.dt)
+        if np.isnan(tp):
+            continue
+        i = int(np.clip(np.searchsorted(ln.k * clip.dt, tp), 0, len(ln.k) - 1))
+        if abs(ln.px[i]) > cfg.truncate_dx or not (0.0 <= ln.vx[i] <= cfg.veh_upstream):
+            continue
+        tv = _crossing_time(ln.k, -ln.vx, clip.dt)
+        ln.pet = abs(tp - tv) if not np.isnan(tv) else 1e6 + tp
+        out.append(ln)
+    return out
+
+
+def _windows(matched: list[_Link], n_win: int, cfg: ExtractionSettings) -> list[tuple[_Link, slice]]:
+    """Stage 3: truncation to the zones and the synchronised window of ``n_win`` steps."""
+    windowed: list[tuple[_Link, slice]] = []
+    for ln in matched:
+        ped_in = np.flatnonzero(np.abs(ln.px) <= cfg.truncate_dx)
+        veh_in = np.flatnonzero(np.abs(ln.vx) <= cfg.veh_zone_half_length)
+        if len(ped_in) == 0 or len(veh_in) == 0:
+            continue
+        start, stop = max(ped_in[0], veh_in[0]), min(ped_in[-1], veh_in[-1])
+        if (ln.k[stop] - ln.k[start]) < n_win or stop - start < n_win:
+            continue
+        if cfg.veh_upstream_at_start and not ln.vx[start] > 0:
+            continue
+        if cfg.ped_near_side_at_start and not ln.py[start] < 0:
+            continue
+        sl = slice(start, start + n_win + 1)
+        if cfg.veh_lane_margin is not None and np.any(
+            np.abs(ln.vy[sl]) > ln.site.lane_width / 2 + cfg.veh_lane_margin
+        ):
+            continue  # not driving in its lane (e.g. still turning in from a side road)
+        h = ln.fmap.headings(ln.veh.heading[ln.iv[sl]])
+        if cfg.veh_max_heading_dev is not None and np.any(
+            np.cos(h - np.pi) < np.cos(cfg.veh_max_heading_dev)
+        ):
+            continue  # turning into or out of the road: not an approach along the lane
+        windowed.append((ln, sl))
+    return windowed
+
+
+def _closest_per_vehicle(windowed: list[tuple[_Link, slice]], per_vehicle: int) -> list[tuple[_Link, slice]]:
+    """Stage 4 (relaxed): per vehicle, the pedestrians with the smallest |PET|."""
+    groups: dict[int, list[tuple[_Link, slice]]] = {}
+    for item in windowed:
+        groups.setdefault(id(item[0].veh), []).append(item)
+    return [it for g in groups.values() for it in sorted(g, key=lambda it: it[0].pet)[:per_vehicle]]
 
 
 # --------------------------------------------------------------------------- canonical input
@@ -361,12 +353,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = ap.parse_args(argv)
     try:
         if args.source == "dut":
-            from data import dut
-
             clips = dut.load_clips(args.root)
         else:
-            from data.canonical import load_set
-
             if not args.root:
                 ap.error("--source canonical needs --root PATH.csv")
             clips = clips_from_set(load_set(args.root))

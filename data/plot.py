@@ -14,9 +14,15 @@ import argparse
 import sys
 from collections.abc import Sequence
 
+import matplotlib
 import numpy as np
 
+from data import dut
 from data.canonical import Pair, load_set
+
+matplotlib.use("Agg")  # files only; never a display
+import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib.patches import Rectangle  # noqa: E402
 
 
 def _frame_panel(ax, p: Pair) -> None:  # type: ignore[no-untyped-def]
@@ -24,8 +30,6 @@ def _frame_panel(ax, p: Pair) -> None:  # type: ignore[no-untyped-def]
     xmax = max(12.0, float(np.max(np.abs(np.r_[p.veh_x, p.ped_x]))) + 2)
     ax.axhspan(s.kerb_near_y, s.kerb_far_y, color="0.75", zorder=0)
     ax.axhspan(-s.lane_width / 2, s.lane_width / 2, color="0.6", zorder=0, label="vehicle lane")
-    from matplotlib.patches import Rectangle
-
     ax.add_patch(
         Rectangle(
             (-s.crossing_width / 2, s.kerb_near_y), s.crossing_width, s.kerb_far_y - s.kerb_near_y,
@@ -52,10 +56,6 @@ def _frame_panel(ax, p: Pair) -> None:  # type: ignore[no-untyped-def]
 
 
 def _dut_panel(ax, p: Pair, root: str | None) -> bool:  # type: ignore[no-untyped-def]
-    import matplotlib.pyplot as plt
-
-    from data import dut
-
     try:
         r = dut.resolve_root(root)
     except FileNotFoundError:
@@ -103,11 +103,6 @@ def _dut_panel(ax, p: Pair, root: str | None) -> bool:  # type: ignore[no-untype
 
 
 def plot_pair(p: Pair, out: str, root: str | None = None) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     with_bg = p.source == "dut"
     fig, axes = plt.subplots(1, 2 if with_bg else 1, figsize=(14 if with_bg else 8, 6))
     axes = np.atleast_1d(axes)

@@ -37,7 +37,7 @@ from pedmujoco.atomic import atomic_write_text
 
 CHECKPOINT_VERSION = 1
 
-Objective = Callable[[dict[str, float]], float]
+ObjectiveFn = Callable[[dict[str, float]], float]
 
 
 @dataclass(frozen=True)
@@ -164,7 +164,7 @@ class _Recorder:
     """The function gp_minimize calls: answers replayed points from the checkpoint,
     evaluates new ones, and times both."""
 
-    def __init__(self, objective: Objective, names: list[str], replay: list[Evaluation]) -> None:
+    def __init__(self, objective: ObjectiveFn, names: list[str], replay: list[Evaluation]) -> None:
         self.objective = objective
         self.names = names
         self.replay = replay
@@ -204,7 +204,7 @@ def _one_blas_thread_quiet() -> Iterator[None]:
     Warnings: kernel hyper-parameters at a bound are common with a rough objective,
     say nothing the convergence plot does not, and would drown the progress bar.
     """
-    from sklearn.exceptions import ConvergenceWarning
+    from sklearn.exceptions import ConvergenceWarning  # deferred with skopt: heavy (~1 s)
     from threadpoolctl import threadpool_limits
 
     with threadpool_limits(limits=1, user_api="blas"), warnings.catch_warnings():
@@ -213,7 +213,7 @@ def _one_blas_thread_quiet() -> Iterator[None]:
 
 
 def minimise(
-    objective: Objective,
+    objective: ObjectiveFn,
     bounds: Mapping[str, tuple[float, float]],
     settings: BOSettings = BOSettings(),
     checkpoint: Path | None = None,

@@ -39,6 +39,7 @@ from typing import Any
 
 import numpy as np
 
+from data.canonical import load_set
 from data.sim_config import sim_config_for
 from fitting import figures
 from fitting.features import FEATURES, KEY_FEATURES, compute_features, states_from_pairs
@@ -321,8 +322,6 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise EvaluationError("give at least one --model NAME=SPEC")
         if a.repeats < 1:
             raise EvaluationError(f"--repeats must be >= 1, got {a.repeats}")
-        from data.canonical import load_set
-
         data = load_set(a.data)
         fits = dict(_parse_pairs(a.fit, "fit"))
         model_pairs = _parse_pairs(a.model, "model")

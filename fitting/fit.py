@@ -4,7 +4,7 @@
     python -m fitting.fit --run RUN_DIR --data PATH [--iters 500] [--initial 100]
         [--repeats 5] [--segment 2.0] [--seed 0] [--folds 3] [--resume] --out DIR
 
-The objective is ``fitting.rollout.Objective``: the composite NLL of ``--repeats``
+The objective is ``fitting.objective.Objective``: the composite NLL of ``--repeats``
 rollouts per ``--segment`` s segment of the real pairs, under common random numbers
 (the same episode seeds, and the same torch seed for the SAC actors' sampling, for
 every candidate), minimised with ``skopt.gp_minimize`` and Expected Improvement over
@@ -30,12 +30,21 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+import matplotlib
 import numpy as np
 
+from data.canonical import load_set, make_set
+from data.splits import kfold_pairs, segments
 from fitting.bo import BOResult, BOSettings, Evaluation, minimise
+from fitting.evaluate import EvaluationError
+from fitting.evaluate import load_policy as _load
+from fitting.objective import OBJECTIVES, Objective
 from pedmujoco.atomic import atomic_path, atomic_write_text
 from pedmujoco.params import PARAM_FLOORS, PARAM_RANGES, population_keys
 from pedmujoco.variants import get_variant
+
+matplotlib.use("Agg")  # files only; never a display
+import matplotlib.pyplot as plt  # noqa: E402
 
 NU_MAX = math.pi / 2  # rad; eq. (1) takes tan(arctan(h/d) + nu): nu >= pi/2 has no meaning
 
@@ -137,9 +146,6 @@ def parse_runs(texts: Sequence[str]) -> list[RunSpec]:
 
 def load_policy(run: RunSpec, data: Any) -> Any:
     """The JointPolicy of a run (the evaluator's loader: SAC run, BC folder, constant:V)."""
-    from fitting.evaluate import EvaluationError
-    from fitting.evaluate import load_policy as _load
-
     if run.spec in ("replay",) or run.spec.startswith("random:"):
         raise FitError(f"--run {run.spec!r}: cannot be fitted (no population, or no fixed policy)")
     try:
@@ -151,9 +157,6 @@ def load_policy(run: RunSpec, data: Any) -> Any:
 
 def load_data(path: str, segment_s: float) -> Any:
     """The canonical set, refused with a clear error if it has no usable segment."""
-    from data.canonical import load_set
-    from data.splits import segments
-
     if not segment_s > 0:
         raise FitError(f"--segment must be > 0 s, got {segment_s}")
     data = load_set(path)
@@ -166,58 +169,20 @@ def load_data(path: str, segment_s: float) -> Any:
 
 def subset(data: Any, pairs: Sequence[Any]) -> Any:
     """An InteractionSet of some of ``data``'s pairs, at ``data``'s site."""
-    from data.canonical import make_set
-
     return make_set(list(pairs), data.source, data.dt, site=data.site, extra=data.extra)
 
 
 # --------------------------------------------------------------------------- objective
 
 
-OBJECTIVES = ("nll", "reverse")
-
-
-class ReverseObjective:
-    """The Waymo-style reverse composite NLL (``fitting.metrics.reverse_nll``: the real
-    values scored under each segment's histogram of model samples), on the same
-    segments, seeds and rollouts as ``fitting.rollout.Objective``.
-
-    Why it is offered: the paper's forward NLL scores model samples under a KDE of the
-    real data, so a population that makes behaviour *less variable* and nearer the real
-    mode scores better than the true one. The recovery test (docs/fitting.md) shows it:
-    the driver's low-pass w_veh, which mostly shapes how spread out the accelerations
-    are, is pulled to its lower bound by the forward NLL and recovered by this one.
-    """
-
-    def __init__(self, forward: Any) -> None:
-        self.forward = forward
-
-    def __call__(self, population: Any) -> float:
-        from fitting.features import compute_features
-        from fitting.metrics import composite, reverse_nll
-        from fitting.rollout import rollout
-        from pedmujoco.params import Population
-
-        o = self.forward
-        pop = population if isinstance(population, Population) else Population.from_flat(population)
-        r = rollout(o.policy, o.variant, pop, o.segments, o.repeats, o.seed, config=o.config,
-                    deterministic=o.deterministic)
-        per = reverse_nll(o.reference, compute_features(r.states), o.real_features, r.segment,
-                          len(o.segments))
-        return composite(per)
-
-
 def make_objective(policy: Any, data: Any, repeats: int, seed: int, segment_s: float,
-                   kind: str = "nll") -> Callable[[dict[str, float]], float]:
-    """The seeded objective: "nll" = the paper's composite NLL (``fitting.rollout.Objective``),
-    "reverse" = :class:`ReverseObjective`."""
-    from fitting.rollout import Objective
-
+                   kind: str = "nll") -> Objective:
+    """The seeded objective (``fitting.objective.Objective``): "nll" = the paper's composite
+    NLL, "reverse" = the reverse composite NLL on the same rollouts."""
     if kind not in OBJECTIVES:
         raise FitError(f"--objective must be one of {OBJECTIVES}, got {kind!r}")
-    forward = Objective(policy, data, repeats=repeats, seed=seed, seg_s=segment_s)
     # fitting.rollout seeds the SAC actors' sampling from ``seed`` on every call.
-    return forward if kind == "nll" else ReverseObjective(forward)
+    return Objective(policy, data, repeats=repeats, seed=seed, seg_s=segment_s, kind=kind)
 
 
 # --------------------------------------------------------------------------- outputs
@@ -230,11 +195,6 @@ def _atomic_savefig(fig: Any, path: Path) -> None:
 
 def convergence_plot(result: BOResult, n_initial: int, path: Path, title: str = "") -> None:
     """Every evaluation's NLL and the best so far; the shaded part is the random start."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     y = np.array([e.nll for e in result.evaluations])
     it = np.arange(1, len(y) + 1)
     fig, ax = plt.subplots(figsize=(6.4, 3.6))
@@ -327,8 +287,6 @@ def run(a: argparse.Namespace) -> dict[str, Any]:
         if not single:
             write_json(out / "summary.json", summary)
         return summary
-
-    from data.splits import kfold_pairs, segments
 
     if not 2 <= a.folds <= len(data.pairs):
         raise FitError(f"--folds must be in [2, {len(data.pairs)}] (pairs in {a.data}), got {a.folds}")

@@ -11,7 +11,7 @@ API (stable; ``fitting/fit.py`` builds on it)
   simulate ``repeats`` rollouts per segment with the population fixed, all in one
   :class:`pedmujoco.sim.BatchSim`, with one batched ``policy.act`` per step.
 - ``replay(segments, repeats)``: the real data as if it were a model (ADE = FDE = 0).
-- ``Objective(policy, data, repeats=5, seed=0, seg_s=2.0)``: ``objective(population)``
+- ``fitting.objective.Objective(policy, data, repeats=5, seed=0, seg_s=2.0)``: ``objective(population)``
   (a Population or flat ``{"mu_nu_ped": ..}``) returns the composite NLL on the 2 s
   segments; ``objective.details(population)`` returns the per-feature scores too.
   The KDEs of the real data and the seeds are built once, so one call is one
@@ -37,7 +37,7 @@ last velocity (``continue_after_goal``); a collision freezes both. The flags
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any, NamedTuple
@@ -45,6 +45,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from data.sim_config import sim_config_for
+from data.splits import segments as data_segments
 from fitting.features import States, states_from_pairs
 from pedmujoco.params import Population
 from pedmujoco.policy import JointPolicy
@@ -83,8 +84,6 @@ def split_segments(data: Any, seg_s: float = 2.0) -> list[Segment]:
     their boundary samples (a 6 s pair at 0.1 s = samples 0..60 -> 0..20, 20..40,
     40..60), a shorter tail dropped; the start acceleration is the whole pair's central
     difference. Segment times are re-based to 0."""
-    from data.splits import segments as data_segments
-
     out: list[Segment] = []
     count: dict[str, int] = {}
     for s in data_segments(data, seg_s):
@@ -166,7 +165,7 @@ def seeded_policy_sampling(seed: int) -> Iterator[None]:
     """SB3 samples stochastic actions from torch's global generator. Fork it, seed the
     fork from the rollout's seed, and restore the caller's state afterwards, so that a
     stochastic evaluation is repeatable and leaves no trace in global state."""
-    import torch
+    import torch  # deferred: ~1 s to import, and only SB3 (stochastic) policies need it
 
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(int(seed))
@@ -284,57 +283,3 @@ def replay(segments: Sequence[Segment], repeats: int = 5) -> Rollouts:
         accel[seg_idx == i, : len(s.pair.t)] = s.pair.veh_accel
     return Rollouts(st, seg_idx, rep_idx, list(segments), nan.copy(), nan.copy(), accel, valid, valid,
                     np.zeros(m, dtype=bool), np.full(m, -1, dtype=np.int64), None, "human")
-
-
-class ObjectiveResult(NamedTuple):
-    nll: float  # composite NLL (nats), the value the fitter minimises
-    features: dict[str, float]  # per-feature NLL
-    rollouts: Rollouts
-
-
-class Objective:
-    """Composite NLL on the real pairs' ``seg_s`` segments for a given Population.
-
-    Built once per (policy, data): the segments, the real data's KDEs (fitted on the
-    segments' real features, the same samples the rollouts are compared with) and the
-    episode seeds are fixed, so calls differ only in the population (common random
-    numbers). ``objective(population)`` -> float; ``objective.details(population)``.
-    """
-
-    def __init__(self, policy: JointPolicy, data: Any, repeats: int = 5, seed: int = 0,
-                 seg_s: float = 2.0, features: Sequence[str] | None = None,
-                 config: SimConfig | None = None, deterministic: bool = False) -> None:
-        from fitting.features import FEATURES, compute_features
-        from fitting.metrics import RealReference
-
-        self.policy = policy
-        self.variant = get_variant(policy.variant).name
-        self.data = data
-        self.repeats = repeats
-        self.seed = seed
-        self.deterministic = deterministic
-        self.segments = split_segments(data, seg_s)
-        dt = check_dt(policy, self.segments)
-        self.config = config or sim_config_for(data, dt, max(s.n_steps for s in self.segments))
-        self.real_states = states_from_pairs([s.pair for s in self.segments])
-        self.real_features = compute_features(self.real_states)
-        self.reference = RealReference.fit(self.real_features, tuple(features or FEATURES))
-        self.n_calls = 0
-
-    def details(self, population: Population | Mapping[str, float]) -> ObjectiveResult:
-        """``population``: a Population, or flat ``{"mu_nu_ped": ..}`` (missing keys: the
-        midpoint of the paper's ranges), as the optimiser hands its points over."""
-        from fitting.features import compute_features
-        from fitting.metrics import composite, feature_nll
-
-        if not isinstance(population, Population):
-            population = Population.from_flat(population)
-
-        r = rollout(self.policy, self.variant, population, self.segments, self.repeats, self.seed,
-                    config=self.config, deterministic=self.deterministic)
-        per = feature_nll(self.reference, compute_features(r.states), r.segment, len(self.segments))
-        self.n_calls += 1
-        return ObjectiveResult(composite(per), per, r)
-
-    def __call__(self, population: Population | Mapping[str, float]) -> float:
-        return self.details(population).nll

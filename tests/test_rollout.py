@@ -8,7 +8,8 @@ import pytest
 
 from data.canonical import Pair, make_set
 from data.sim_config import sim_config_for
-from fitting.rollout import Objective, full_segments, rollout, split_segments
+from fitting.objective import Objective
+from fitting.rollout import full_segments, rollout, split_segments
 from pedmujoco.env import PED, VEH, CrossingEnv
 from pedmujoco.geometry import SiteGeometry
 from pedmujoco.params import Population

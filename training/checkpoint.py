@@ -16,7 +16,7 @@ import shutil
 import tempfile
 from collections import deque
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 import numpy as np
 import torch
@@ -25,8 +25,32 @@ from stable_baselines3 import SAC
 from training.agents import AgentSpaces
 from training.run_dir import AGENTS, CHECKPOINT, RunError
 
-if TYPE_CHECKING:  # typing only: the trainer imports this module
-    from training.trainer import Trainer
+
+class Trainer(Protocol):
+    """What a checkpoint saves and restores of ``training.trainer.Trainer`` (the loop state)."""
+
+    out: Path
+    spaces: Any
+    models: dict[str, SAC]
+    sim: Any  # BatchSim
+    env_steps: int
+    episodes: int
+    wall_s: float
+    cpu_s: float
+    master: np.random.Generator
+    warmup_rng: np.random.Generator
+    ret: dict[str, np.ndarray]
+    goal_step: dict[str, np.ndarray]
+    recent: deque[dict[str, float]]
+    window: list[dict[str, float]]
+    progress_rows: list[dict[str, Any]]
+    eval_rows: list[dict[str, Any]]
+    every: list[Any]  # schedules with .name and .next_at
+    timers: Any
+
+    def wall_now(self) -> float: ...
+
+    def cpu_now(self) -> float: ...
 
 CHECKPOINT_VERSION = 2
 """Layout of state.pkl; 2 = the run format version that introduced BatchSim.state_dict()."""

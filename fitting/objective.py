@@ -1,0 +1,87 @@
+"""The fitting objective: composite NLL of a population's rollouts against the real segments.
+
+Built once per (policy, data): segments, the real data's reference and the episode
+seeds are fixed, so calls differ only in the population (common random numbers), which
+is what Bayesian optimisation (``fitting.bo``) needs from a noisy simulator.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any, NamedTuple
+
+from data.sim_config import sim_config_for
+from fitting.features import FEATURES, compute_features, states_from_pairs
+from fitting.metrics import RealReference, composite, feature_nll, reverse_nll
+from fitting.rollout import Rollouts, check_dt, rollout, split_segments
+from pedmujoco.params import Population
+from pedmujoco.policy import JointPolicy
+from pedmujoco.sim import SimConfig
+from pedmujoco.variants import get_variant
+
+OBJECTIVES = ("nll", "reverse")
+"""Forward (the paper's) and reverse composite NLL."""
+
+
+class ObjectiveResult(NamedTuple):
+    nll: float  # composite NLL (nats), the value the fitter minimises
+    features: dict[str, float]  # per-feature NLL
+    rollouts: Rollouts
+
+
+class Objective:
+    """Composite NLL on the real pairs' ``seg_s`` segments for a given Population.
+
+    ``kind="nll"`` is the paper's forward NLL (model samples under a KDE of the real data);
+    ``kind="reverse"`` the Waymo-style reverse NLL (``fitting.metrics.reverse_nll``: real
+    values under each segment's histogram of model samples), on the same segments, seeds
+    and rollouts. Why both: the forward NLL rewards a population that makes behaviour
+    *less variable* and nearer the real mode; the recovery test (docs/fitting.md) shows
+    the driver's low-pass w_veh pulled to its lower bound by it and recovered by the
+    reverse one.
+
+    Built once per (policy, data): the segments, the real data's KDEs (fitted on the
+    segments' real features, the same samples the rollouts are compared with) and the
+    episode seeds are fixed, so calls differ only in the population (common random
+    numbers). ``objective(population)`` -> float; ``objective.details(population)``.
+    """
+
+    def __init__(self, policy: JointPolicy, data: Any, repeats: int = 5, seed: int = 0,
+                 seg_s: float = 2.0, features: Sequence[str] | None = None,
+                 config: SimConfig | None = None, deterministic: bool = False,
+                 kind: str = "nll") -> None:
+        if kind not in OBJECTIVES:
+            raise ValueError(f"objective kind must be one of {OBJECTIVES}, got {kind!r}")
+        self.kind = kind
+        self.policy = policy
+        self.variant = get_variant(policy.variant).name
+        self.data = data
+        self.repeats = repeats
+        self.seed = seed
+        self.deterministic = deterministic
+        self.segments = split_segments(data, seg_s)
+        dt = check_dt(policy, self.segments)
+        self.config = config or sim_config_for(data, dt, max(s.n_steps for s in self.segments))
+        self.real_states = states_from_pairs([s.pair for s in self.segments])
+        self.real_features = compute_features(self.real_states)
+        self.reference = RealReference.fit(self.real_features, tuple(features or FEATURES))
+        self.n_calls = 0
+
+    def details(self, population: Population | Mapping[str, float]) -> ObjectiveResult:
+        """``population``: a Population, or flat ``{"mu_nu_ped": ..}`` (missing keys: the
+        midpoint of the paper's ranges), as the optimiser hands its points over."""
+        if not isinstance(population, Population):
+            population = Population.from_flat(population)
+
+        r = rollout(self.policy, self.variant, population, self.segments, self.repeats, self.seed,
+                    config=self.config, deterministic=self.deterministic)
+        model = compute_features(r.states)
+        if self.kind == "nll":
+            per = feature_nll(self.reference, model, r.segment, len(self.segments))
+        else:
+            per = reverse_nll(self.reference, model, self.real_features, r.segment, len(self.segments))
+        self.n_calls += 1
+        return ObjectiveResult(composite(per), per, r)
+
+    def __call__(self, population: Population | Mapping[str, float]) -> float:
+        return self.details(population).nll
