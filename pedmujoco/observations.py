@@ -124,6 +124,37 @@ class Normaliser:
         return self.names.index(name)
 
 
+class ObservationPlan(NamedTuple):
+    """Per raw row the affine map to [0, 1] (``x * scale + offset``), and each agent's rows."""
+
+    scale: np.ndarray  # (rows, 1)
+    offset: np.ndarray  # (rows, 1)
+    ped_rows: np.ndarray  # indices into the raw rows, in ``ped_norm.names`` order
+    veh_rows: np.ndarray
+
+
+def observation_plan(raw_rows: tuple[str, ...], raw_sign: np.ndarray, ped_norm: Normaliser,
+                     veh_norm: Normaliser) -> ObservationPlan:
+    """The feature tables folded into one scaling of the simulator's raw matrix.
+
+    Why a plan and not a dict per step: one matrix, one scaling and two gathers cost
+    a third of building and normalising a dict of 38 arrays at N = 1. The result is
+    the tables' ``Normaliser`` applied to the raw features (tested). ``raw_sign`` (rows,)
+    is +-1 per row: the matrix holds a velocity where the feature is a speed.
+    """
+    table: dict[str, Feature] = {}
+    for f in ped_norm.features + veh_norm.features:
+        if table.setdefault(f.name, f) != f:
+            raise ValueError(f"feature {f.name!r} is scaled differently for the two agents")
+    scale, offset = np.zeros((len(raw_rows), 1)), np.zeros((len(raw_rows), 1))
+    for r, name in enumerate(raw_rows):
+        if name in table:  # rows no agent observes in this variant stay 0
+            f = table[name]
+            scale[r], offset[r] = raw_sign[r] / (f.high - f.low), -f.low / (f.high - f.low)
+    return ObservationPlan(scale, offset, np.array([raw_rows.index(n) for n in ped_norm.names]),
+                           np.array([raw_rows.index(n) for n in veh_norm.names]))
+
+
 def format_tables() -> str:
     lines = []
     for v in VARIANTS.values():

@@ -19,9 +19,10 @@ import numpy as np
 from pedmujoco import zones
 from pedmujoco.driver import integrate_vehicle, lowpass_accel
 from pedmujoco.numeric import ONE, PI, TWO_PI, ZERO, any_true, const
-from pedmujoco.observations import Feature, Normaliser, pedestrian_features, vehicle_features
+from pedmujoco.observations import Normaliser, observation_plan, pedestrian_features, vehicle_features
+from pedmujoco.outcome import detect_events, reward_terms, terminate
 from pedmujoco.perception import BatchKalman
-from pedmujoco.rewards import pedestrian_terms, total, vehicle_terms
+from pedmujoco.rewards import total
 from pedmujoco.scene import CrossingScene
 from pedmujoco.sim_config import ActionBounds, EpisodeDraws, SimConfig, action_bounds, draw_episode
 from pedmujoco.state_dict import get_arrays, set_arrays
@@ -93,14 +94,6 @@ class Percept(NamedTuple):
     vel_var: np.ndarray  # (N, 3) (m/s)^2
 
 
-def _episode_draw(d: EpisodeDraws, name: str) -> float:
-    """The value of ``EPISODE_ROWS`` entry ``name`` in one episode's draws."""
-    for prefix, table in (("mu_", d.population.mu), ("sigma_", d.population.sigma)):
-        if name.startswith(prefix):
-            return float(table[name[len(prefix):]])
-    return float(d.individual[name])
-
-
 class StepInfo(NamedTuple):
     ped_reward: np.ndarray
     veh_reward: np.ndarray
@@ -125,7 +118,8 @@ class BatchSim:
         self.scene = scene or CrossingScene(c.geometry, c.dims)
         self.ped_norm = Normaliser(pedestrian_features(variant))
         self.veh_norm = Normaliser(vehicle_features(variant))
-        self._plan_observations()
+        self._obs_scale, self._obs_offset, self._ped_rows, self._veh_rows = observation_plan(
+            RAW_ROWS, _RAW_SIGN[:, 0], self.ped_norm, self.veh_norm)
         self.gait = BallisticGait(n, dt=c.dt)
         # Per-step constants as arrays (pedmujoco.numeric): action bounds, dt.
         self.action_bounds = action_bounds(variant, c)
@@ -165,7 +159,7 @@ class BatchSim:
         for a in (self.ped_done, self.veh_done, self.ended, self.collided, self.nonyield_given):
             a[i] = False
         self.veh_in_zone[i] = bool(zones.veh_in_nonyield_zone(s.veh_x, self.cfg.geometry, self.cfg.dims))
-        self.episode[:, i] = [_episode_draw(d, name) for name in EPISODE_ROWS]
+        self.episode[:, i] = [d.value(name) for name in EPISODE_ROWS]
         self.noise_z[i] = d.noise_z
         self.gait.reset(np.array([i]), np.array([s.ped_speed]))
         if self.variant.kalman:
@@ -330,58 +324,23 @@ class BatchSim:
     # --- reward and termination -----------------------------------------------------
     def _reward_and_terminate(self, live: np.ndarray, ped_live: np.ndarray, veh_live: np.ndarray,
                               dy: np.ndarray, effort: np.ndarray, collided: np.ndarray) -> StepInfo:
-        c, g, dims = self.cfg, self.cfg.geometry, self.cfg.dims
-        no_collision = ~collided
-        ped_arrived = ped_live & zones.ped_at_goal(self.ped_y, g) & no_collision
-        veh_arrived = veh_live & zones.veh_at_goal(self.veh_x, g, dims) & no_collision
-        in_zone = zones.veh_in_nonyield_zone(self.veh_x, g, dims)
-        entering = in_zone & ~self.veh_in_zone & veh_live & ~self.nonyield_given
-        if any_true(entering):  # rare: only the step the vehicle enters the zone
-            nonyield = entering & zones.ped_near_crossing(self.ped_x, self.ped_y, g) & ~self.ped_done
-        else:
-            nonyield = entering
-        self.nonyield_given = self.nonyield_given | nonyield
-        self.veh_in_zone = in_zone
-        off = ped_live & zones.ped_on_road_off_crossing(self.ped_x, self.ped_y, g)
-        # dy and effort are already 0 for a pedestrian who has left (_move, _actuate_pedestrian).
-        ped_terms = pedestrian_terms(c.reward, self.t, ped_arrived, dy, effort, off, collided & ped_live)
-        veh_terms = vehicle_terms(c.reward, self.t, veh_arrived, nonyield, collided & veh_live)
-        self.collided = self.collided | collided
-        self.ped_done = self.ped_done | ped_arrived
-        self.veh_done = self.veh_done | veh_arrived
-        both_done = self.ped_done & self.veh_done
-        truncated = live & no_collision & (self.steps >= c.max_steps) & ~both_done
-        ended_now = live & (collided | truncated | both_done)
-        self.ended = self.ended | ended_now
+        """Events -> reward terms -> termination (pedmujoco.outcome), then the latches."""
+        c = self.cfg
+        ev = detect_events(c.geometry, c.dims, self.ped_x, self.ped_y, self.veh_x, collided, ped_live,
+                           veh_live, self.ped_done, self.veh_in_zone, self.nonyield_given)
+        ped_terms, veh_terms = reward_terms(c.reward, self.t, ev, dy, effort, ped_live, veh_live)
+        end = terminate(ev, live, ped_live, veh_live, self.steps, c.max_steps, self.ped_done,
+                        self.veh_done, self.collided, self.ended)
+        self.veh_in_zone, self.nonyield_given = ev.veh_in_zone, ev.nonyield_given
+        self.ped_done, self.veh_done, self.collided, self.ended = end.ped_done, end.veh_done, \
+            end.collided, end.ended
         return StepInfo(
             ped_reward=total(ped_terms), veh_reward=total(veh_terms),
-            ped_terms=ped_terms, veh_terms=veh_terms,
-            ped_done=ped_live & (ped_arrived | ended_now),
-            veh_done=veh_live & (veh_arrived | ended_now),
-            collided=collided, truncated=truncated, ended=ended_now,
+            ped_terms=ped_terms, veh_terms=veh_terms, ped_done=end.ped_left_now,
+            veh_done=end.veh_left_now, collided=collided, truncated=end.truncated, ended=end.ended_now,
         )
 
     # --- observations -------------------------------------------------------------
-    def _plan_observations(self) -> None:
-        """Per raw row, the affine map to [0, 1] of its feature table; per agent, its rows.
-
-        Why a plan and not a dict per step: one matrix, one scaling and two gathers cost
-        a third of building and normalising a dict of 38 arrays at N = 1. The result is
-        the tables' ``Normaliser`` applied to ``raw_features()`` (tested).
-        """
-        table: dict[str, Feature] = {}
-        for f in self.ped_norm.features + self.veh_norm.features:
-            if table.setdefault(f.name, f) != f:
-                raise ValueError(f"feature {f.name!r} is scaled differently for the two agents")
-        scale, offset = np.zeros((len(RAW_ROWS), 1)), np.zeros((len(RAW_ROWS), 1))
-        for r, name in enumerate(RAW_ROWS):
-            if name in table:  # rows no agent observes in this variant stay 0
-                f = table[name]
-                scale[r], offset[r] = _RAW_SIGN[r] / (f.high - f.low), -f.low / (f.high - f.low)
-        self._obs_scale, self._obs_offset = scale, offset
-        self._ped_rows = np.array([RAW_ROWS.index(n) for n in self.ped_norm.names])
-        self._veh_rows = np.array([RAW_ROWS.index(n) for n in self.veh_norm.names])
-
     def episode_value(self, name: str) -> np.ndarray:
         """(N,) a parameter (``nu_ped``) or a population statistic (``mu_nu_ped``), by name."""
         try:

@@ -117,6 +117,13 @@ class EpisodeDraws(NamedTuple):
     belief_z: np.ndarray  # (6,) standard normals for the initial beliefs
     noise_z: np.ndarray  # (max_steps + 1, 3) observation noise per step, columns as PERCEIVED
 
+    def value(self, name: str) -> float:
+        """A parameter (``nu_ped``) or a population statistic (``mu_nu_ped``, ``sigma_w_veh``)."""
+        for prefix, table in (("mu_", self.population.mu), ("sigma_", self.population.sigma)):
+            if name.startswith(prefix):
+                return float(table[name[len(prefix):]])
+        return float(self.individual[name])
+
 
 def draw_episode(
     rng: np.random.Generator,
