@@ -29,25 +29,6 @@ def lowpass_accel(a_prev: npt.ArrayLike, a_target: npt.ArrayLike,
     return a0 + (np.subtract(a_target, a0)) / w
 
 
-class DriverLowPass:
-    """Actual vehicle acceleration (m/s^2) of N environments, lagging the policy target."""
-
-    def __init__(self, n_envs: int) -> None:
-        self.n_envs = int(n_envs)
-        self.accel: FloatArray = np.zeros(self.n_envs)  # m/s^2
-
-    def reset(self, idx: npt.NDArray[np.intp] | npt.NDArray[np.bool_] | slice,
-              accel: float | FloatArray = 0.0) -> None:
-        """Set the actual acceleration of the selected envs (bool mask or indices)."""
-        self.accel[idx] = accel
-
-    def step(self, a_target: npt.ArrayLike, w_veh: npt.ArrayLike) -> FloatArray:
-        """Advance one control step towards ``a_target``; return the new acceleration (copy)."""
-        self.accel = np.broadcast_to(lowpass_accel(self.accel, a_target, w_veh),
-                                     (self.n_envs,)).copy()
-        return self.accel.copy()
-
-
 def integrate_vehicle(x: npt.ArrayLike, v: npt.ArrayLike, a: npt.ArrayLike,
                       dt: float | FloatArray) -> tuple[FloatArray, FloatArray]:
     """Move the vehicle towards -x for ``dt`` s at constant acceleration ``a`` (m/s^2).

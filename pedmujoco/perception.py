@@ -34,12 +34,6 @@ from pedmujoco.state_dict import get_arrays, set_arrays
 FloatArray = npt.NDArray[np.float64]
 IndexLike = npt.ArrayLike  # bool mask (N,) or integer indices (k,)
 
-VEHICLE_ACCEL_SD = 2.0  # m/s^2, default process-noise sd for a perceived vehicle
-"""A braking or accelerating car changes speed by ~1-3 m/s^2 (action range [-5, 3])."""
-PEDESTRIAN_ACCEL_SD = 1.0  # m/s^2, default process-noise sd for a perceived pedestrian
-"""One ballistic step changes walking speed by up to ~1 m/s in ~0.8 s."""
-
-
 def cv_transition(dim_pos: int, dt: float) -> FloatArray:
     """Constant-velocity transition F for state [pos (dim_pos), vel (dim_pos)]; dt in s."""
     n = 2 * dim_pos
@@ -184,39 +178,28 @@ class BatchKalman:
         self._p01[idx] = c[:, ia, ia + dp]
         self._p11[idx] = c[:, ia + dp, ia + dp]
 
-    def predict(self, mask: IndexLike | None = None) -> None:
-        """Propagate beliefs one dt (x += v dt; P = F P F' + Q); all envs or a subset."""
-        dt = self.dt
-        if mask is None:
-            p01, p11 = self._p01, self._p11
-            self._xp = self._xp + dt * self._xv
-            self._p00 = self._p00 + dt * (2.0 * p01 + dt * p11) + self._q00
-            self._p01 = p01 + dt * p11 + self._q01
-            self._p11 = p11 + self._q11
-            return
-        idx = _as_indices(mask, self.n_envs)
-        p01, p11 = self._p01[idx], self._p11[idx]
-        self._xp[idx] = self._xp[idx] + dt * self._xv[idx]
-        self._p00[idx] = self._p00[idx] + dt * (2.0 * p01 + dt * p11) + self._q00
-        self._p01[idx] = p01 + dt * p11 + self._q01
-        self._p11[idx] = p11 + self._q11
+    def predict(self) -> None:
+        """Propagate beliefs one dt (x += v dt; P = F P F' + Q).
 
-    def update(self, z: npt.ArrayLike, sd: npt.ArrayLike, mask: IndexLike | None = None) -> None:
+        With :meth:`update`, the textbook two-stage form of the step the simulator takes
+        fused (:meth:`predict_update`); the tests hold the fused step to it and to filterpy."""
+        dt = self.dt
+        p01, p11 = self._p01, self._p11
+        self._xp = self._xp + dt * self._xv
+        self._p00 = self._p00 + dt * (2.0 * p01 + dt * p11) + self._q00
+        self._p01 = p01 + dt * p11 + self._q01
+        self._p11 = p11 + self._q11
+
+    def update(self, z: npt.ArrayLike, sd: npt.ArrayLike) -> None:
         """Fuse position observations.
 
         Args:
             z: observed positions (m), shape (N, dim_pos) (or (N,) when dim_pos = 1).
             sd: observation-noise sd (m), shape (N,) (the same on every axis) or
                 (N, dim_pos) (per axis).
-            mask: optional subset of envs to update (others untouched); z and sd
-                are still full-size (N, ...).
         """
         z_arr, r = self._observation(z, sd)
-        if mask is None:
-            self._update(slice(None), z_arr, r)
-        else:
-            idx = _as_indices(mask, self.n_envs)
-            self._update(idx, z_arr[idx], r[idx])
+        self._update(slice(None), z_arr, r)
 
     def _observation(self, z: npt.ArrayLike, sd: npt.ArrayLike) -> tuple[FloatArray, FloatArray]:
         """z as (N, dim_pos) and the observation variance R as (N, 1) or (N, dim_pos)."""
@@ -299,49 +282,6 @@ class BatchKalman:
         out = a[:, 0] if self.dim_pos == 1 else a[:]
         out.flags.writeable = False
         return out
-
-
-def draw_initial_belief(true_pos: npt.ArrayLike, true_vel: npt.ArrayLike,
-                        pos_sd: npt.ArrayLike, vel_sd: npt.ArrayLike,
-                        rng: np.random.Generator) -> tuple[FloatArray, FloatArray]:
-    """Initial belief: mean drawn from Gaussians centred at the truth, cov = diag(sd^2).
-
-    Paper: "perceived position and speed are drawn from Gaussian distributions
-    centred at the true values, with standard deviations determined by the visual
-    noise and by the variability of speed observed in the data".
-
-    Args:
-        true_pos: (k,) for dim_pos = 1 or (k, 2) (m).
-        true_vel: same shape as ``true_pos`` (m/s).
-        pos_sd: position sd (m), broadcastable to ``true_pos`` (e.g. (k,) or (k, 1)
-            for dim 2 — a (k,) sd is applied to both axes).
-        vel_sd: velocity sd (m/s), broadcastable likewise.
-        rng: numpy Generator (the only source of randomness).
-
-    Returns:
-        mean (k, n) and cov (k, n, n), n = 2 * dim_pos, order [pos..., vel...],
-        ready for ``BatchKalman.reset``.
-    """
-    pos = np.asarray(true_pos, dtype=float)
-    vel = np.asarray(true_vel, dtype=float)
-    if pos.ndim == 1:
-        pos, vel = pos[:, None], vel[:, None]
-    k, dp = pos.shape
-    p_sd = _sd_like(pos_sd, k, dp)
-    v_sd = _sd_like(vel_sd, k, dp)
-    mean = np.concatenate([pos + p_sd * rng.standard_normal((k, dp)),
-                           vel + v_sd * rng.standard_normal((k, dp))], axis=1)
-    var = np.concatenate([p_sd**2, v_sd**2], axis=1)  # (k, n)
-    cov = np.zeros((k, 2 * dp, 2 * dp))
-    cov[:, np.arange(2 * dp), np.arange(2 * dp)] = var
-    return mean, cov
-
-
-def _sd_like(sd: npt.ArrayLike, k: int, dp: int) -> FloatArray:
-    a = np.asarray(sd, dtype=float)
-    if a.ndim == 1:
-        a = a[:, None]
-    return np.broadcast_to(a, (k, dp)).astype(float)
 
 
 def _as_indices(mask_or_indices: IndexLike, n: int) -> npt.NDArray[np.intp]:

@@ -105,23 +105,3 @@ def eccentricity_deg(eye_x: ArrayLike, eye_y: ArrayLike, gaze_heading: ArrayLike
     bearing = np.arctan2(np.subtract(target_x, eye_x), np.subtract(target_y, eye_y))
     diff = (bearing - gaze_heading + PI) % TWO_PI - PI
     return np.abs(diff) * _DEG_PER_RAD
-
-
-class VisualNoise:
-    """Visual noise of one kind of observer: fixed angular noise ``nu`` and eye height.
-
-    ``sd(d_long, d)`` is eq. (1); with ``ecc_deg`` it is eq. (2) (the pedestrian);
-    without it, eq. (1) alone (the driver, as in the paper).
-    """
-
-    def __init__(self, nu: ArrayLike, eye_height: float) -> None:
-        self.nu = np.asarray(nu, dtype=float)  # rad, may be per-env (N,)
-        self.eye_height = float(eye_height)  # m
-
-    def sd(self, d_long: ArrayLike, d: ArrayLike,
-           ecc_deg: ArrayLike | None = None) -> FloatArray:
-        """Position-noise sd (m); scaled by the acuity factor when ``ecc_deg`` is given."""
-        sigma = position_noise_sd(d_long, d, self.eye_height, self.nu)
-        if ecc_deg is None:
-            return sigma
-        return sigma * acuity_noise_factor(ecc_deg)

@@ -7,6 +7,7 @@ import pytest
 from scipy.stats import ks_2samp
 
 from data.kde import DEFAULT_FEATURES, PhysicalBounds, StartStateKDE
+from pedmujoco.env import CrossingEnv
 from pedmujoco.start_states import StartState
 
 
@@ -80,11 +81,10 @@ def test_from_set_and_crossing_env_accepts_it() -> None:
     kde = StartStateKDE.from_set(s)
     np.testing.assert_allclose(kde.data[:, DEFAULT_FEATURES.index("veh_x")],
                                [p.veh_x[0] for p in s])
-    env_mod = pytest.importorskip("pedmujoco.env")
-    env = env_mod.CrossingEnv(start_sampler=kde)
+    env = CrossingEnv(start_sampler=kde)
     env.reset(seed=3)
-    st = env.draws.start if hasattr(env.draws, "start") else env.draws[2]
+    assert env.draws is not None
+    st = env.draws.start
     assert isinstance(st, StartState) and PhysicalBounds().valid(st)
     env.reset(seed=3)
-    st2 = env.draws.start if hasattr(env.draws, "start") else env.draws[2]
-    assert st2 == st
+    assert env.draws.start == st

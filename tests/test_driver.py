@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pedmujoco.driver import DriverLowPass, integrate_vehicle, lowpass_accel
+from pedmujoco.driver import integrate_vehicle, lowpass_accel
 
 
 def test_lowpass_hand_value() -> None:
@@ -14,9 +14,7 @@ def test_lowpass_hand_value() -> None:
 
 
 def test_w_one_is_instantaneous() -> None:
-    lp = DriverLowPass(3)
-    lp.reset(np.arange(3), np.array([0.5, -2.0, 3.0]))
-    out = lp.step(np.array([-5.0, 1.0, 0.0]), 1.0)
+    out = lowpass_accel(np.array([0.5, -2.0, 3.0]), np.array([-5.0, 1.0, 0.0]), 1.0)
     np.testing.assert_array_equal(out, [-5.0, 1.0, 0.0])
 
 
@@ -24,23 +22,19 @@ def test_w_one_is_instantaneous() -> None:
 def test_step_response_covers_geometric_fraction(w: float) -> None:
     # from 0 towards a target of -4 m/s^2: after n steps a_n = -4 * (1 - (1 - 1/w)^n)
     # e.g. w = 2, n = 3: -4 * (1 - 0.125) = -3.5
-    lp = DriverLowPass(1)
+    a = 0.0
     for n in range(1, 16):
-        a = lp.step(-4.0, w)[0]
+        a = float(lowpass_accel(a, -4.0, w))
         assert a == pytest.approx(-4.0 * (1.0 - (1.0 - 1.0 / w) ** n), rel=1e-12, abs=1e-15)
-    if w == 2.0:
-        lp2 = DriverLowPass(1)
-        for _ in range(3):
-            a3 = lp2.step(-4.0, 2.0)[0]
-        assert a3 == -3.5
+        if w == 2.0 and n == 3:
+            assert a == -3.5
 
 
 def test_per_env_w_and_invalid_w() -> None:
-    lp = DriverLowPass(2)
-    out = lp.step(np.array([2.0, 2.0]), np.array([1.0, 4.0]))
+    out = lowpass_accel(np.zeros(2), np.array([2.0, 2.0]), np.array([1.0, 4.0]))
     np.testing.assert_allclose(out, [2.0, 0.5])  # 0 + 2/1, 0 + 2/4
     with pytest.raises(ValueError):
-        lp.step(1.0, 0.5)
+        lowpass_accel(0.0, 1.0, 0.5)
 
 
 def test_integrate_vehicle_moves_towards_minus_x() -> None:

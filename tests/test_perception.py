@@ -9,7 +9,6 @@ from pedmujoco.perception import (
     BatchKalman,
     KalmanBelief,
     cv_process_noise,
-    draw_initial_belief,
 )
 from pedmujoco.vision import acuity_noise_factor, position_noise_sd
 
@@ -56,28 +55,16 @@ def test_batch_matches_filterpy(dim_pos: int) -> None:
         np.testing.assert_allclose(batch.P[i], ref.P, rtol=1e-9, atol=1e-15)
 
 
-def test_masked_update_leaves_other_envs_untouched() -> None:
-    bk = BatchKalman(3, 1, DT, 1.0)
-    bk.reset(np.ones(3, dtype=bool), [0.0, 1.0], np.diag([4.0, 1.0]))
-    before_x, before_p = bk.x.copy(), bk.P.copy()
-    bk.update(np.array([1.0, 1.0, 1.0]), np.ones(3), mask=np.array([False, True, False]))
-    np.testing.assert_array_equal(bk.x[[0, 2]], before_x[[0, 2]])
-    np.testing.assert_array_equal(bk.P[[0, 2]], before_p[[0, 2]])
-    # env 1: prior var 4, obs var 1 -> gain 4/5, x = 0 + 0.8 * 1 = 0.8, var = 4*1/5 = 0.8
-    assert bk.x[1, 0] == pytest.approx(0.8)
-    assert bk.pos_var[1] == pytest.approx(0.8)
-
-
 def test_constant_speed_target_converges_and_variance_shrinks() -> None:
     rng = np.random.default_rng(1)
     n_envs = 4
     x_true = np.full(n_envs, 30.0)  # m, vehicle position
     v_true = -10.0  # m/s, approaching along -x
     obs_sd = np.full(n_envs, 1.0)  # m
-    mean, cov = draw_initial_belief(x_true, np.full(n_envs, v_true), np.full(n_envs, 3.0),
-                                    np.full(n_envs, 3.0), rng)
+    mean = np.column_stack([x_true + 3.0 * rng.standard_normal(n_envs),
+                            v_true + 3.0 * rng.standard_normal(n_envs)])
     bk = BatchKalman(n_envs, 1, DT, accel_sd=0.2)
-    bk.reset(np.arange(n_envs), mean, cov)
+    bk.reset(np.arange(n_envs), mean, np.diag([9.0, 9.0]))
     var0_pos, var0_vel = bk.pos_var.copy(), bk.vel_var.copy()
     for _ in range(100):  # 10 s
         x_true = x_true + v_true * DT
@@ -104,23 +91,6 @@ def test_looking_at_the_vehicle_lowers_uncertainty_about_it() -> None:
         bk.update(25.0 + sd * rng.standard_normal(2), sd)
     assert bk.pos_var[0] < bk.pos_var[1] / 10
     assert bk.vel_var[0] < bk.vel_var[1]
-
-
-def test_draw_initial_belief_centred_at_truth() -> None:
-    rng = np.random.default_rng(3)
-    k = 20000
-    pos = np.tile([[5.0, -3.0]], (k, 1))
-    vel = np.tile([[0.0, 1.4]], (k, 1))
-    mean, cov = draw_initial_belief(pos, vel, np.full(k, 0.5), np.full(k, 0.2), rng)
-    assert mean.shape == (k, 4) and cov.shape == (k, 4, 4)
-    # sample mean within 5 standard errors (0.5/sqrt(20000) = 0.0035 m)
-    np.testing.assert_allclose(mean.mean(axis=0), [5.0, -3.0, 0.0, 1.4], atol=5 * 0.5 / k**0.5)
-    np.testing.assert_allclose(mean.std(axis=0), [0.5, 0.5, 0.2, 0.2], rtol=0.03)
-    np.testing.assert_allclose(cov[0], np.diag([0.25, 0.25, 0.04, 0.04]))
-    # same seed, same draw: no hidden global random state
-    m2, _ = draw_initial_belief(pos, vel, np.full(k, 0.5), np.full(k, 0.2),
-                                np.random.default_rng(3))
-    np.testing.assert_array_equal(mean, m2)
 
 
 def test_reset_rejects_cross_axis_covariance() -> None:

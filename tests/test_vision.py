@@ -7,7 +7,6 @@ import pytest
 
 from pedmujoco.geometry import DRIVER_EYE_HEIGHT, PED_EYE_HEIGHT
 from pedmujoco.vision import (
-    VisualNoise,
     acuity_noise_factor,
     eccentricity_deg,
     position_noise_sd,
@@ -90,14 +89,3 @@ def test_eccentricity_geometry() -> None:
     b = np.radians(-170.0)
     e3 = eccentricity_deg(0.0, 0.0, np.radians(170.0), np.sin(b), np.cos(b))
     assert e3 == pytest.approx(20.0, rel=1e-9)
-
-
-def test_visual_noise_class_combines_eq1_and_eq2() -> None:
-    vn = VisualNoise(nu=0.01, eye_height=1.6)
-    base = vn.sd(20.0, 20.0)
-    assert base == pytest.approx(2.23651, rel=1e-5)
-    assert vn.sd(20.0, 20.0, ecc_deg=90.0) == pytest.approx(2.23651 * 85.1247, rel=1e-4)
-    # per-env nu broadcasts over N environments
-    vn_n = VisualNoise(nu=np.array([0.0, 0.01]), eye_height=1.6)
-    np.testing.assert_allclose(vn_n.sd(np.full(2, 20.0), np.full(2, 20.0)),
-                               [0.0, 2.23651], rtol=1e-5, atol=1e-12)
