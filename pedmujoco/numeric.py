@@ -27,6 +27,15 @@ PI = const(np.pi)
 TWO_PI = const(2.0 * np.pi)
 
 
+def clip(x: np.ndarray, lo: np.ndarray | float, hi: np.ndarray | float) -> np.ndarray:
+    """``x`` limited to [lo, hi] (elementwise, broadcasting), as a new array.
+
+    ``np.clip`` says the same, but its argument handling costs several times the
+    arithmetic on the 1-element arrays of a single-episode env; this is the
+    ``minimum(maximum(...))`` it reduces to, with a name."""
+    return np.minimum(np.maximum(x, lo), hi)
+
+
 def any_true(mask: np.ndarray) -> bool:
     """``mask.any()`` for a bool array, at a third of its fixed cost on small arrays."""
     return bool(np.count_nonzero(mask))

@@ -16,7 +16,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from pedmujoco.numeric import ONE, ZERO
+from pedmujoco.numeric import ONE, ZERO, clip
 from pedmujoco.variants import VARIANTS, Variant
 
 
@@ -115,7 +115,7 @@ class Normaliser:
         # N = 1, which the single-episode env pays every step. No in-place operations:
         # on tiny arrays numpy's ``out=`` costs more than a new array.
         x = (np.array([raw[name] for name in self.names], dtype=float).T - self.low) * self._inv_span
-        return np.minimum(np.maximum(x, ZERO), ONE)
+        return clip(x, ZERO, ONE)
 
     def denormalise(self, obs: np.ndarray) -> np.ndarray:
         return self.low + np.asarray(obs) * self.span

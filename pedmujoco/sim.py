@@ -18,7 +18,7 @@ import numpy as np
 
 from pedmujoco import zones
 from pedmujoco.driver import integrate_vehicle, lowpass_accel
-from pedmujoco.numeric import ONE, PI, TWO_PI, ZERO, any_true, const
+from pedmujoco.numeric import ONE, PI, TWO_PI, ZERO, any_true, clip, const
 from pedmujoco.observations import Normaliser, observation_plan, pedestrian_features, vehicle_features
 from pedmujoco.outcome import detect_events, reward_terms, terminate
 from pedmujoco.perception import BatchKalman
@@ -199,7 +199,7 @@ class BatchSim:
         """Speed command through the gait, heading change, gaze; returns the weighted effort."""
         v = self.variant
         b = self.action_bounds
-        a = np.minimum(np.maximum(a, b.ped_low), b.ped_high)
+        a = clip(a, b.ped_low, b.ped_high)
         v_target = np.where(ped_live, a[:, 0], self.gait.speed)
         new_step, effort_u = self.gait.command(v_target, self._ballistic, with_effort=v.ped_effort)
         new_step = new_step & ped_live
@@ -217,7 +217,7 @@ class BatchSim:
 
     def _actuate_vehicle(self, a: np.ndarray, veh_live: np.ndarray) -> None:
         b = self.action_bounds
-        target = np.minimum(np.maximum(a[:, 0], b.veh_low), b.veh_high)
+        target = clip(a[:, 0], b.veh_low, b.veh_high)
         self.veh_target = np.where(veh_live, target, self.veh_target)
         if self.variant.veh_lowpass:
             new = lowpass_accel(self.veh_accel, self.veh_target, self.episode[_EPISODE_ROW["w_veh"]])
@@ -389,5 +389,5 @@ class BatchSim:
         """Normalised observations (N, k_ped), (N, k_veh), columns as ``ped_norm`` and
         ``veh_norm`` name them, clipped to [0, 1]."""
         x = self._raw_matrix() * self._obs_scale + self._obs_offset
-        x = np.minimum(np.maximum(x, ZERO), ONE)
+        x = clip(x, ZERO, ONE)
         return np.ascontiguousarray(x[self._ped_rows].T), np.ascontiguousarray(x[self._veh_rows].T)

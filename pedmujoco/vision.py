@@ -40,14 +40,13 @@ WATSON_RE_K = 7.633  # deg
 WATSON_DGF0 = 33163.2  # deg^-2, peak density; cancels in the relative acuity
 ACUITY_DELTA = 1e-5  # paper's delta in eq. (2), numerical safeguard only
 
-# The same numbers as 0-d arrays for the per-step arithmetic (see pedmujoco.numeric).
+# The same numbers as 0-d arrays for the per-step arithmetic (see pedmujoco.numeric),
+# one per paper symbol.
 _MIN_DISTANCE = const(MIN_DISTANCE)
 _MAX_ANGLE = const(MAX_ANGLE_BELOW_HORIZON)
-_INV_R2_K = const(1.0 / WATSON_R2_K)
-_NEG_INV_RE_K = const(-1.0 / WATSON_RE_K)
 _A_K = const(WATSON_A_K)
-_ONE_MINUS_A_K = const(1.0 - WATSON_A_K)
-_DEG_PER_RAD = const(180.0 / np.pi)
+_R2_K = const(WATSON_R2_K)
+_RE_K = const(WATSON_RE_K)
 _ACUITY_DELTA = const(ACUITY_DELTA)
 
 
@@ -66,22 +65,23 @@ def position_noise_sd(d_long: ArrayLike, d: ArrayLike, eye_height: ArrayLike,
     The angle ``atan(h/d) + nu`` is clipped below pi/2 so that the result stays in
     ``[0, |d_l|]`` for any nu >= 0.
     """
-    d_arr = np.maximum(d, _MIN_DISTANCE)
+    d = np.maximum(d, _MIN_DISTANCE)
     h = np.asarray(eye_height, dtype=float)
-    angle = np.minimum(np.arctan(h / d_arr) + nu, _MAX_ANGLE)  # rad below the horizon
-    return np.abs(d_long) * (ONE - h / (d_arr * np.tan(angle)))
+    angle = np.minimum(np.arctan(h / d) + nu, _MAX_ANGLE)  # rad below the horizon
+    return np.abs(d_long) * (ONE - h / (d * np.tan(angle)))
 
 
 def watson_relative_acuity(ecc_deg: ArrayLike) -> FloatArray:
     """Relative acuity alpha(e) = sqrt(d_gf(e) / d_gf(0)), 1 at the fovea.
 
-    Acuity is taken as proportional to the square root of midget-RGC density
-    (Watson 2014), so d_gf0 cancels. ``ecc_deg`` in degrees; its sign is ignored.
-    About 0.129 at 10 deg and 0.0117 at 90 deg.
+    Watson (2014): d_gf(e) = d_gf0 [a_k (1 + e / r2_k)^-2 + (1 - a_k) exp(-e / re_k)].
+    Acuity is taken as proportional to the square root of midget-RGC density, so d_gf0
+    cancels. ``ecc_deg`` in degrees; its sign is ignored. About 0.129 at 10 deg and
+    0.0117 at 90 deg.
     """
     e = np.abs(ecc_deg)
-    q = ONE + e * _INV_R2_K
-    rel_density = _A_K / (q * q) + _ONE_MINUS_A_K * np.exp(e * _NEG_INV_RE_K)
+    q = ONE + e / _R2_K
+    rel_density = _A_K / (q * q) + (ONE - _A_K) * np.exp(-(e / _RE_K))
     return np.sqrt(rel_density)
 
 
@@ -104,4 +104,4 @@ def eccentricity_deg(eye_x: ArrayLike, eye_y: ArrayLike, gaze_heading: ArrayLike
     """
     bearing = np.arctan2(np.subtract(target_x, eye_x), np.subtract(target_y, eye_y))
     diff = (bearing - gaze_heading + PI) % TWO_PI - PI
-    return np.abs(diff) * _DEG_PER_RAD
+    return np.degrees(np.abs(diff))

@@ -30,7 +30,7 @@ from collections.abc import Mapping
 import numpy as np
 import numpy.typing as npt
 
-from pedmujoco.numeric import HALF, ZERO, any_true, const
+from pedmujoco.numeric import HALF, ZERO, any_true, clip, const
 from pedmujoco.state_dict import get_arrays, set_arrays
 
 FloatArray = npt.NDArray[np.float64]
@@ -179,7 +179,7 @@ class BallisticGait:
         """
         dt_a = self._dt if dt == self.dt else const(dt)
         left = self.step_time_left
-        t_acc = np.minimum(np.maximum(left, ZERO), dt_a)  # s of acceleration in this interval
+        t_acc = clip(left, ZERO, dt_a)  # s of acceleration in this interval
         if not any_true(t_acc):  # no step running (always so without ballistic gait)
             return self.speed * dt_a
         ends = (left > _END_TOL) & (left <= dt_a + _END_TOL)  # a running step ends in this interval
