@@ -1,5 +1,5 @@
 # Two commands do everything on a fresh machine: `make demo` and `make test`.
-# Each creates .venv if missing and installs into it, torch first (DESIGN.md s.3:
+# Each creates .venv if missing and installs into it, torch first (docs/design.md "torch install":
 # a bare torch requirement can pull a multi-GB CUDA build; 2.13.0 is a local CPU build).
 PYTHON ?= python3
 VENV ?= .venv

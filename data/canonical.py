@@ -51,7 +51,7 @@ REQUIRED_PAIR_META = (
 _ID_RE = re.compile(r"^[A-Za-z0-9_.\-]+$")
 _FLOAT_FMT = "{:.6f}"  # micrometres / microradians: fixed so that load -> write is byte-identical
 FRAME_NOTE = (
-    "crossing frame (DESIGN.md s.1): origin at the crossing point, x along the road, vehicle "
+    "crossing frame (docs/design.md \"Frame\"): origin at the crossing point, x along the road, vehicle "
     "lane centre at y=0, vehicle drives from +x towards -x, pedestrian crosses towards +y. "
     "ped_heading: rad from +y, positive towards +x. veh_heading: rad, math convention "
     "(from +x, counter-clockwise) wrapped to [0, 2*pi), so straight approach = pi."

@@ -7,7 +7,7 @@ in how it was measured: speeds come from each agent's speed column, acceleration
 and angular rates from finite differences of those columns at the common ``dt``.
 
 Trajectories are batched as :class:`States`: arrays of shape (M, T) in the crossing
-frame (DESIGN.md section 1), each row valid for its first ``length[m]`` samples and
+frame (docs/design.md "Frame"), each row valid for its first ``length[m]`` samples and
 NaN after, so that pairs of different durations share one array. Features are NaN
 where undefined; metrics drop NaNs.
 """

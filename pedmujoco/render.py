@@ -80,7 +80,7 @@ def add_overlays(mjv_scene: mujoco.MjvScene, scene: CrossingScene, trace: Episod
     """Append the perception overlays of state ``k`` to an updated ``MjvScene``."""
     d, g = scene.dims, scene.geometry
     road_half = g.road_length / 2
-    # Gaze ray from the eye along heading + gaze (direction (sin, cos), DESIGN.md s.1).
+    # Gaze ray from the eye along heading + gaze (direction (sin, cos), docs/design.md "Frame").
     if gaze_ray:
         eye = np.array([trace.ped_x[k], trace.ped_y[k], d.ped_eye_height])
         gh = float(trace.ped_heading[k] + trace.gaze[k])

@@ -3,7 +3,7 @@
 Why MuJoCo at all for two kinematic bodies: its contact detection decides collisions
 (capsule vs box, exact), and its renderer gives the agents' egocentric views. The
 environment never calls ``mj_step``: it writes both free joints' ``qpos`` and runs
-``mj_kinematics`` + ``mj_collision`` (DESIGN.md section 3: mocap-mocap contacts are
+``mj_kinematics`` + ``mj_collision`` (docs/design.md "Contacts": mocap-mocap contacts are
 dropped by MuJoCo, free joints are not). Nothing outside this module indexes
 ``qpos`` by number.
 """

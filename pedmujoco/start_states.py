@@ -1,7 +1,7 @@
 """Start states of an episode, and the embedded generator used when no data set is given.
 
 A start-state source is any object with ``sample(rng) -> StartState``; the data
-package's KDE is one, :class:`EmbeddedStartSampler` (DESIGN.md section 1) the default.
+package's KDE is one, :class:`EmbeddedStartSampler` (docs/design.md "Frame") the default.
 """
 
 from __future__ import annotations
@@ -36,7 +36,7 @@ class StartSampler(Protocol):
 
 
 class EmbeddedStartSampler:
-    """DESIGN.md section 1: vehicle 10-30 m upstream at 4-13 m/s; pedestrian 0-10 m
+    """docs/design.md "Frame": vehicle 10-30 m upstream at 4-13 m/s; pedestrian 0-10 m
     from the crossing along x on either side, 0-5 m behind the near kerb, 0.8-1.8 m/s,
     heading towards the crossing."""
 

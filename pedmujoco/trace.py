@@ -43,7 +43,7 @@ STATE_FIELDS = (
 
 @dataclass
 class EpisodeTrace:
-    """A simulated episode, SI units, crossing frame (DESIGN.md section 1)."""
+    """A simulated episode, SI units, crossing frame (docs/design.md "Frame")."""
 
     variant: str
     dt: float  # s

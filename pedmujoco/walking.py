@@ -8,7 +8,7 @@ re-targeted. Step length follows Grieve (1968), ``s = v^0.42`` (m, v in m/s), he
 pendulum push-off per unit mass, ``U = (v- cos 2θ - v+)^2 / (2 sin^2 2θ)`` (J/kg),
 where 2θ is the angle between the legs.
 
-Decisions where the paper is silent (DESIGN.md section 2):
+Decisions where the paper is silent (docs/design.md "Open decisions"):
 
 - ``T_step`` diverges at v -> 0, so the speed used in it is the NEW step's target
   speed bounded below by ``V_MIN = 0.5 m/s``: a step from or to standstill lasts

@@ -152,3 +152,11 @@ def test_no_import_cycle_between_packages() -> None:
 def test_no_module_over_400_lines(module: str) -> None:
     n = len(project_files()[module].read_text().splitlines())
     assert n <= MAX_LINES, f"{module}: {n} lines > {MAX_LINES}; split it by job"
+
+
+def test_every_module_has_its_line_in_docs_architecture() -> None:
+    """docs/architecture.md names every module with its job, so it stays true as files move."""
+    doc = (ROOT / "docs" / "architecture.md").read_text()
+    missing = [m for m in project_files() if m not in LAYERS
+               and f"`{m.split('.', 1)[1].replace('.', '/')}.py`" not in doc]
+    assert not missing, f"modules without a line in docs/architecture.md: {missing}"

@@ -1,5 +1,5 @@
 """rerun recordings, read back with rerun's own reader (its CLI: the 0.41 Python SDK
-has no .rrd reader, DESIGN.md section 3)."""
+has no .rrd reader, docs/design.md "rerun files")."""
 
 from __future__ import annotations
 

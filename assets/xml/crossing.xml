@@ -1,5 +1,5 @@
 <!--
-  pedmujoco crossing scene, crossing frame (DESIGN.md section 1):
+  pedmujoco crossing scene, crossing frame (docs/design.md "Frame"):
   origin = centre of the zebra crossing, x along the road, y across it, z up.
   The vehicle drives along y = 0 from +x towards -x; the pedestrian crosses towards +y.
 
@@ -10,7 +10,7 @@
   Collisions: only the two agent bodies collide (contype/conaffinity 1<->2); the
   static scenery has contype = conaffinity = 0. Both agents are kinematic: each has a
   free joint whose qpos the environment writes, followed by mj_kinematics and
-  mj_collision (mocap-mocap pairs are dropped by MuJoCo, DESIGN.md section 3).
+  mj_collision (mocap-mocap pairs are dropped by MuJoCo, docs/design.md "Contacts").
 -->
 <mujoco model="crossing">
   <compiler angle="radian" autolimits="true"/>
