@@ -57,10 +57,9 @@ from fitting.metrics import (
 from fitting.rollout import Rollouts, Segment, full_segments, replay, rollout
 from pedmujoco.atomic import atomic_write_text
 from pedmujoco.params import Population
-from pedmujoco.policy import ConstantPolicy, JointPolicy, RandomPolicy
+from pedmujoco.policy import JointPolicy
 from pedmujoco.variants import VARIANTS, get_variant
-from training.bc_io import is_bc_dir, load_bc
-from training.policy import load_run
+from training.policy import load_policy as load_any_policy
 
 
 class EvaluationError(ValueError):
@@ -106,29 +105,17 @@ def load_population(path: str | Path) -> Population:
 
 
 def load_policy(name: str, spec: str, data: Any) -> JointPolicy | None:
-    """A JointPolicy for ``--model NAME=SPEC`` (None for ``replay``); see the module doc."""
+    """A JointPolicy for ``--model NAME=SPEC`` (None for ``replay``); see the module doc.
+
+    Everything but ``replay`` goes through ``training.policy.load_policy``; a BC folder is
+    simulated at the data set's site and dt, a run folder named after a variant must be
+    that variant's."""
     if spec == "replay":
         return None
-    if ":" in spec and spec.split(":", 1)[0] in ("constant", "random"):
-        kind, var = spec.split(":", 1)
-        try:
-            v = get_variant(var)
-        except (KeyError, ValueError) as e:
-            raise EvaluationError(f"model {name}: {e}") from e
-        # At the project's control step (SimConfig().dt), like a trained policy: data
-        # sampled at another dt is refused, not silently simulated at its rate.
-        return ConstantPolicy(v) if kind == "constant" else RandomPolicy(v, seed=0)
-    d = Path(spec)
-    if not d.is_dir():
-        raise EvaluationError(f"model {name}: {d} is not a folder (nor 'replay', 'constant:V', 'random:V')")
-    if is_bc_dir(d):
-        try:
-            return load_bc(d, config=sim_config_for(data, float(data.dt), 1))
-        except (OSError, ValueError) as e:
-            raise EvaluationError(f"model {name}: {e}") from e
     try:
-        return load_run(d, variant=name if name in VARIANTS else None)
-    except (OSError, ValueError) as e:  # RunError is a ValueError
+        return load_any_policy(spec, variant=name if name in VARIANTS else None,
+                               config=sim_config_for(data, float(data.dt), 1))
+    except (OSError, KeyError, ValueError) as e:  # RunError is a ValueError
         raise EvaluationError(f"model {name}: {e}") from e
 
 

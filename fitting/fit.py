@@ -144,7 +144,7 @@ def parse_runs(texts: Sequence[str]) -> list[RunSpec]:
     return out
 
 
-def load_policy(run: RunSpec, data: Any) -> Any:
+def policy_for_fit(run: RunSpec, data: Any) -> Any:
     """The JointPolicy of a run (the evaluator's loader: SAC run, BC folder, constant:V)."""
     if run.spec in ("replay",) or run.spec.startswith("random:"):
         raise FitError(f"--run {run.spec!r}: cannot be fitted (no population, or no fixed policy)")
@@ -260,7 +260,7 @@ def run(a: argparse.Namespace) -> dict[str, Any]:
     runs = parse_runs(a.run)
     data = load_data(a.data, a.segment)
     out = Path(a.out)
-    policies = {r.label: load_policy(r, data) for r in runs}
+    policies = {r.label: policy_for_fit(r, data) for r in runs}
     variants = {k: get_variant(p.variant).name for k, p in policies.items()}
     bounds = dict(zip(variants, bounds_for(list(variants.values()), a.bound), strict=True))
     progress = not a.no_progress

@@ -1,4 +1,4 @@
-"""``load_run(run_dir) -> JointPolicy``: the one loader of trained runs.
+"""``load_run(run_dir) -> JointPolicy``: the one loader of trained runs; ``load_policy(spec)`` for any policy.
 
 Evaluation, fitting, rendering and the demo all go through it, so they all see the
 same checks: the folder is a training run, its variant is the one asked for, the
@@ -17,8 +17,10 @@ from stable_baselines3 import SAC
 
 from pedmujoco.env import PED, VEH
 from pedmujoco.observations import pedestrian_features, vehicle_features
+from pedmujoco.policy import ConstantPolicy, JointPolicy, RandomPolicy
 from pedmujoco.sim import SimConfig
 from pedmujoco.variants import Variant, get_variant
+from training.bc_io import is_bc_dir, load_bc
 from training.run_dir import CHECKPOINT, RunError, read_run_config, sim_config_from_run
 
 
@@ -99,3 +101,23 @@ def load_run(run_dir: str | Path, variant: str | Variant | None = None,
                            f"{expected[agent]} {agent} features (model from another code version?)")
         models[agent] = m
     return SACJointPolicy(models[PED], models[VEH], run_variant, sim_cfg, run_dir, d)
+
+
+def load_policy(spec: str | Path, variant: str | None = None, config: SimConfig | None = None,
+                seed: int = 0) -> JointPolicy:
+    """The one loader of a policy by name: ``constant:V`` / ``random:V`` (demo policies, at
+    the project's control step), a BC folder (holds ``bc.json``; simulated in ``config``),
+    or a SAC run folder (``variant``, if given, must be the run's).
+
+    Raises ValueError (a RunError for runs) naming the spec."""
+    text = str(spec)
+    kind, _, var = text.partition(":")
+    if var and kind in ("constant", "random"):
+        v = get_variant(var)
+        return ConstantPolicy(v) if kind == "constant" else RandomPolicy(v, seed=seed)
+    d = Path(spec)
+    if not d.is_dir():
+        raise ValueError(f"{d} is not a folder (nor 'constant:V', 'random:V')")
+    if is_bc_dir(d):
+        return load_bc(d, config=config)
+    return load_run(d, variant=variant)

@@ -26,13 +26,13 @@ from data.canonical import load_set
 from pedmujoco.geometry import SiteGeometry
 from pedmujoco.gl import DEFAULT_HEIGHT, DEFAULT_WIDTH, GLUnavailable
 from pedmujoco.image_io import write_png
-from pedmujoco.policy import ConstantPolicy, JointPolicy, RandomPolicy
+from pedmujoco.policy import JointPolicy
 from pedmujoco.record import record_rollouts
 from pedmujoco.render import VIEWS, EpisodeRenderer, parse_views, render_episode
 from pedmujoco.sim import SimConfig
 from pedmujoco.start_states import StartState
 from pedmujoco.trace import EpisodeTrace, run_episode
-from training.policy import load_run
+from training.policy import load_policy
 
 
 def add_episode_arguments(p: argparse.ArgumentParser) -> None:
@@ -54,11 +54,9 @@ def policy_from_args(args: argparse.Namespace) -> JointPolicy:
     if args.run is not None:
         if not args.run.is_dir():
             raise SystemExit(f"--run {args.run}: not a directory")
-        return load_run(args.run)
-    variant = args.variant or "VMC"
-    if args.demo_policy == "constant":
-        return ConstantPolicy(variant)
-    return RandomPolicy(variant, seed=args.seed if args.seed is not None else 0)
+        return load_policy(args.run)
+    return load_policy(f"{args.demo_policy}:{args.variant or 'VMC'}",
+                       seed=args.seed if args.seed is not None else 0)
 
 
 def start_state_from_args(args: argparse.Namespace) -> tuple[StartState | None, SiteGeometry | None]:
