@@ -81,7 +81,7 @@ def plain_loop(policy, variant, pop, segments, repeats, seed, cfg) -> list[np.nd
     out = []
     for m, s in enumerate(np.repeat(np.arange(len(segments)), repeats)):
         seg = segments[s]
-        obs, _ = env.reset(seed=int(seeds[m]), options={"start_state": seg.start, "population": pop})
+        obs, _ = env.reset(seed=int(seeds[m]), options={"start_state": seg.start_state(), "population": pop})
         states = [env.state()]
         for _ in range(seg.n_steps):
             if not env.agents:
@@ -140,7 +140,7 @@ def main() -> None:
     segs = full_segments(data)
     from fitting.features import states_from_pairs
 
-    real = states_from_pairs([s.pair for s in segs])
+    real = states_from_pairs(segs)
     ref = RealReference.fit(compute_features(real))
 
     def full_eval() -> float:

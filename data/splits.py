@@ -97,6 +97,14 @@ def segments(
     return out
 
 
+def whole_pairs(set_or_pairs: InteractionSet | Iterable[Pair]) -> list[Segment]:
+    """Each pair as one segment from its first to its last sample (what closed-loop
+    evaluation reproduces)."""
+    pairs = set_or_pairs.pairs if isinstance(set_or_pairs, InteractionSet) else set_or_pairs
+    return [Segment(p.pair_id, 0, p.dt, p.t, veh_accel=p.veh_accel,
+                    **{c: getattr(p, c) for c in STATE_COLUMNS}) for p in pairs]
+
+
 def kfold_segments(
     segs: Sequence[Segment], k: int = 3, seed: int = 0, group_by_pair: bool = True
 ) -> list[Fold]:

@@ -41,6 +41,7 @@ import numpy as np
 
 from data.canonical import load_set
 from data.sim_config import sim_config_for
+from data.splits import Segment
 from fitting import figures
 from fitting.features import FEATURES, KEY_FEATURES, compute_features, states_from_pairs
 from fitting.metrics import (
@@ -54,7 +55,7 @@ from fitting.metrics import (
     outcome_shares,
     reverse_nll,
 )
-from fitting.rollout import Rollouts, Segment, full_segments, replay, rollout
+from fitting.rollout import Rollouts, full_segments, replay, rollout
 from pedmujoco.atomic import atomic_write_text
 from pedmujoco.params import Population
 from pedmujoco.policy import JointPolicy
@@ -212,7 +213,7 @@ def evaluate(data: Any, specs: list[ModelSpec], out: Path, repeats: int = 5, see
              deterministic: bool = False, make_figures: bool = True, data_path: str = "") -> dict:
     """Roll out, score and write the report; returns the table.json document."""
     segs: list[Segment] = full_segments(data)
-    real_states = states_from_pairs([s.pair for s in segs])
+    real_states = states_from_pairs(segs)
     real_features = compute_features(real_states)
     ref = RealReference.fit(real_features)
     real_classes = classify_outcomes(real_states)

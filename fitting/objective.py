@@ -62,7 +62,7 @@ class Objective:
         self.segments = split_segments(data, seg_s)
         dt = check_dt(policy, self.segments)
         self.config = config or sim_config_for(data, dt, max(s.n_steps for s in self.segments))
-        self.real_states = states_from_pairs([s.pair for s in self.segments])
+        self.real_states = states_from_pairs(self.segments)
         self.real_features = compute_features(self.real_states)
         self.reference = RealReference.fit(self.real_features, tuple(features or FEATURES))
         self.n_calls = 0

@@ -40,56 +40,34 @@ from __future__ import annotations
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 
 from data.sim_config import sim_config_for
+from data.splits import Segment, whole_pairs
 from data.splits import segments as data_segments
 from fitting.features import States, states_from_pairs
 from pedmujoco.params import Population
 from pedmujoco.policy import JointPolicy
 from pedmujoco.sim import BatchSim, SimConfig, draw_episode
-from pedmujoco.start_states import EmbeddedStartSampler, StartState
+from pedmujoco.start_states import EmbeddedStartSampler
 from pedmujoco.variants import Variant, get_variant
 
 _DT_TOL = 1e-9  # s
 
 
-class Segment(NamedTuple):
-    """One real stretch of a pair that a rollout reproduces."""
-
-    pair_id: str
-    number: int  # segment number within its pair (0 for a full-length pair)
-    pair: Any  # data.canonical.Pair or data.splits.Segment: t from 0, state columns, dt, veh_accel
-
-    @property
-    def start(self) -> StartState:
-        """The observed state at the first sample, the vehicle's acceleration included."""
-        return self.pair.start_state()
-
-    @property
-    def n_steps(self) -> int:
-        """Control steps to simulate: the segment's samples minus its start."""
-        return len(self.pair.t) - 1
-
-
 def full_segments(data: Any) -> list[Segment]:
     """One full-length segment per pair of an ``InteractionSet`` (or a list of pairs)."""
-    return [Segment(p.pair_id, 0, p) for p in data]
+    return whole_pairs(data)
 
 
 def split_segments(data: Any, seg_s: float = 2.0) -> list[Segment]:
     """``data.splits.segments``: consecutive ``seg_s`` segments of every pair sharing
     their boundary samples (a 6 s pair at 0.1 s = samples 0..60 -> 0..20, 20..40,
     40..60), a shorter tail dropped; the start acceleration is the whole pair's central
-    difference. Segment times are re-based to 0."""
-    out: list[Segment] = []
-    count: dict[str, int] = {}
-    for s in data_segments(data, seg_s):
-        j = count.get(s.pair_id, 0)
-        count[s.pair_id] = j + 1
-        out.append(Segment(s.pair_id, j, s._replace(t=s.t - s.t[0])))
+    difference."""
+    out = data_segments(data, seg_s)
     if not out:
         raise ValueError(f"split_segments: no pair is at least {seg_s} s long")
     return out
@@ -119,7 +97,7 @@ class Rollouts:
 
     def real_states(self) -> States:
         """The real trajectories, one row per segment."""
-        return states_from_pairs([s.pair for s in self.segments])
+        return states_from_pairs(self.segments)
 
 
 def episode_seeds(seed: int, n: int) -> np.ndarray:
@@ -131,9 +109,9 @@ def check_dt(policy: JointPolicy, segments: Sequence[Segment], what: str = "poli
     """The pairs' sampling step must equal the policy's control step; raise otherwise."""
     dt = float(policy.dt)
     for s in segments:
-        if abs(float(s.pair.dt) - dt) > _DT_TOL:
+        if abs(float(s.dt) - dt) > _DT_TOL:
             raise ValueError(
-                f"pair {s.pair_id}: dt {s.pair.dt} s differs from the {what}'s control step "
+                f"pair {s.pair_id}: dt {s.dt} s differs from the {what}'s control step "
                 f"{dt} s; resample the data or use a policy trained at this dt")
     return dt
 
@@ -220,7 +198,7 @@ def rollout(
     sampler = EmbeddedStartSampler(cfg.geometry)  # unused: every start is given
     for i in range(m):
         d = draw_episode(np.random.default_rng(int(seeds[i])), sampler, cfg.max_steps,
-                         population=population, start=segments[seg_idx[i]].start)
+                         population=population, start=segments[seg_idx[i]].start_state())
         sim.reset_one(i, d)
 
     t = horizon + 1
@@ -271,7 +249,7 @@ def rollout(
 def replay(segments: Sequence[Segment], repeats: int = 5) -> Rollouts:
     """The real data as a model: every repeat is the real trajectory (the best possible
     scores: ADE = FDE = 0, the reverse view at its maximum)."""
-    real = states_from_pairs([s.pair for s in segments])
+    real = states_from_pairs(segments)
     m = len(segments) * repeats
     seg_idx = np.repeat(np.arange(len(segments)), repeats)
     rep_idx = np.tile(np.arange(repeats), len(segments))
@@ -280,6 +258,6 @@ def replay(segments: Sequence[Segment], repeats: int = 5) -> Rollouts:
     valid = st.valid()
     accel = np.full(st.shape, np.nan)
     for i, s in enumerate(segments):
-        accel[seg_idx == i, : len(s.pair.t)] = s.pair.veh_accel
+        accel[seg_idx == i, : len(s.t)] = s.veh_accel
     return Rollouts(st, seg_idx, rep_idx, list(segments), nan.copy(), nan.copy(), accel, valid, valid,
                     np.zeros(m, dtype=bool), np.full(m, -1, dtype=np.int64), None, "human")

@@ -69,7 +69,7 @@ class ObsPolicy:
 def _single_episode(policy, variant, pop, seg, seed, cfg):
     """The plain loop: one CrossingEnv episode; returns (steps+1, 10) env states."""
     env = CrossingEnv(variant, config=cfg, population=pop)
-    obs, _ = env.reset(seed=int(seed), options={"start_state": seg.start, "population": pop})
+    obs, _ = env.reset(seed=int(seed), options={"start_state": seg.start_state(), "population": pop})
     states = [env.state()]
     for _ in range(seg.n_steps):
         if not env.agents:
@@ -125,7 +125,7 @@ def test_rollout_starts_from_the_observed_state() -> None:
         np.testing.assert_allclose(getattr(r.states, f)[:, 0], getattr(real, f)[rows, 0], atol=1e-12)
     # The vehicle starts with the data's acceleration (pair "a" brakes at -1 m/s^2) and
     # the low-pass then moves it towards the policy's 0 target.
-    a0 = np.array([s.start.veh_accel for s in segs])[rows]
+    a0 = np.array([s.start_state().veh_accel for s in segs])[rows]
     first = r.segment == 0
     assert a0[first][0] == pytest.approx(-1.0, abs=1e-6)
     assert np.all(r.veh_accel_sim[first, 1] < 0) and np.all(r.veh_accel_sim[first, 1] > -1.0)
