@@ -297,16 +297,18 @@ class BatchSim:
         return self.percept.pos[:, 0]
 
     @property
-    def veh_v_est(self) -> np.ndarray:
-        """(N,) m/s along +x: the pedestrian's belief of the vehicle's velocity."""
-        return self.percept.vel[:, 0]
+    def veh_speed_est(self) -> np.ndarray:
+        """(N,) m/s, >= 0 when approaching: the pedestrian's belief of the vehicle's speed
+        (the feature ``veh_speed_est``; the percept holds the velocity along +x)."""
+        return -self.percept.vel[:, 0]
 
     @property
     def veh_x_var(self) -> np.ndarray:
         return self.percept.pos_var[:, 0]
 
     @property
-    def veh_v_var(self) -> np.ndarray:
+    def veh_speed_var(self) -> np.ndarray:
+        """(N,) (m/s)^2: the variance of ``veh_speed_est``."""
         return self.percept.vel_var[:, 0]
 
     @property

@@ -36,7 +36,7 @@ STATE_FIELDS = (
     "veh_speed",  # m/s, towards -x
     "veh_accel",  # m/s^2, along the direction of travel
     "veh_x_est", "veh_x_var",  # pedestrian's belief of the vehicle centre x: m, m^2
-    "veh_v_est", "veh_v_var",  # ... of its velocity along +x: m/s, (m/s)^2 (negative = approaching)
+    "veh_speed_est", "veh_speed_var",  # ... of its speed: m/s (>= 0 approaching), (m/s)^2
 )
 """Scalar per-step state fields, each an array of shape (n_steps + 1,)."""
 
@@ -91,7 +91,7 @@ def _snapshot(env: CrossingEnv) -> tuple[dict[str, float], np.ndarray, np.ndarra
         "ped_heading": s.ped_heading[0], "gaze": s.gaze[0], "veh_x": s.veh_x[0],
         "veh_y": s.veh_y[0], "veh_speed": s.veh_speed[0], "veh_accel": s.veh_accel[0],
         "veh_x_est": s.veh_x_est[0], "veh_x_var": s.veh_x_var[0],
-        "veh_v_est": s.veh_v_est[0], "veh_v_var": s.veh_v_var[0],
+        "veh_speed_est": s.veh_speed_est[0], "veh_speed_var": s.veh_speed_var[0],
     }
     return {k: float(v) for k, v in row.items()}, s.ped_est[0].copy(), s.ped_var[0].copy()
 
