@@ -13,7 +13,7 @@ _EXPORTS = {
     "CrossingEnv": "pedmujoco.env",
     "SiteGeometry": "pedmujoco.geometry",
     "Population": "pedmujoco.params",
-    "SimConfig": "pedmujoco.sim",
+    "SimConfig": "pedmujoco.sim_config",
     "EmbeddedStartSampler": "pedmujoco.start_states",
     "StartState": "pedmujoco.start_states",
     "VARIANTS": "pedmujoco.variants",
