@@ -38,13 +38,11 @@ import rerun as rr
 
 from pedmujoco.atomic import atomic_path
 from pedmujoco.gl import render_safely
-from pedmujoco.render import EpisodeRenderer
+from pedmujoco.render import BELIEF_SD_MULT, GAZE_RAY_LENGTH, EpisodeRenderer  # the views draw alike
 from pedmujoco.trace import EpisodeTrace
 from pedmujoco.vision import eccentricity_deg
 
 APPLICATION_ID = "pedmujoco"
-GAZE_RAY_LENGTH = 25.0  # m
-SD_MULT = 2.0  # intervals and ellipsoids drawn at +- 2 sd
 FRAME_WIDTH, FRAME_HEIGHT = 160, 120  # px, egocentric frames (small: they dominate file size)
 _PED_COLOUR = (242, 191, 26)
 _VEH_COLOUR = (38, 89, 217)
@@ -125,10 +123,11 @@ def _log_rollout(rec: rr.RecordingStream, trace: EpisodeTrace, i: int,
             centers=[[mean, veh_xy[k, 1], d.veh_height / 2]], half_sizes=half_sizes,
             colors=[_BELIEF_VEH_COLOUR]))
         rec.log(f"{p}/pedestrian/belief_of_vehicle/interval_2sd", rr.LineStrips3D(
-            [[[mean - SD_MULT * sd, veh_xy[k, 1], 0.05], [mean + SD_MULT * sd, veh_xy[k, 1], 0.05]]],
+            [[[mean - BELIEF_SD_MULT * sd, veh_xy[k, 1], 0.05],
+              [mean + BELIEF_SD_MULT * sd, veh_xy[k, 1], 0.05]]],
             colors=[_BELIEF_VEH_COLOUR[:3]], radii=[0.1]))
         # Driver's belief of the pedestrian.
-        sx, sy = (SD_MULT * math.sqrt(max(float(v), 0.0)) for v in trace.ped_var[k, :2])
+        sx, sy = (BELIEF_SD_MULT * math.sqrt(max(float(v), 0.0)) for v in trace.ped_var[k, :2])
         rec.log(f"{p}/vehicle/belief_of_pedestrian", rr.Ellipsoids3D(
             centers=[[trace.ped_est[k, 0], trace.ped_est[k, 1], 0.05]],
             half_sizes=[[max(sx, 0.01), max(sy, 0.01), 0.05]], colors=[_BELIEF_PED_COLOUR]))
