@@ -35,13 +35,13 @@ def _ensure_egl_default() -> None:
     which needs a display these machines do not have. When the user did set
     ``MUJOCO_GL`` we respect it.
     """
-    try:
+    try:  # GL: imported here, optional, and absent in other mujoco layouts
         from mujoco.rendering.classic import gl_context
     except ImportError:  # pragma: no cover - other mujoco layouts
         return
     chosen = getattr(gl_context, "_MUJOCO_GL", None)
     if chosen == "" and platform.system() == "Linux" and os.environ.get("MUJOCO_GL", "") == "egl":
-        try:
+        try:  # GL: loading EGL can fail on a machine without it; only then is it needed
             from mujoco.egl import GLContext as EGLContext
         except Exception:  # noqa: BLE001 - reported when a renderer is created
             return
@@ -54,7 +54,7 @@ _ensure_egl_default()
 
 def gl_backend() -> str:
     """The backend mujoco will use ('egl', 'osmesa', 'glfw', ...)."""
-    try:
+    try:  # GL: optional, see _ensure_egl_default
         from mujoco.rendering.classic import gl_context
 
         return str(getattr(gl_context, "_MUJOCO_GL", "") or "glfw")
