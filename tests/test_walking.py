@@ -66,7 +66,8 @@ def test_effort_grows_with_speed_change(v: float, tt: float, dv1: float, dv2: fl
     assert walking_effort(v, v + large, tt) >= walking_effort(v, v + small, tt)
     # slowing down: more effort once past the collision-only speed v cos 2θ
     floor = v * (1.0 - np.cos(tt))  # |dv| at which U is zero
-    assert walking_effort(v, v - floor - large, tt) >= walking_effort(v, v - floor - small, tt)
+    # (to rounding: at the zero of U, |dv| apart by 1 ulp gives values ~1e-32 J/kg apart either way)
+    assert walking_effort(v, v - floor - large, tt) >= walking_effort(v, v - floor - small, tt) - 1e-12
 
 
 def test_ballistic_step_cannot_be_retargeted_and_reaches_target() -> None:
