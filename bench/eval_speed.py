@@ -24,9 +24,11 @@ import numpy as np
 import torch
 
 from data.canonical import load_set, make_set
+from data.sim_config import sim_config_for
 from fitting.features import FEATURES, compute_features
 from fitting.metrics import RealReference, composite, displacement_errors, feature_nll
-from fitting.rollout import Objective, full_segments, rollout, sim_config_for, split_segments
+from fitting.objective import Objective
+from fitting.rollout import full_segments, rollout, split_segments
 from pedmujoco.env import PED, VEH, CrossingEnv
 from pedmujoco.params import Population
 from pedmujoco.variants import get_variant
@@ -79,7 +81,7 @@ def plain_loop(policy, variant, pop, segments, repeats, seed, cfg) -> list[np.nd
     out = []
     for m, s in enumerate(np.repeat(np.arange(len(segments)), repeats)):
         seg = segments[s]
-        obs, _ = env.reset(seed=int(seeds[m]), options={"start_state": seg.start, "population": pop})
+        obs, _ = env.reset(seed=int(seeds[m]), options={"start_state": seg.start_state(), "population": pop})
         states = [env.state()]
         for _ in range(seg.n_steps):
             if not env.agents:
@@ -138,7 +140,7 @@ def main() -> None:
     segs = full_segments(data)
     from fitting.features import states_from_pairs
 
-    real = states_from_pairs([s.pair for s in segs])
+    real = states_from_pairs(segs)
     ref = RealReference.fit(compute_features(real))
 
     def full_eval() -> float:

@@ -88,7 +88,8 @@ from data.cqut_sampling import (
     find_jump,
     resample,
 )
-from data.extract import Clip, FrameMap, Track, extract_pairs, format_stages
+from data.pipeline import extract_pairs, format_stages
+from data.tracks import Clip, FrameMap, Track
 from pedmujoco.geometry import SiteGeometry
 
 __all__ = [

@@ -21,14 +21,14 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from data.extract import FrameMap, Track
+from data.tracks import FrameMap, Track
 from pedmujoco.geometry import SiteGeometry
 
 FIT_HALF_LENGTH_M = 8.0  # m of vehicle path either side of the conflict point for the line fit
 MIN_FIT_LENGTH_M = 4.0  # m of path needed in that stretch
 MAX_HEADING_CHANGE_DEG = 20.0  # deg over that stretch (16 m: a turn radius above ~46 m)
 MAX_EXTRAPOLATION_M = 10.0  # m the vehicle's path may be continued straight to meet the ped's
-VEHICLE_WIDTH_M = 1.8  # m, DESIGN.md section 1, added to the spread of vehicle centres
+VEHICLE_WIDTH_M = 1.8  # m, docs/design.md "Frame", added to the spread of vehicle centres
 MIN_CROSSING_WIDTH_M = 2.0  # m, floor for the estimated crossing extent
 SECTION_HALF_LENGTH_M = 10.0  # m either side of the site centre, across the road
 SPREAD_PERCENTILES = (5.0, 95.0)  # robust extent of a spread of positions

@@ -19,7 +19,7 @@ import numpy as np
 from scipy.ndimage import uniform_filter1d
 
 from data.canonical import MAX_SPEED
-from data.extract import Track
+from data.tracks import Track
 
 DT = 0.1  # s, resampled step
 VIDEO_FPS = 30.0  # frames per second of the drone video (upstream README)

@@ -11,7 +11,7 @@ API (stable; ``fitting/fit.py`` builds on it)
   simulate ``repeats`` rollouts per segment with the population fixed, all in one
   :class:`pedmujoco.sim.BatchSim`, with one batched ``policy.act`` per step.
 - ``replay(segments, repeats)``: the real data as if it were a model (ADE = FDE = 0).
-- ``Objective(policy, data, repeats=5, seed=0, seg_s=2.0)``: ``objective(population)``
+- ``fitting.objective.Objective(policy, data, repeats=5, seed=0, seg_s=2.0)``: ``objective(population)``
   (a Population or flat ``{"mu_nu_ped": ..}``) returns the composite NLL on the 2 s
   segments; ``objective.details(population)`` returns the per-feature scores too.
   The KDEs of the real data and the seeds are built once, so one call is one
@@ -37,60 +37,37 @@ last velocity (``continue_after_goal``); a collision freezes both. The flags
 
 from __future__ import annotations
 
-import dataclasses
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 
+from data.sim_config import sim_config_for
+from data.splits import Segment, whole_pairs
+from data.splits import segments as data_segments
 from fitting.features import States, states_from_pairs
 from pedmujoco.params import Population
 from pedmujoco.policy import JointPolicy
 from pedmujoco.sim import BatchSim, SimConfig, draw_episode
-from pedmujoco.start_states import EmbeddedStartSampler, StartState
+from pedmujoco.start_states import EmbeddedStartSampler
 from pedmujoco.variants import Variant, get_variant
 
 _DT_TOL = 1e-9  # s
 
 
-class Segment(NamedTuple):
-    """One real stretch of a pair that a rollout reproduces."""
-
-    pair_id: str
-    number: int  # segment number within its pair (0 for a full-length pair)
-    pair: Any  # data.canonical.Pair or data.splits.Segment: t from 0, state columns, dt, veh_accel
-
-    @property
-    def start(self) -> StartState:
-        """The observed state at the first sample, the vehicle's acceleration included."""
-        return self.pair.start_state()
-
-    @property
-    def n_steps(self) -> int:
-        """Control steps to simulate: the segment's samples minus its start."""
-        return len(self.pair.t) - 1
-
-
 def full_segments(data: Any) -> list[Segment]:
     """One full-length segment per pair of an ``InteractionSet`` (or a list of pairs)."""
-    return [Segment(p.pair_id, 0, p) for p in data]
+    return whole_pairs(data)
 
 
 def split_segments(data: Any, seg_s: float = 2.0) -> list[Segment]:
     """``data.splits.segments``: consecutive ``seg_s`` segments of every pair sharing
     their boundary samples (a 6 s pair at 0.1 s = samples 0..60 -> 0..20, 20..40,
     40..60), a shorter tail dropped; the start acceleration is the whole pair's central
-    difference. Segment times are re-based to 0."""
-    from data.splits import segments as data_segments
-
-    out: list[Segment] = []
-    count: dict[str, int] = {}
-    for s in data_segments(data, seg_s):
-        j = count.get(s.pair_id, 0)
-        count[s.pair_id] = j + 1
-        out.append(Segment(s.pair_id, j, s._replace(t=s.t - s.t[0])))
+    difference."""
+    out = data_segments(data, seg_s)
     if not out:
         raise ValueError(f"split_segments: no pair is at least {seg_s} s long")
     return out
@@ -120,7 +97,7 @@ class Rollouts:
 
     def real_states(self) -> States:
         """The real trajectories, one row per segment."""
-        return states_from_pairs([s.pair for s in self.segments])
+        return states_from_pairs(self.segments)
 
 
 def episode_seeds(seed: int, n: int) -> np.ndarray:
@@ -132,23 +109,11 @@ def check_dt(policy: JointPolicy, segments: Sequence[Segment], what: str = "poli
     """The pairs' sampling step must equal the policy's control step; raise otherwise."""
     dt = float(policy.dt)
     for s in segments:
-        if abs(float(s.pair.dt) - dt) > _DT_TOL:
+        if abs(float(s.dt) - dt) > _DT_TOL:
             raise ValueError(
-                f"pair {s.pair_id}: dt {s.pair.dt} s differs from the {what}'s control step "
+                f"pair {s.pair_id}: dt {s.dt} s differs from the {what}'s control step "
                 f"{dt} s; resample the data or use a policy trained at this dt")
     return dt
-
-
-def sim_config_for(data: Any, dt: float, horizon_steps: int, base: SimConfig | None = None) -> SimConfig:
-    """A SimConfig at the data's site and ``dt``, long enough for ``horizon_steps``."""
-    cfg = base or SimConfig()
-    site = getattr(data, "site", None)
-    if site is not None:
-        cfg = dataclasses.replace(cfg, geometry=site)
-    cfg = dataclasses.replace(cfg, dt=dt)
-    if cfg.max_steps < horizon_steps:
-        cfg = dataclasses.replace(cfg, max_time=horizon_steps * dt)
-    return cfg
 
 
 def _continue_at_constant_velocity(x: np.ndarray, y: np.ndarray, speed: np.ndarray,
@@ -178,7 +143,7 @@ def seeded_policy_sampling(seed: int) -> Iterator[None]:
     """SB3 samples stochastic actions from torch's global generator. Fork it, seed the
     fork from the rollout's seed, and restore the caller's state afterwards, so that a
     stochastic evaluation is repeatable and leaves no trace in global state."""
-    import torch
+    import torch  # deferred: ~1 s to import, and only SB3 (stochastic) policies need it
 
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(int(seed))
@@ -233,7 +198,7 @@ def rollout(
     sampler = EmbeddedStartSampler(cfg.geometry)  # unused: every start is given
     for i in range(m):
         d = draw_episode(np.random.default_rng(int(seeds[i])), sampler, cfg.max_steps,
-                         population=population, start=segments[seg_idx[i]].start)
+                         population=population, start=segments[seg_idx[i]].start_state())
         sim.reset_one(i, d)
 
     t = horizon + 1
@@ -284,7 +249,7 @@ def rollout(
 def replay(segments: Sequence[Segment], repeats: int = 5) -> Rollouts:
     """The real data as a model: every repeat is the real trajectory (the best possible
     scores: ADE = FDE = 0, the reverse view at its maximum)."""
-    real = states_from_pairs([s.pair for s in segments])
+    real = states_from_pairs(segments)
     m = len(segments) * repeats
     seg_idx = np.repeat(np.arange(len(segments)), repeats)
     rep_idx = np.tile(np.arange(repeats), len(segments))
@@ -293,60 +258,6 @@ def replay(segments: Sequence[Segment], repeats: int = 5) -> Rollouts:
     valid = st.valid()
     accel = np.full(st.shape, np.nan)
     for i, s in enumerate(segments):
-        accel[seg_idx == i, : len(s.pair.t)] = s.pair.veh_accel
+        accel[seg_idx == i, : len(s.t)] = s.veh_accel
     return Rollouts(st, seg_idx, rep_idx, list(segments), nan.copy(), nan.copy(), accel, valid, valid,
                     np.zeros(m, dtype=bool), np.full(m, -1, dtype=np.int64), None, "human")
-
-
-class ObjectiveResult(NamedTuple):
-    nll: float  # composite NLL (nats), the value the fitter minimises
-    features: dict[str, float]  # per-feature NLL
-    rollouts: Rollouts
-
-
-class Objective:
-    """Composite NLL on the real pairs' ``seg_s`` segments for a given Population.
-
-    Built once per (policy, data): the segments, the real data's KDEs (fitted on the
-    segments' real features, the same samples the rollouts are compared with) and the
-    episode seeds are fixed, so calls differ only in the population (common random
-    numbers). ``objective(population)`` -> float; ``objective.details(population)``.
-    """
-
-    def __init__(self, policy: JointPolicy, data: Any, repeats: int = 5, seed: int = 0,
-                 seg_s: float = 2.0, features: Sequence[str] | None = None,
-                 config: SimConfig | None = None, deterministic: bool = False) -> None:
-        from fitting.features import FEATURES, compute_features
-        from fitting.metrics import RealReference
-
-        self.policy = policy
-        self.variant = get_variant(policy.variant).name
-        self.data = data
-        self.repeats = repeats
-        self.seed = seed
-        self.deterministic = deterministic
-        self.segments = split_segments(data, seg_s)
-        dt = check_dt(policy, self.segments)
-        self.config = config or sim_config_for(data, dt, max(s.n_steps for s in self.segments))
-        self.real_states = states_from_pairs([s.pair for s in self.segments])
-        self.real_features = compute_features(self.real_states)
-        self.reference = RealReference.fit(self.real_features, tuple(features or FEATURES))
-        self.n_calls = 0
-
-    def details(self, population: Population | Mapping[str, float]) -> ObjectiveResult:
-        """``population``: a Population, or flat ``{"mu_nu_ped": ..}`` (missing keys: the
-        midpoint of the paper's ranges), as the optimiser hands its points over."""
-        from fitting.features import compute_features
-        from fitting.metrics import composite, feature_nll
-
-        if not isinstance(population, Population):
-            population = Population.from_flat(population)
-
-        r = rollout(self.policy, self.variant, population, self.segments, self.repeats, self.seed,
-                    config=self.config, deterministic=self.deterministic)
-        per = feature_nll(self.reference, compute_features(r.states), r.segment, len(self.segments))
-        self.n_calls += 1
-        return ObjectiveResult(composite(per), per, r)
-
-    def __call__(self, population: Population | Mapping[str, float]) -> float:
-        return self.details(population).nll

@@ -23,18 +23,13 @@ of rollout ``R`` is also called ``R`` and holds simulation time in seconds):
 
 Open with ``rerun OUT.rrd``. Read back offline with ``rerun rrd print OUT.rrd``.
 
-CLI::
-
-    python -m pedmujoco.record --run RUN_DIR [--data PATH --pair ID | --seed S] \
-        [--rollouts N] [--frames] --rrd OUT.rrd
+The command line that loads a run and records it is ``python -m training.views record``.
 """
 
 from __future__ import annotations
 
-import argparse
 import math
 import os
-import sys
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -42,12 +37,12 @@ import numpy as np
 import rerun as rr
 
 from pedmujoco.atomic import atomic_path
-from pedmujoco.trace import EpisodeTrace
+from pedmujoco.episode_trace import EpisodeTrace
+from pedmujoco.gl import render_safely
+from pedmujoco.render import BELIEF_SD_MULT, GAZE_RAY_LENGTH, EpisodeRenderer  # the views draw alike
 from pedmujoco.vision import eccentricity_deg
 
 APPLICATION_ID = "pedmujoco"
-GAZE_RAY_LENGTH = 25.0  # m
-SD_MULT = 2.0  # intervals and ellipsoids drawn at +- 2 sd
 FRAME_WIDTH, FRAME_HEIGHT = 160, 120  # px, egocentric frames (small: they dominate file size)
 _PED_COLOUR = (242, 191, 26)
 _VEH_COLOUR = (38, 89, 217)
@@ -128,10 +123,11 @@ def _log_rollout(rec: rr.RecordingStream, trace: EpisodeTrace, i: int,
             centers=[[mean, veh_xy[k, 1], d.veh_height / 2]], half_sizes=half_sizes,
             colors=[_BELIEF_VEH_COLOUR]))
         rec.log(f"{p}/pedestrian/belief_of_vehicle/interval_2sd", rr.LineStrips3D(
-            [[[mean - SD_MULT * sd, veh_xy[k, 1], 0.05], [mean + SD_MULT * sd, veh_xy[k, 1], 0.05]]],
+            [[[mean - BELIEF_SD_MULT * sd, veh_xy[k, 1], 0.05],
+              [mean + BELIEF_SD_MULT * sd, veh_xy[k, 1], 0.05]]],
             colors=[_BELIEF_VEH_COLOUR[:3]], radii=[0.1]))
         # Driver's belief of the pedestrian.
-        sx, sy = (SD_MULT * math.sqrt(max(float(v), 0.0)) for v in trace.ped_var[k, :2])
+        sx, sy = (BELIEF_SD_MULT * math.sqrt(max(float(v), 0.0)) for v in trace.ped_var[k, :2])
         rec.log(f"{p}/vehicle/belief_of_pedestrian", rr.Ellipsoids3D(
             centers=[[trace.ped_est[k, 0], trace.ped_est[k, 1], 0.05]],
             half_sizes=[[max(sx, 0.01), max(sy, 0.01), 0.05]], colors=[_BELIEF_PED_COLOUR]))
@@ -145,8 +141,8 @@ def _log_rollout(rec: rr.RecordingStream, trace: EpisodeTrace, i: int,
         plots = {
             "belief/veh_x_true_m": trace.veh_x[k], "belief/veh_x_mean_m": mean, "belief/veh_x_sd_m": sd,
             "belief/veh_speed_true_mps": trace.veh_speed[k],
-            "belief/veh_speed_mean_mps": -trace.veh_v_est[k],
-            "belief/veh_speed_sd_mps": math.sqrt(max(float(trace.veh_v_var[k]), 0.0)),
+            "belief/veh_speed_mean_mps": trace.veh_speed_est[k],
+            "belief/veh_speed_sd_mps": math.sqrt(max(float(trace.veh_speed_var[k]), 0.0)),
             "belief/ped_x_true_m": trace.ped_x[k], "belief/ped_x_mean_m": trace.ped_est[k, 0],
             "belief/ped_x_sd_m": math.sqrt(max(float(trace.ped_var[k, 0]), 0.0)),
             "belief/ped_y_true_m": trace.ped_y[k], "belief/ped_y_mean_m": trace.ped_est[k, 1],
@@ -175,8 +171,6 @@ def _log_rollout(rec: rr.RecordingStream, trace: EpisodeTrace, i: int,
 
 
 def _egocentric_frames(trace: EpisodeTrace) -> dict[str, list[np.ndarray]]:
-    from pedmujoco.render import EpisodeRenderer
-
     with EpisodeRenderer(trace, FRAME_WIDTH, FRAME_HEIGHT) as r:
         return {agent: [r.view(k, agent) for k in range(trace.n_steps + 1)]
                 for agent in ("pedestrian", "driver")}
@@ -201,34 +195,9 @@ def record_rollouts(traces: Sequence[EpisodeTrace], rrd_path: str | os.PathLike[
         _log_site(rec, traces[0])
         rendered: list[dict[str, list[np.ndarray]] | None] = [None] * len(traces)
         if frames:
-            from pedmujoco.render import render_safely
-
             rendered = [render_safely(_egocentric_frames, t) for t in traces]
         for i, (trace, fr) in enumerate(zip(traces, rendered, strict=True)):
             _log_rollout(rec, trace, i, fr)
         rec.flush()
         rec.disconnect()
     return out
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    from pedmujoco.render import add_episode_arguments, episodes_from_args
-
-    p = argparse.ArgumentParser(prog="python -m pedmujoco.record", description=__doc__.split("\n")[0])
-    add_episode_arguments(p)
-    p.add_argument("--rollouts", type=int, default=1,
-                   help="number of rollouts (seeds S, S+1, ...), each on its own timeline")
-    p.add_argument("--frames", action="store_true", help="add rendered pedestrian and driver views")
-    p.add_argument("--rrd", type=Path, required=True, help="output .rrd file")
-    args = p.parse_args(argv)
-    if args.rollouts < 1:
-        p.error("--rollouts must be >= 1")
-    traces = episodes_from_args(args, n=args.rollouts)
-    out = record_rollouts(traces, args.rrd, frames=args.frames)
-    print(f"wrote {len(traces)} rollout(s), {sum(t.n_steps + 1 for t in traces)} states, to {out}; "
-          f"open with: rerun {out}", file=sys.stdout)
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

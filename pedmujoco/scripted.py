@@ -106,7 +106,7 @@ class CrossingPedestrian(_Scripted):
         half = max(g.crossing_width / 2 - ZEBRA_AIM_INSET, 0.0)
         aim_x = np.clip(x, -half, half)
         before_kerb = (y < g.kerb_near_y) & (np.abs(x) > half)
-        # Heading from +y towards +x (DESIGN.md s.1): atan2(dx, dy).
+        # Heading from +y towards +x (docs/design.md "Frame"): atan2(dx, dy).
         want = np.where(before_kerb, np.arctan2(aim_x - x, g.kerb_near_y - y), 0.0)
         turn = (want - heading + math.pi) % (2 * math.pi) - math.pi
         lim = self.config.ped_turn_max

@@ -9,8 +9,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-import pedmujoco.render as R
+from pedmujoco.camera import segment_centroid
 from pedmujoco.env import PED, VEH, CrossingEnv
+from pedmujoco.gl import GLUnavailable, make_renderer
 from pedmujoco.scene import CrossingScene
 from pedmujoco.sim import SimConfig
 from pedmujoco.start_states import StartState
@@ -21,8 +22,8 @@ W, H = 160, 120  # px
 @pytest.fixture(scope="module")
 def gl() -> None:
     try:
-        R.make_renderer(CrossingScene().model, W, H).close()
-    except R.GLUnavailable as e:
+        make_renderer(CrossingScene().model, W, H).close()
+    except GLUnavailable as e:
         pytest.skip(f"no OpenGL backend on this machine, nothing can be rendered: {e}")
 
 
@@ -60,7 +61,7 @@ def _vehicle_column(env: CrossingEnv) -> float:
     r.enable_segmentation_rendering()
     try:
         r.update_scene(live.scene.data, camera="top_view")
-        c = R.segment_centroid(r.render(), live.scene.veh_geom)
+        c = segment_centroid(r.render(), live.scene.veh_geom)
     finally:
         r.disable_segmentation_rendering()
     assert c is not None and c[2] > 10, "vehicle not visible in the top view"
