@@ -121,7 +121,8 @@ class CrossingEnv(ParallelEnv):
 
             parse_render_views(render_view)  # a bad view name fails here, not at the first frame
         self.sim = BatchSim(1, self.variant, self.config, scene)
-        self.start_sampler = start_sampler or EmbeddedStartSampler(self.config.geometry)
+        self.start_sampler = start_sampler or EmbeddedStartSampler(self.config.geometry,
+                                                                    extent=self.config.extent)
         self.population = population
         self.possible_agents = [PED, VEH]
         self.agents: list[str] = []

@@ -4,7 +4,9 @@ Each agent's observation is a vector of named features, scaled linearly from
 [low, high] to [0, 1] and clipped there, so every observation lies in its Box.
 The table depends on the variant: a feature exists only where its constraint is
 on (e.g. Kalman variances only with visual noise, step time only with ballistic
-steps, a non-policy parameter only if the variant uses it).
+steps, a non-policy parameter only if the variant uses it). The ranges of time, the
+pedestrian's x and the vehicle's position and speed come from the scenario's extent
+(``pedmujoco.extent``), so a vehicle starting 90 m away is seen, not clipped.
 
 ``python -m pedmujoco.observations`` prints every table.
 """
@@ -16,6 +18,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from pedmujoco.extent import DEFAULT_EXTENT, ScenarioExtent
 from pedmujoco.numeric import ONE, ZERO, clip
 from pedmujoco.variants import VARIANTS, Variant
 
@@ -27,25 +30,40 @@ class Feature(NamedTuple):
     unit: str
 
 
-_T = Feature("t", 0.0, 20.0, "s")
-_PED_X = Feature("ped_x", -20.0, 20.0, "m")
 _PED_Y = Feature("ped_y", -12.0, 8.0, "m")
 _HEADING = Feature("ped_heading", -math.pi, math.pi, "rad")
 
 
-def pedestrian_features(v: Variant) -> list[Feature]:
+def _time(e: ScenarioExtent) -> Feature:
+    return Feature("t", 0.0, e.time_limit, "s")
+
+
+def _ped_x(e: ScenarioExtent, name: str = "ped_x") -> Feature:
+    return Feature(name, -e.ped_zone, e.ped_zone, "m")
+
+
+def _veh_x(e: ScenarioExtent, name: str) -> Feature:
+    return Feature(name, *e.veh_x_obs, "m")
+
+
+def _veh_speed(e: ScenarioExtent, name: str) -> Feature:
+    return Feature(name, 0.0, e.veh_speed_obs_max, "m/s")
+
+
+def pedestrian_features(v: Variant, extent: ScenarioExtent = DEFAULT_EXTENT) -> list[Feature]:
     """Own x, y, speed, heading, (gaze); the vehicle's x and speed, (their variances);
-    (step time left); own parameters; the vehicle population's (mu, sigma)."""
+    (step time left); own parameters; the vehicle population's (mu, sigma). ``extent``
+    sets the ranges of t, ped_x, veh_x_est and veh_speed_est."""
     f = [
-        _T,
-        _PED_X,
+        _time(extent),
+        _ped_x(extent),
         _PED_Y,
         Feature("ped_speed", 0.0, 2.5, "m/s"),
         _HEADING,
     ]
     if v.acuity:
         f.append(Feature("gaze", -math.pi / 2, math.pi / 2, "rad, relative to body"))
-    f += [Feature("veh_x_est", -10.0, 40.0, "m"), Feature("veh_speed_est", 0.0, 15.0, "m/s")]
+    f += [_veh_x(extent, "veh_x_est"), _veh_speed(extent, "veh_speed_est")]
     if v.noise:
         f += [
             Feature("veh_x_var", 0.0, 25.0, "m^2"),
@@ -64,19 +82,20 @@ def pedestrian_features(v: Variant) -> list[Feature]:
     return f
 
 
-def vehicle_features(v: Variant) -> list[Feature]:
+def vehicle_features(v: Variant, extent: ScenarioExtent = DEFAULT_EXTENT) -> list[Feature]:
     """Own x, speed, acceleration, (target); the pedestrian's x, y, vx, vy, (variances),
-    heading; own parameters; the pedestrian population's (mu, sigma)."""
+    heading; own parameters; the pedestrian population's (mu, sigma). ``extent`` sets the
+    ranges of t, veh_x, veh_speed and ped_x_est."""
     f = [
-        _T,
-        Feature("veh_x", -10.0, 40.0, "m"),
-        Feature("veh_speed", 0.0, 15.0, "m/s"),
+        _time(extent),
+        _veh_x(extent, "veh_x"),
+        _veh_speed(extent, "veh_speed"),
         Feature("veh_accel", -5.0, 3.0, "m/s^2"),
     ]
     if v.veh_lowpass:
         f.append(Feature("veh_target_accel", -5.0, 3.0, "m/s^2"))
     f += [
-        Feature("ped_x_est", -20.0, 20.0, "m"),
+        _ped_x(extent, "ped_x_est"),
         Feature("ped_y_est", -12.0, 8.0, "m"),
         Feature("ped_vx_est", -2.5, 2.5, "m/s"),
         Feature("ped_vy_est", -2.5, 2.5, "m/s"),

@@ -43,8 +43,8 @@ class _Scripted:
         self.variant = get_variant(variant)
         self.config = config or SimConfig()
         self.dt = self.config.dt  # s
-        self._ped_norm = Normaliser(pedestrian_features(self.variant))
-        self._veh_norm = Normaliser(vehicle_features(self.variant))
+        self._ped_norm = Normaliser(pedestrian_features(self.variant, self.config.extent))
+        self._veh_norm = Normaliser(vehicle_features(self.variant, self.config.extent))
         self._ped_dim = 3 if self.variant.acuity else 2
 
     def act(self, obs_ped: np.ndarray, obs_veh: np.ndarray, deterministic: bool = True

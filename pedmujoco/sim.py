@@ -116,8 +116,8 @@ class BatchSim:
         self.cfg = config or SimConfig()
         c = self.cfg
         self.scene = scene or CrossingScene(c.geometry, c.dims)
-        self.ped_norm = Normaliser(pedestrian_features(variant))
-        self.veh_norm = Normaliser(vehicle_features(variant))
+        self.ped_norm = Normaliser(pedestrian_features(variant, c.extent))
+        self.veh_norm = Normaliser(vehicle_features(variant, c.extent))
         self._obs_scale, self._obs_offset, self._ped_rows, self._veh_rows = observation_plan(
             RAW_ROWS, _RAW_SIGN[:, 0], self.ped_norm, self.veh_norm)
         self.gait = BallisticGait(n, dt=c.dt)

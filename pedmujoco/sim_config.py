@@ -14,6 +14,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from pedmujoco.extent import ScenarioExtent
 from pedmujoco.geometry import AgentDims, SiteGeometry
 from pedmujoco.params import Population
 from pedmujoco.rewards import RewardConfig
@@ -30,7 +31,8 @@ class SimConfig:
     whatever the defaults have become since."""
 
     dt: float = 0.1  # s, control step
-    max_time: float = 20.0  # s, truncation
+    max_time: float = 20.0  # s, truncation; training sets it to extent.time_limit, the
+    # rollout evaluator raises it to fit its longest segment (t then saturates past the limit)
     ped_speed_max: float = 2.5  # m/s
     ped_turn_max: float = math.radians(30)  # rad per decision
     gaze_max: float = math.radians(90)  # rad, relative to the body
@@ -43,6 +45,8 @@ class SimConfig:
     geometry: SiteGeometry = field(default_factory=SiteGeometry)
     dims: AgentDims = field(default_factory=AgentDims)
     reward: RewardConfig = field(default_factory=RewardConfig)
+    extent: ScenarioExtent = field(default_factory=ScenarioExtent)
+    # the scenario's extent: start-state bounds, observation ranges (runs without one: default)
 
     @property
     def max_steps(self) -> int:
@@ -55,8 +59,10 @@ class SimConfig:
     @classmethod
     def from_dict(cls, d: Mapping[str, Any], where: str = "sim config") -> SimConfig:
         """Inverse of :meth:`to_dict`. Missing fields take today's defaults (older runs saved
-        fewer); unknown fields are an error naming ``where`` and the field."""
-        nested: dict[str, type] = {"geometry": SiteGeometry, "dims": AgentDims, "reward": RewardConfig}
+        fewer: a run without ``extent`` has the default one); unknown fields are an error
+        naming ``where`` and the field."""
+        nested: dict[str, type] = {"geometry": SiteGeometry, "dims": AgentDims, "reward": RewardConfig,
+                                   "extent": ScenarioExtent}
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = set(d) - known
         if unknown:
@@ -77,6 +83,8 @@ def _nested_from_dict(cls: type, d: Any, where: str) -> Any:
     """A frozen dataclass of floats from a mapping; errors name ``where`` and the field."""
     if cls is SiteGeometry:
         return SiteGeometry.from_dict(d, where=where)
+    if cls is ScenarioExtent:
+        return ScenarioExtent.from_dict(d, where=where)
     if not isinstance(d, Mapping):
         raise ValueError(f"{where}: expected a mapping, got {type(d).__name__}")
     known = {f.name for f in dataclasses.fields(cls)}

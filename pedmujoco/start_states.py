@@ -12,6 +12,7 @@ from typing import NamedTuple, Protocol
 
 import numpy as np
 
+from pedmujoco.extent import ScenarioExtent
 from pedmujoco.geometry import SiteGeometry
 
 
@@ -38,22 +39,25 @@ class StartSampler(Protocol):
 
 
 class EmbeddedStartSampler:
-    """docs/design.md "Frame": vehicle 10-30 m upstream at 4-13 m/s; pedestrian 0-10 m
-    from the crossing along x on either side, 0-5 m behind the near kerb, 0.8-1.8 m/s,
-    heading towards the crossing."""
+    """docs/design.md "Frame": vehicle 10-30 m upstream at 4-13 m/s (the extent's
+    ``approach_min..approach_length`` and ``veh_speed_min..veh_speed_max``, unless given);
+    pedestrian 0-10 m from the crossing along x on either side, 0-5 m behind the near kerb,
+    0.8-1.8 m/s, heading towards the crossing."""
 
     def __init__(
         self,
         geometry: SiteGeometry | None = None,
-        veh_x_range: tuple[float, float] = (10.0, 30.0),  # m
-        veh_speed_range: tuple[float, float] = (4.0, 13.0),  # m/s
+        veh_x_range: tuple[float, float] | None = None,  # m; None: from the extent
+        veh_speed_range: tuple[float, float] | None = None,  # m/s; None: from the extent
         ped_dx_range: tuple[float, float] = (0.0, 10.0),  # m, |x| from crossing point
         ped_behind_kerb_range: tuple[float, float] = (0.0, 5.0),  # m
         ped_speed_range: tuple[float, float] = (0.8, 1.8),  # m/s
+        extent: ScenarioExtent | None = None,
     ) -> None:
         self.geometry = geometry or SiteGeometry()
-        self.veh_x_range = veh_x_range
-        self.veh_speed_range = veh_speed_range
+        e = extent or ScenarioExtent()
+        self.veh_x_range = veh_x_range or (e.approach_min, e.approach_length)
+        self.veh_speed_range = veh_speed_range or (e.veh_speed_min, e.veh_speed_max)
         self.ped_dx_range = ped_dx_range
         self.ped_behind_kerb_range = ped_behind_kerb_range
         self.ped_speed_range = ped_speed_range

@@ -76,6 +76,11 @@ class TrainConfig:
     budget that means the same on a shared, loaded machine as on an idle one."""
     data: str = ""
     """Canonical data set (CSV with meta.json): its start-state KDE and site geometry; '' = embedded."""
+    extent: str = ""
+    """Scenario extent (pedmujoco.extent.ScenarioExtent): '' = derived from --data's start states
+    with 10% margins (the default extent without --data); 'default' = the paper's extent; or a
+    JSON object or JSON file of extent fields, e.g. '{"approach_length": 100}' (missing fields:
+    the default). Data start states outside an explicit extent are an error."""
 
     def __post_init__(self) -> None:
         get_variant(self.variant)  # raises with the known names

@@ -152,7 +152,8 @@ def feature_default(name: str, population: Population) -> float | None:
 
 def sidecar(agent: str, variant: Variant, policy: SACJointPolicy, population: Population,
             population_source: str, files: dict[str, str], zip_sha256: str) -> dict[str, Any]:
-    feats = pedestrian_features(variant) if agent == PED else vehicle_features(variant)
+    ext = policy.sim_config.extent  # the run's observation ranges
+    feats = pedestrian_features(variant, ext) if agent == PED else vehicle_features(variant, ext)
     space = action_spaces(variant, policy.sim_config)[agent]
     actions = ACTIONS[agent][: int(space.shape[0])]
     cfg = policy.config
@@ -249,7 +250,8 @@ def export_run(run_dir: str | Path, out: str | Path, population: Population | No
 def _write_agent(folder: Path, agent: str, policy: SACJointPolicy, population: Population,
                  source: str) -> None:
     v = policy.variant
-    feats = pedestrian_features(v) if agent == PED else vehicle_features(v)
+    ext = policy.sim_config.extent  # the run's observation ranges
+    feats = pedestrian_features(v, ext) if agent == PED else vehicle_features(v, ext)
     module = physical_actor(policy.models[agent], feats)
     files = {"torchscript": f"{agent}.pt", "torch_export": f"{agent}.pt2", "sidecar": f"{agent}.json"}
     with warnings.catch_warnings():  # torch 2.13 deprecates TorchScript; we write both formats

@@ -2,19 +2,26 @@
 
 Why apart from the trainer: a new run and a resumed one must build the same simulation
 and start-state sampler from the settings, and a resumed run must notice when its data
-set changed (``data_info`` carries the file's sha256).
+set changed (``data_info`` carries the file's sha256). The scenario's extent is chosen
+here too (docs/environment.md "Scenario extent"): derived from the data's start states
+unless ``--extent`` gives one, and data outside a given extent are refused, never
+truncated silently.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
+import json
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from data.canonical import load_set
-from data.kde import StartStateKDE
+from data.extent import describe, extent_from_states, outside_extent, outside_physical, start_states
+from data.kde import PhysicalBounds, StartStateKDE
+from pedmujoco.extent import ScenarioExtent
 from pedmujoco.sim import SimConfig
 from pedmujoco.start_states import EmbeddedStartSampler, StartSampler
 from training.config import TrainConfig
@@ -28,23 +35,74 @@ class Site:
     data_info: dict[str, Any] = field(default_factory=dict)
 
 
+def parse_extent(text: str) -> ScenarioExtent | None:
+    """``--extent``: '' -> None (derive), 'default', a JSON object or a JSON file of fields."""
+    text = text.strip()
+    if not text:
+        return None
+    if text == "default":
+        return ScenarioExtent()
+    where = "--extent"
+    if not text.startswith("{"):
+        path = Path(text)
+        if not path.is_file():
+            raise RunError(f"--extent {text!r}: neither 'default', a JSON object nor a file")
+        where, text = f"--extent {path}", path.read_text(encoding="utf-8")
+    try:
+        d = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise RunError(f"{where}: bad JSON at line {e.lineno}: {e.msg}") from e
+    try:
+        return ScenarioExtent.from_dict(d, where=where)
+    except ValueError as e:
+        raise RunError(str(e)) from e
+
+
+def _sim_config(extent: ScenarioExtent, **kw: Any) -> SimConfig:
+    """The simulation of a run in ``extent``: its time limit is the truncation."""
+    return dataclasses.replace(SimConfig(**kw), extent=extent, max_time=extent.time_limit)
+
+
 def training_site(cfg: TrainConfig) -> Site:
     """Embedded start states and default geometry, or a data set's KDE and its site."""
+    given = parse_extent(cfg.extent)
     if not cfg.data:
-        sim_cfg = SimConfig()
-        return Site(sim_cfg, EmbeddedStartSampler(sim_cfg.geometry))
+        sim_cfg = _sim_config(given or ScenarioExtent())
+        return Site(sim_cfg, EmbeddedStartSampler(sim_cfg.geometry, extent=sim_cfg.extent))
     path = Path(cfg.data)
     if not path.is_file():
         raise RunError(f"--data {path}: no such file")
     try:
         s = load_set(path)
-        kde = StartStateKDE.from_set(s)
     except ValueError as e:  # DataFormatError is a ValueError and names file/row/column
         raise RunError(f"--data {path}: not a valid canonical data set: {e}") from e
-    sim_cfg = SimConfig(geometry=s.site)
+    states = start_states(s)
+    if given is not None:
+        outside = outside_extent(states, given)
+        if outside:
+            raise RunError(f"--data {path}: {describe(outside, len(states), given)} of the --extent "
+                           "given; widen --extent or leave it out to derive it from the data")
+        extent = given
+    else:
+        extent = extent_from_states(states)
+    physical = outside_physical(states, extent)
+    if physical:
+        print(f"note: --data {path}: {describe(physical, len(states), extent)}; the start-state "
+              "KDE never samples such states", file=sys.stderr)
+    try:
+        kde = StartStateKDE(states, bounds=PhysicalBounds.from_extent(extent))
+    except ValueError as e:
+        raise RunError(f"--data {path}: no start-state KDE: {e}") from e
+    if kde.fixed:
+        fixed = ", ".join(f"{k} = {v:g}" for k, v in kde.fixed.items())
+        print(f"note: --data {path}: constant in the data, held fixed (not in the KDE): {fixed}",
+              file=sys.stderr)
+    sim_cfg = _sim_config(extent, geometry=s.site)
     if abs(s.dt - sim_cfg.dt) > 1e-9:
         print(f"note: data set dt {s.dt} s differs from the control step {sim_cfg.dt} s; "
               "only its start states are used", file=sys.stderr)
     digest = hashlib.sha256(path.read_bytes()).hexdigest()
     return Site(sim_cfg, kde, {"path": str(path.resolve()), "sha256": digest, "source": s.source,
-                               "pairs": len(s), "site": s.site.to_dict()})
+                               "pairs": len(s), "site": s.site.to_dict(),
+                               "extent": "given" if given is not None else "derived",
+                               "fixed_features": kde.fixed})

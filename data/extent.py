@@ -1,0 +1,91 @@
+"""A data set's scenario extent: derived from its start states, or checked against a given one.
+
+Why in the data layer: training derives a run's extent from its ``--data`` set, and
+evaluation and fitting check a run's saved extent against the set they are handed; both
+must count the same start states (each pair's first sample) the same way, so that the
+training error and the evaluation warning say the same numbers (docs/data-format.md
+"Scenario extent").
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Sequence
+
+from data.canonical import InteractionSet
+from data.kde import PhysicalBounds, describe_outside
+from pedmujoco.extent import DEFAULT_EXTENT, ScenarioExtent
+from pedmujoco.start_states import StartState
+
+MARGIN = 0.10
+"""Fraction added above the data's largest veh_x, veh_speed, |ped_x| and time to arrival."""
+MIN_ARRIVAL_SPEED = 1.0  # m/s: slower vehicles (stopped, queuing) do not set the time limit
+ARRIVAL_FACTOR = 2.0  # an episode lasts at least twice the slowest arrival at the start speed
+
+#: The start-state features the extent bounds (the others are physical: action ranges, sides).
+EXTENT_FEATURES = ("veh_x", "veh_speed", "ped_x")
+
+
+def start_states(s: InteractionSet) -> list[StartState]:
+    """Each pair's first sample as a start state (what the training KDE is fitted to)."""
+    return [p.start_state(0) for p in s.pairs]
+
+
+def extent_from_states(states: Sequence[StartState], base: ScenarioExtent = DEFAULT_EXTENT,
+                       margin: float = MARGIN) -> ScenarioExtent:
+    """``base`` grown to hold ``states`` with ``margin``: approach_length >= (1 + margin) x the
+    largest veh_x, veh_speed_limit and veh_speed_obs_max >= (1 + margin) x the fastest start,
+    ped_zone >= (1 + margin) x the largest |ped_x|, time_limit >= ARRIVAL_FACTOR x (1 + margin)
+    x the longest time to reach the crossing at the start speed (vehicles >= 1 m/s). Never
+    smaller than ``base``, so data inside the paper's extent train in the paper's setting;
+    the embedded sampler's ranges stay ``base``'s (a data set's runs do not use them)."""
+    if not states:
+        raise ValueError("extent from data: no start states")
+    k = 1.0 + margin
+    veh_x = max(s.veh_x for s in states)
+    veh_speed = max(s.veh_speed for s in states)
+    ped_x = max(abs(s.ped_x) for s in states)
+    arrivals = [s.veh_x / s.veh_speed for s in states if s.veh_speed >= MIN_ARRIVAL_SPEED and s.veh_x > 0]
+    arrival = max(arrivals, default=0.0)
+    return dataclasses.replace(
+        base,
+        approach_length=max(base.approach_length, _up(k * veh_x)),
+        veh_speed_limit=max(base.veh_speed_limit, _up(k * veh_speed)),
+        veh_speed_obs_max=max(base.veh_speed_obs_max, _up(k * veh_speed)),
+        ped_zone=max(base.ped_zone, _up(k * ped_x)),
+        time_limit=max(base.time_limit, _up(ARRIVAL_FACTOR * k * arrival)),
+    )
+
+
+def _up(x: float) -> float:
+    """Rounded up to 0.1 (a readable config.json; never below ``x``)."""
+    return math.ceil(x * 10.0 - 1e-9) / 10.0
+
+
+def outside_extent(states: Sequence[StartState], extent: ScenarioExtent) -> dict[str, int]:
+    """Per extent feature, how many ``states`` lie outside ``extent`` (features with none omitted)."""
+    counts = PhysicalBounds.from_extent(extent).outside(states)
+    return {k: v for k, v in counts.items() if k in EXTENT_FEATURES}
+
+
+def outside_physical(states: Sequence[StartState], extent: ScenarioExtent) -> dict[str, int]:
+    """Per other feature (action ranges, side of the road), how many ``states`` the KDE never samples."""
+    counts = PhysicalBounds.from_extent(extent).outside(states)
+    return {k: v for k, v in counts.items() if k not in EXTENT_FEATURES}
+
+
+def describe(counts: dict[str, int], n: int, extent: ScenarioExtent) -> str:
+    """'3 of 60 start states have veh_x outside [0, 30]; ...'."""
+    return describe_outside(counts, n, PhysicalBounds.from_extent(extent))
+
+
+def extent_warning(s: InteractionSet, extent: ScenarioExtent, who: str) -> str | None:
+    """The warning for evaluating or fitting ``who`` (a run trained in ``extent``) on ``s``:
+    the same numbers as training's error, or None when every start state is inside."""
+    states = start_states(s)
+    counts = outside_extent(states, extent)
+    if not counts:
+        return None
+    return (f"warning: {who} was trained in a scenario extent its data lie outside of: "
+            f"{describe(counts, len(states), extent)}; the run never saw such start states")
