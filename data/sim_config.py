@@ -12,10 +12,16 @@ from typing import Any
 from pedmujoco.sim import SimConfig
 
 
-def sim_config_for(data: Any, dt: float, horizon_steps: int, base: SimConfig | None = None) -> SimConfig:
+def sim_config_for(data: Any, dt: float, horizon_steps: int, base: SimConfig | None = None,
+                   policy: Any = None) -> SimConfig:
     """``base`` (default ``SimConfig()``) at the data's site (``data.site``, if it has one) and
-    ``dt`` (s), with ``max_time`` raised if needed so that ``horizon_steps`` steps fit."""
+    ``dt`` (s), with ``max_time`` raised if needed so that ``horizon_steps`` steps fit. A
+    ``policy`` with a ``sim_config`` (a trained run) brings its scenario extent: its
+    observations are scaled as in training."""
     cfg = base or SimConfig()
+    run_cfg = getattr(policy, "sim_config", None)
+    if isinstance(run_cfg, SimConfig):
+        cfg = dataclasses.replace(cfg, extent=run_cfg.extent)
     site = getattr(data, "site", None)
     if site is not None:
         cfg = dataclasses.replace(cfg, geometry=site)

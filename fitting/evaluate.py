@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 
 from data.canonical import load_set
+from data.extent import extent_warning
 from data.sim_config import sim_config_for
 from data.splits import Segment
 from fitting import figures
@@ -110,14 +111,27 @@ def load_policy(name: str, spec: str, data: Any) -> JointPolicy | None:
 
     Everything but ``replay`` goes through ``training.policy.load_policy``; a BC folder is
     simulated at the data set's site and dt, a run folder named after a variant must be
-    that variant's."""
+    that variant's. A run whose extent the data's start states leave is warned about."""
     if spec == "replay":
         return None
     try:
-        return load_any_policy(spec, variant=name if name in VARIANTS else None,
-                               config=sim_config_for(data, float(data.dt), 1))
+        policy = load_any_policy(spec, variant=name if name in VARIANTS else None,
+                                 config=sim_config_for(data, float(data.dt), 1))
     except (OSError, KeyError, ValueError) as e:  # RunError is a ValueError
         raise EvaluationError(f"model {name}: {e}") from e
+    ext_warn = policy_extent_warning(policy, data, f"model {name}")  # evaluation and fitting
+    if ext_warn:
+        print(ext_warn, file=sys.stderr)
+    return policy
+
+
+def policy_extent_warning(policy: Any, data: Any, who: str) -> str | None:
+    """The warning when ``data``'s start states lie outside the extent ``policy`` (a trained
+    run) was trained in: the numbers training's check gives (``data.extent``); None otherwise."""
+    run_cfg = getattr(policy, "sim_config", None)
+    if run_cfg is None or not hasattr(data, "pairs"):
+        return None
+    return extent_warning(data, run_cfg.extent, who)
 
 
 def score(r: Rollouts, ref: RealReference, real_features: dict[str, np.ndarray],
@@ -340,6 +354,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                 warn.append(f"model {name} was trained at site {site.to_dict()}, evaluated at the data's "
                             f"site {data.site.to_dict()}")
                 print(f"warning: {warn[-1]}", file=sys.stderr)
+            ext_warn = policy_extent_warning(policy, data, f"model {name}")  # printed at load
+            if ext_warn:
+                warn.append(ext_warn)
             specs.append(ModelSpec(name, spec, policy, pop, src, warn))
         evaluate(data, specs, Path(a.out), a.repeats, a.seed, a.deterministic, not a.no_figures, a.data)
     except (EvaluationError, ValueError, OSError) as e:

@@ -61,7 +61,8 @@ class Objective:
         self.deterministic = deterministic
         self.segments = split_segments(data, seg_s)
         dt = check_dt(policy, self.segments)
-        self.config = config or sim_config_for(data, dt, max(s.n_steps for s in self.segments))
+        self.config = config or sim_config_for(data, dt, max(s.n_steps for s in self.segments),
+                                              policy=policy)
         self.real_states = states_from_pairs(self.segments)
         self.real_features = compute_features(self.real_states)
         self.reference = RealReference.fit(self.real_features, tuple(features or FEATURES))

@@ -183,7 +183,7 @@ def rollout(
     dt = check_dt(policy, segments)
     n_steps = np.array([s.n_steps for s in segments], dtype=np.int64)
     horizon = int(n_steps.max())
-    cfg = config or sim_config_for(data, dt, horizon)
+    cfg = config or sim_config_for(data, dt, horizon, policy=policy)
     if abs(cfg.dt - dt) > _DT_TOL:
         raise ValueError(f"config dt {cfg.dt} s differs from the policy's control step {dt} s")
     if cfg.max_steps < horizon:
