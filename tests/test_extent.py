@@ -196,3 +196,15 @@ def test_default_extent_is_the_paper_s_setting(tmp_path: Path) -> None:
     assert SimConfig.from_dict(old) == SimConfig()
     with pytest.raises(ValueError, match=r"sim config\.extent: unknown field\(s\) \['approach'\]"):
         SimConfig.from_dict({"extent": {"approach": 50.0}})
+
+
+def test_a_resumed_run_keeps_its_saved_extent(data_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
+    """A run saved in the paper's extent (e.g. before extents existed) resumes with its start
+    states in that extent, with the data outside it warned about, not refused or re-derived."""
+    from training.site import training_site
+
+    site = training_site(TrainConfig(**TINY, data=str(data_path)), resumed=DEFAULT_EXTENT)
+    assert site.sim_cfg.extent == DEFAULT_EXTENT
+    n_far = int((data_veh_x(data_path) > 30.0).sum())
+    assert f"{n_far} of 60 start states have veh_x outside (0, 30] m" in capsys.readouterr().err
+    assert max(site.sampler.sample(np.random.default_rng(i)).veh_x for i in range(50)) <= 30.0

@@ -67,10 +67,11 @@ def resume_run(run_dir: Path, overrides: dict[str, Any] | None = None,
                                f"{v!r} given; only {', '.join(RESUMABLE)} may change")
             merged[k] = v
     cfg = TrainConfig.from_dict(merged)
-    site = training_site(cfg)
-    # The run carries its whole simulation: a resumed run trains in the saved one, whatever
-    # the defaults have become since.
-    site.sim_cfg = sim_config_from_run(d, str(run_dir / CONFIG_JSON))
+    # The run carries its whole simulation: a resumed run trains in the saved one (its start
+    # states in its saved extent), whatever the defaults have become since.
+    saved_sim = sim_config_from_run(d, str(run_dir / CONFIG_JSON))
+    site = training_site(cfg, resumed=saved_sim.extent)
+    site.sim_cfg = saved_sim
     old_sha = (d.get("data") or {}).get("sha256")
     if old_sha and site.data_info.get("sha256") != old_sha:
         raise RunError(f"--resume {run_dir}: data set {cfg.data} changed since the run started "

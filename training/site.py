@@ -63,9 +63,11 @@ def _sim_config(extent: ScenarioExtent, **kw: Any) -> SimConfig:
     return dataclasses.replace(SimConfig(**kw), extent=extent, max_time=extent.time_limit)
 
 
-def training_site(cfg: TrainConfig) -> Site:
-    """Embedded start states and default geometry, or a data set's KDE and its site."""
-    given = parse_extent(cfg.extent)
+def training_site(cfg: TrainConfig, resumed: ScenarioExtent | None = None) -> Site:
+    """Embedded start states and default geometry, or a data set's KDE and its site.
+    ``resumed``: the extent a resumed run saved (runs from before extents: the default),
+    used as it is; data outside it are warned about, not refused (the run is under way)."""
+    given = resumed or parse_extent(cfg.extent)
     if not cfg.data:
         sim_cfg = _sim_config(given or ScenarioExtent())
         return Site(sim_cfg, EmbeddedStartSampler(sim_cfg.geometry, extent=sim_cfg.extent))
@@ -79,7 +81,10 @@ def training_site(cfg: TrainConfig) -> Site:
     states = start_states(s)
     if given is not None:
         outside = outside_extent(states, given)
-        if outside:
+        if outside and resumed is not None:
+            print(f"warning: --data {path}: {describe(outside, len(states), given)} of the run's "
+                  "saved extent; the KDE never samples them", file=sys.stderr)
+        elif outside:
             raise RunError(f"--data {path}: {describe(outside, len(states), given)} of the --extent "
                            "given; widen --extent or leave it out to derive it from the data")
         extent = given
