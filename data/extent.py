@@ -21,7 +21,8 @@ from pedmujoco.start_states import StartState
 MARGIN = 0.10
 """Fraction added above the data's largest veh_x, veh_speed, |ped_x| and time to arrival."""
 MIN_ARRIVAL_SPEED = 1.0  # m/s: slower vehicles (stopped, queuing) do not set the time limit
-ARRIVAL_FACTOR = 2.0  # an episode lasts at least twice the slowest arrival at the start speed
+ARRIVAL_FACTOR = 1.5  # an episode lasts at least 1.5 x the slowest arrival at the start speed
+# (room to slow down for a pedestrian and still pass): DUT and CQUT keep the paper's 20 s
 
 #: The start-state features the extent bounds (the others are physical: action ranges, sides).
 EXTENT_FEATURES = ("veh_x", "veh_speed", "ped_x")

@@ -208,3 +208,15 @@ def test_a_resumed_run_keeps_its_saved_extent(data_path: Path, capsys) -> None: 
     n_far = int((data_veh_x(data_path) > 30.0).sum())
     assert f"{n_far} of 60 start states have veh_x outside (0, 30] m" in capsys.readouterr().err
     assert max(site.sampler.sample(np.random.default_rng(i)).veh_x for i in range(50)) <= 30.0
+
+
+def test_time_limit_leaves_a_slow_far_vehicle_time_to_arrive() -> None:
+    """A vehicle 60 m out at 2 m/s needs 30 s to reach the crossing: the derived episode is
+    longer than that (and t is observed over it), where the paper's 20 s would cut it off."""
+    slow = [StartState(ped_x=1.0, ped_y=-3.0, ped_speed=1.2, ped_heading=0.0, veh_x=60.0 - k,
+                       veh_speed=2.0 + 0.1 * k) for k in range(5)]
+    e = extent_from_states(slow)
+    assert e.time_limit > 60.0 / 2.0 > DEFAULT_EXTENT.time_limit
+    env = CrossingEnv("NC", config=SimConfig(extent=e, max_time=e.time_limit))
+    assert env.sim.ped_norm.features[env.sim.ped_norm.index("t")].high == e.time_limit
+    assert env.sim.cfg.max_steps * env.sim.cfg.dt > 30.0
