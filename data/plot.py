@@ -13,10 +13,17 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Callable, Sequence
+from typing import NamedTuple
 
+import matplotlib
 import numpy as np
 
+from data import dut
 from data.canonical import Pair, load_set
+
+matplotlib.use("Agg")  # files only; never a display
+import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib.patches import Rectangle  # noqa: E402
 
 
 def _frame_panel(ax, p: Pair) -> None:  # type: ignore[no-untyped-def]
@@ -24,8 +31,6 @@ def _frame_panel(ax, p: Pair) -> None:  # type: ignore[no-untyped-def]
     xmax = max(12.0, float(np.max(np.abs(np.r_[p.veh_x, p.ped_x]))) + 2)
     ax.axhspan(s.kerb_near_y, s.kerb_far_y, color="0.75", zorder=0)
     ax.axhspan(-s.lane_width / 2, s.lane_width / 2, color="0.6", zorder=0, label="vehicle lane")
-    from matplotlib.patches import Rectangle
-
     ax.add_patch(
         Rectangle(
             (-s.crossing_width / 2, s.kerb_near_y), s.crossing_width, s.kerb_far_y - s.kerb_near_y,
@@ -54,14 +59,16 @@ def _frame_panel(ax, p: Pair) -> None:  # type: ignore[no-untyped-def]
 PixelMap = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
 
 
-def dut_background(p: Pair, root: str | None = None) -> tuple[np.ndarray, PixelMap] | None:
-    """The background image of a DUT pair's clip and the map from the crossing frame
-    (m) to its pixels, or None when the DUT folder is not found. Used to draw real and
-    simulated paths over the site (this module, fitting.study_figures)."""
-    import matplotlib.pyplot as plt
+class _ClipView(NamedTuple):
+    site: dut.DutSite
+    clip: int
+    off: tuple[float, float]  # m, the offset the extraction used
+    ratio: float  # pixels per metre
+    image: np.ndarray
+    to_px: PixelMap
 
-    from data import dut
 
+def _clip_view(p: Pair, root: str | None) -> _ClipView | None:
     try:
         r = dut.resolve_root(root)
     except FileNotFoundError:
@@ -69,7 +76,9 @@ def dut_background(p: Pair, root: str | None = None) -> tuple[np.ndarray, PixelM
     site = dut.load_site()
     clip = int(str(p.meta["clip"]).removeprefix("dut"))
     fmap = dut.frame_from_meta(site, p.meta)
-    off = site.offsets[clip]
+    # the offset the extraction used: estimated (recorded in the pair) or annotated
+    est = p.meta.get("offset_estimated_m")
+    off = (float(est[0]), float(est[1])) if est is not None else site.offsets[clip]
     ratio = dut.ratio(r, clip)
     im = plt.imread(dut.clip_files(r, clip)["background"])
     a = np.asarray(fmap.A)
@@ -78,20 +87,22 @@ def dut_background(p: Pair, root: str | None = None) -> tuple[np.ndarray, PixelM
         q = a.T @ np.vstack([xf, yf])  # A is orthonormal: inverse = transpose
         return (q[0] + fmap.origin[0] + off[0]) * ratio, (q[1] + fmap.origin[1] + off[1]) * ratio
 
-    return im, to_px
+    return _ClipView(site, clip, off, ratio, im, to_px)
+
+
+def dut_background(p: Pair, root: str | None = None) -> tuple[np.ndarray, PixelMap] | None:
+    """The background image of a DUT pair's clip and the map from the crossing frame
+    (m) to its pixels, or None when the DUT folder is not found. Used to draw real and
+    simulated paths over the site (this module, fitting.study_figures)."""
+    v = _clip_view(p, root)
+    return None if v is None else (v.image, v.to_px)
 
 
 def _dut_panel(ax, p: Pair, root: str | None) -> bool:  # type: ignore[no-untyped-def]
-    from data import dut
-
-    bg = dut_background(p, root)
-    if bg is None:
+    v = _clip_view(p, root)
+    if v is None:
         return False
-    im, to_px = bg
-    site = dut.load_site()
-    clip = int(str(p.meta["clip"]).removeprefix("dut"))
-    off = site.offsets[clip]
-    ratio = dut.ratio(dut.resolve_root(root), clip)
+    site, clip, off, ratio, im, to_px = v
     ax.imshow(im)
     for name, xs, ys in (
         ("west kerb", [site.west_kerb_x] * 2, [0, 30]),
@@ -123,11 +134,6 @@ def _dut_panel(ax, p: Pair, root: str | None) -> bool:  # type: ignore[no-untype
 
 
 def plot_pair(p: Pair, out: str, root: str | None = None) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     with_bg = p.source == "dut"
     fig, axes = plt.subplots(1, 2 if with_bg else 1, figsize=(14 if with_bg else 8, 6))
     axes = np.atleast_1d(axes)

@@ -39,6 +39,10 @@ from typing import Any
 
 import numpy as np
 
+from data.canonical import load_set
+from data.extent import extent_warning
+from data.sim_config import sim_config_for
+from data.splits import Segment
 from fitting import figures
 from fitting.features import FEATURES, KEY_FEATURES, compute_features, states_from_pairs
 from fitting.metrics import (
@@ -52,11 +56,12 @@ from fitting.metrics import (
     outcome_shares,
     reverse_nll,
 )
-from fitting.rollout import Rollouts, Segment, full_segments, replay, rollout, sim_config_for
+from fitting.rollout import Rollouts, full_segments, replay, rollout
 from pedmujoco.atomic import atomic_write_text
 from pedmujoco.params import Population
-from pedmujoco.policy import ConstantPolicy, JointPolicy, RandomPolicy
+from pedmujoco.policy import JointPolicy
 from pedmujoco.variants import VARIANTS, get_variant
+from training.policy import load_policy as load_any_policy
 
 
 class EvaluationError(ValueError):
@@ -102,34 +107,31 @@ def load_population(path: str | Path) -> Population:
 
 
 def load_policy(name: str, spec: str, data: Any) -> JointPolicy | None:
-    """A JointPolicy for ``--model NAME=SPEC`` (None for ``replay``); see the module doc."""
+    """A JointPolicy for ``--model NAME=SPEC`` (None for ``replay``); see the module doc.
+
+    Everything but ``replay`` goes through ``training.policy.load_policy``; a BC folder is
+    simulated at the data set's site and dt, a run folder named after a variant must be
+    that variant's. A run whose extent the data's start states leave is warned about."""
     if spec == "replay":
         return None
-    if ":" in spec and spec.split(":", 1)[0] in ("constant", "random"):
-        kind, var = spec.split(":", 1)
-        try:
-            v = get_variant(var)
-        except (KeyError, ValueError) as e:
-            raise EvaluationError(f"model {name}: {e}") from e
-        # At the project's control step (SimConfig().dt), like a trained policy: data
-        # sampled at another dt is refused, not silently simulated at its rate.
-        return ConstantPolicy(v) if kind == "constant" else RandomPolicy(v, seed=0)
-    d = Path(spec)
-    if not d.is_dir():
-        raise EvaluationError(f"model {name}: {d} is not a folder (nor 'replay', 'constant:V', 'random:V')")
-    if (d / "bc.json").is_file():
-        from training.bc import load_bc
-
-        try:
-            return load_bc(d, config=sim_config_for(data, float(data.dt), 1))
-        except (OSError, ValueError) as e:
-            raise EvaluationError(f"model {name}: {e}") from e
-    from training.policy import load_run
-
     try:
-        return load_run(d, variant=name if name in VARIANTS else None)
-    except (OSError, ValueError) as e:  # RunError is a ValueError
+        policy = load_any_policy(spec, variant=name if name in VARIANTS else None,
+                                 config=sim_config_for(data, float(data.dt), 1))
+    except (OSError, KeyError, ValueError) as e:  # RunError is a ValueError
         raise EvaluationError(f"model {name}: {e}") from e
+    ext_warn = policy_extent_warning(policy, data, f"model {name}")  # evaluation and fitting
+    if ext_warn:
+        print(ext_warn, file=sys.stderr)
+    return policy
+
+
+def policy_extent_warning(policy: Any, data: Any, who: str) -> str | None:
+    """The warning when ``data``'s start states lie outside the extent ``policy`` (a trained
+    run) was trained in: the numbers training's check gives (``data.extent``); None otherwise."""
+    run_cfg = getattr(policy, "sim_config", None)
+    if run_cfg is None or not hasattr(data, "pairs"):
+        return None
+    return extent_warning(data, run_cfg.extent, who)
 
 
 def score(r: Rollouts, ref: RealReference, real_features: dict[str, np.ndarray],
@@ -225,7 +227,7 @@ def evaluate(data: Any, specs: list[ModelSpec], out: Path, repeats: int = 5, see
              deterministic: bool = False, make_figures: bool = True, data_path: str = "") -> dict:
     """Roll out, score and write the report; returns the table.json document."""
     segs: list[Segment] = full_segments(data)
-    real_states = states_from_pairs([s.pair for s in segs])
+    real_states = states_from_pairs(segs)
     real_features = compute_features(real_states)
     ref = RealReference.fit(real_features)
     real_classes = classify_outcomes(real_states)
@@ -322,8 +324,6 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise EvaluationError("give at least one --model NAME=SPEC")
         if a.repeats < 1:
             raise EvaluationError(f"--repeats must be >= 1, got {a.repeats}")
-        from data.canonical import load_set
-
         data = load_set(a.data)
         fits = dict(_parse_pairs(a.fit, "fit"))
         model_pairs = _parse_pairs(a.model, "model")
@@ -354,6 +354,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                 warn.append(f"model {name} was trained at site {site.to_dict()}, evaluated at the data's "
                             f"site {data.site.to_dict()}")
                 print(f"warning: {warn[-1]}", file=sys.stderr)
+            ext_warn = policy_extent_warning(policy, data, f"model {name}")  # printed at load
+            if ext_warn:
+                warn.append(ext_warn)
             specs.append(ModelSpec(name, spec, policy, pop, src, warn))
         evaluate(data, specs, Path(a.out), a.repeats, a.seed, a.deterministic, not a.no_figures, a.data)
     except (EvaluationError, ValueError, OSError) as e:

@@ -14,6 +14,7 @@ left, on a collision (both terminate) or at the time limit (both truncate).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -23,10 +24,16 @@ from pettingzoo import ParallelEnv
 from pedmujoco.params import Population
 from pedmujoco.scene import CrossingScene
 from pedmujoco.sim import BatchSim, EpisodeDraws, SimConfig, action_bounds, draw_episode
-from pedmujoco.start_states import EmbeddedStartSampler, StartSampler, StartState
+from pedmujoco.start_states import (
+    EmbeddedStartSampler,
+    StartSampler,
+    as_start_state,
+    check_start_state,
+)
 from pedmujoco.variants import Variant, get_variant
 
 PED, VEH = "pedestrian", "vehicle"
+RENDER_MODES = ("rgb_array",)  # no "human": these machines have no display (docs/ecosystem.md)
 
 
 def action_spaces(variant: Variant, cfg: SimConfig) -> dict[str, spaces.Box]:
@@ -53,6 +60,18 @@ def validate_action(agent: str, action: Any, space: spaces.Box) -> np.ndarray:
     return a
 
 
+def check_seed(seed: object) -> int | None:
+    """``reset(seed=...)``: None or an integer >= 0 (what numpy's generators take);
+    anything else is a ValueError naming ``seed`` instead of a numpy traceback."""
+    if seed is None:
+        return None
+    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)):
+        raise ValueError(f"reset(seed=...) must be an integer >= 0 or None, got {seed!r}")
+    if seed < 0:
+        raise ValueError(f"reset(seed=...) must be an integer >= 0 or None, got {seed}")
+    return int(seed)
+
+
 class CrossingEnv(ParallelEnv):
     """Pedestrian and vehicle at a zebra crossing, under the variant's human constraints.
 
@@ -62,9 +81,18 @@ class CrossingEnv(ParallelEnv):
         start_sampler: source of start states (default: the embedded generator; a data
             set's ``StartStateKDE`` also fits).
         population: fix the population (mu, sigma) instead of drawing it per episode.
+        render_mode: None (default: no renderer is ever created, nothing is paid per
+            step) or "rgb_array": ``render()`` returns the current state as an
+            (height, width * views, 3) uint8 image (docs/ecosystem.md).
+        render_view: the view(s) ``render()`` shows: "top" (default), "pedestrian",
+            "driver", or several ("top,pedestrian" or a list) side by side. The
+            attribute ``render_view`` may be changed between calls.
+        render_width, render_height: px per view.
     """
 
-    metadata = {"name": "pedmujoco_crossing_v0", "render_modes": []}
+    # PettingZoo's ParallelEnv convention: render_modes and render_fps (frames per
+    # simulated second, 1 / dt; the instance's own dt overrides this default's 0.1 s).
+    metadata = {"name": "pedmujoco_crossing_v0", "render_modes": list(RENDER_MODES), "render_fps": 10}
 
     def __init__(
         self,
@@ -73,11 +101,28 @@ class CrossingEnv(ParallelEnv):
         start_sampler: StartSampler | None = None,
         population: Population | None = None,
         scene: CrossingScene | None = None,
+        render_mode: str | None = None,
+        render_view: str | Sequence[str] = "top",
+        render_width: int = 320,  # px
+        render_height: int = 240,  # px
     ) -> None:
         self.variant = get_variant(variant)
         self.config = config or SimConfig()
+        self.metadata = dict(type(self).metadata, render_fps=1.0 / self.config.dt)
+        if render_mode is not None and render_mode not in RENDER_MODES:
+            raise ValueError(f"render_mode {render_mode!r} is not supported; "
+                             f"render_modes: {RENDER_MODES} or None")
+        self.render_mode = render_mode
+        self.render_view = render_view
+        self.render_size = (int(render_width), int(render_height))
+        self._renderer: Any = None  # pedmujoco.env_render.LiveRenderer, made by the first render()
+        if render_mode is not None:
+            from pedmujoco.env_render import parse_render_views
+
+            parse_render_views(render_view)  # a bad view name fails here, not at the first frame
         self.sim = BatchSim(1, self.variant, self.config, scene)
-        self.start_sampler = start_sampler or EmbeddedStartSampler(self.config.geometry)
+        self.start_sampler = start_sampler or EmbeddedStartSampler(self.config.geometry,
+                                                                    extent=self.config.extent)
         self.population = population
         self.possible_agents = [PED, VEH]
         self.agents: list[str] = []
@@ -98,7 +143,8 @@ class CrossingEnv(ParallelEnv):
 
     # ------------------------------------------------------------------------------
     def reset(self, seed: int | None = None, options: dict | None = None):
-        """Options: ``start_state`` (a StartState) and ``population`` (a Population).
+        """Options: ``start_state`` (a StartState, checked by ``check_start_state``) and
+        ``population`` (a Population). ``seed``: None or an integer >= 0.
 
         Other keys are ignored, as PettingZoo's API test expects of a ParallelEnv.
         """
@@ -107,10 +153,10 @@ class CrossingEnv(ParallelEnv):
         if pop is not None and not isinstance(pop, Population):
             raise ValueError(f"reset option 'population' must be a Population, got {type(pop)}")
         if seed is not None or self.draws is None:
-            self.rng = np.random.default_rng(seed)
+            self.rng = np.random.default_rng(check_seed(seed))
         start = options.get("start_state")
-        if start is not None and not isinstance(start, StartState):
-            start = StartState(*start)
+        if start is not None:
+            start = check_start_state(as_start_state(start))
         draws = self.draws = draw_episode(self.rng, self.start_sampler, self.config.max_steps,
                                   population=pop,
                                   start=start)
@@ -126,6 +172,8 @@ class CrossingEnv(ParallelEnv):
             if agent not in self.possible_agents:
                 raise ValueError(f"unknown agent {agent!r} in actions; agents: {self.possible_agents}")
         live = list(self.agents)
+        if self.draws is None:
+            raise RuntimeError("step() called before the first reset(); call reset() first")
         if not live:
             raise RuntimeError("step() called after the episode ended; call reset()")
         acts = dict(self._idle_actions)  # an agent that has left is frozen; its action is unused
@@ -171,8 +219,19 @@ class CrossingEnv(ParallelEnv):
         return np.array([s.ped_x[0], s.ped_y[0], s.gait.speed[0], s.ped_heading[0], s.gaze[0],
                          s.veh_x[0], s.veh_y[0], s.veh_speed[0], s.veh_accel[0], s.t[0]])
 
-    def render(self) -> None:
-        return None
+    def render(self) -> np.ndarray | None:
+        """The current state from ``render_view`` as an RGB uint8 array, or None when
+        ``render_mode`` is None (PettingZoo/Gymnasium convention)."""
+        if self.render_mode is None:
+            return None
+        from pedmujoco.env_render import LiveRenderer, parse_render_views
+
+        views = parse_render_views(self.render_view)
+        if self._renderer is None:
+            self._renderer = LiveRenderer(self.sim, *self.render_size)
+        return self._renderer.frame(views)
 
     def close(self) -> None:
-        return None
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None

@@ -12,22 +12,20 @@ terminate.
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass, field
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from pedmujoco import zones
 from pedmujoco.driver import integrate_vehicle, lowpass_accel
-from pedmujoco.geometry import SiteGeometry
-from pedmujoco.numeric import ONE, PI, TWO_PI, ZERO, any_true, const
-from pedmujoco.observations import Feature, Normaliser, pedestrian_features, vehicle_features
-from pedmujoco.params import PARAM_NAMES, Population
+from pedmujoco.numeric import ONE, PI, TWO_PI, ZERO, any_true, clip, const
+from pedmujoco.observations import Normaliser, observation_plan, pedestrian_features, vehicle_features
+from pedmujoco.outcome import detect_events, reward_terms, terminate
 from pedmujoco.perception import BatchKalman
-from pedmujoco.rewards import RewardConfig, pedestrian_terms, total, vehicle_terms
-from pedmujoco.scene import AgentDims, CrossingScene
-from pedmujoco.start_states import StartSampler, StartState
+from pedmujoco.rewards import total
+from pedmujoco.scene import CrossingScene
+from pedmujoco.sim_config import ActionBounds, EpisodeDraws, SimConfig, action_bounds, draw_episode
+from pedmujoco.state_dict import get_arrays, set_arrays
 from pedmujoco.variants import Variant
 from pedmujoco.vision import (
     acuity_noise_factor,
@@ -35,6 +33,11 @@ from pedmujoco.vision import (
     position_noise_sd,
 )
 from pedmujoco.walking import BallisticGait
+
+__all__ = ["ActionBounds", "BatchSim", "EpisodeDraws", "Percept", "SimConfig", "StepInfo", "action_bounds",
+           "draw_episode"]
+"""SimConfig, ActionBounds, EpisodeDraws and their functions live in pedmujoco.sim_config; they
+are re-exported here because every caller of the simulator needs them with it."""
 
 _MIN_SD = const(1e-3)  # m, floor on the observation noise so the Kalman update stays regular
 
@@ -50,11 +53,30 @@ _PERCEPT_ROWS = ("veh_x_est", "ped_x_est", "ped_y_est",  # Percept.pos, columns 
                  "veh_speed_est", "ped_vx_est", "ped_vy_est",  # .vel (vehicle speed = -vel)
                  "veh_x_var", "ped_x_var", "ped_y_var",  # .pos_var
                  "veh_speed_var", "ped_vx_var", "ped_vy_var")  # .vel_var
-_EPISODE_ROWS = ("nu_ped", "nu_veh",  # first: eq. (1) reads rows [:2]; all constant over an episode
-                 "w_ped", "w_veh",
-                 "mu_nu_ped", "sigma_nu_ped", "mu_w_ped", "sigma_w_ped",
-                 "mu_nu_veh", "sigma_nu_veh", "mu_w_veh", "sigma_w_veh")
-RAW_ROWS = _STATE_ROWS + _PERCEPT_ROWS + _EPISODE_ROWS
+EPISODE_ROWS = ("nu_ped", "nu_veh",  # constant over an episode; eq. (1) reads nu_ped..nu_veh by name
+                "w_ped", "w_veh",
+                "mu_nu_ped", "sigma_nu_ped", "mu_w_ped", "sigma_w_ped",
+                "mu_nu_veh", "sigma_nu_veh", "mu_w_veh", "sigma_w_veh")
+"""The per-episode values (individual parameters, population statistics), each stored once,
+as one row of ``BatchSim.episode``; read them with ``BatchSim.episode_value(name)``."""
+RAW_ROWS = _STATE_ROWS + _PERCEPT_ROWS + EPISODE_ROWS
+_EPISODE_ROW = {name: r for r, name in enumerate(EPISODE_ROWS)}
+
+
+def _row_span(first: str, last: str) -> slice:
+    """Rows ``first``..``last`` of ``EPISODE_ROWS`` as a slice (a view, no copy per step)."""
+    a, b = _EPISODE_ROW[first], _EPISODE_ROW[last]
+    if b != a + 1:
+        raise ValueError(f"EPISODE_ROWS must hold {first} and {last} next to each other")
+    return slice(a, b + 1)
+
+
+_NU_ROWS = _row_span("nu_ped", "nu_veh")  # eq. (1): rows (observer pedestrian, observer driver)
+SIM_STATE_VERSION = 1
+"""Version of :meth:`BatchSim.state_dict`'s layout; bump it when the named arrays change."""
+_SIM_ARRAYS = ("t", "ped_x", "ped_y", "ped_heading", "gaze", "veh_x", "veh_y", "veh_speed", "veh_accel",
+               "veh_target", "steps", "ped_done", "veh_done", "ended", "collided", "nonyield_given",
+               "veh_in_zone", "noise_z", "episode")
 _RAW_SIGN = np.array([-1.0 if name == "veh_speed_est" else 1.0 for name in RAW_ROWS])[:, None]
 
 
@@ -70,75 +92,6 @@ class Percept(NamedTuple):
     vel: np.ndarray  # (N, 3) m/s, along +x / +y (an approaching vehicle has vel < 0)
     pos_var: np.ndarray  # (N, 3) m^2
     vel_var: np.ndarray  # (N, 3) (m/s)^2
-
-
-@dataclass(frozen=True)
-class SimConfig:
-    """Everything the paper or DESIGN.md fixes about the simulation, one place."""
-
-    dt: float = 0.1  # s, control step
-    max_time: float = 20.0  # s, truncation
-    ped_speed_max: float = 2.5  # m/s
-    ped_turn_max: float = math.radians(30)  # rad per decision
-    gaze_max: float = math.radians(90)  # rad, relative to the body
-    veh_accel_min: float = -5.0  # m/s^2
-    veh_accel_max: float = 3.0  # m/s^2
-    ped_speed_belief_sd: float = 0.3  # m/s, initial belief sd of the pedestrian's speed
-    veh_speed_belief_sd: float = 1.5  # m/s, initial belief sd of the vehicle's speed
-    ped_accel_sd: float = 1.0  # m/s^2, Kalman process noise for a pedestrian target
-    veh_accel_sd: float = 2.0  # m/s^2, Kalman process noise for a vehicle target
-    geometry: SiteGeometry = field(default_factory=SiteGeometry)
-    dims: AgentDims = field(default_factory=AgentDims)
-    reward: RewardConfig = field(default_factory=RewardConfig)
-
-    @property
-    def max_steps(self) -> int:
-        return int(round(self.max_time / self.dt))
-
-
-class ActionBounds(NamedTuple):
-    """Physical action ranges; actions outside them are clipped."""
-
-    ped_low: np.ndarray  # speed (m/s), heading change (rad)[, gaze (rad, relative to the body)]
-    ped_high: np.ndarray
-    veh_low: np.ndarray  # target acceleration (m/s^2), shape (1,)
-    veh_high: np.ndarray
-
-
-def action_bounds(variant: Variant, cfg: SimConfig) -> ActionBounds:
-    """The action Box of each agent: gaze is an action only in variants with acuity."""
-    k = 3 if variant.acuity else 2
-    return ActionBounds(
-        np.array([0.0, -cfg.ped_turn_max, -cfg.gaze_max][:k]),
-        np.array([cfg.ped_speed_max, cfg.ped_turn_max, cfg.gaze_max][:k]),
-        np.array([cfg.veh_accel_min]), np.array([cfg.veh_accel_max]),
-    )
-
-
-class EpisodeDraws(NamedTuple):
-    """Every random number of one episode, drawn at reset."""
-
-    population: Population
-    individual: dict[str, float]  # nu_ped, w_ped (pedestrian); nu_veh, w_veh (vehicle)
-    start: StartState
-    belief_z: np.ndarray  # (6,) standard normals for the initial beliefs
-    noise_z: np.ndarray  # (max_steps + 1, 3) observation noise per step, columns as PERCEIVED
-
-
-def draw_episode(
-    rng: np.random.Generator,
-    sampler: StartSampler,
-    n_steps: int,
-    population: Population | None = None,
-    start: StartState | None = None,
-) -> EpisodeDraws:
-    """Draw one episode in a fixed order from its generator (seeding contract)."""
-    pop = population if population is not None else Population.sample(rng)
-    indiv = pop.draw_individual(rng)
-    st = start if start is not None else sampler.sample(rng)
-    belief_z = rng.standard_normal(6)
-    noise_z = rng.standard_normal((n_steps + 1, 3))
-    return EpisodeDraws(pop, indiv, st, belief_z, noise_z)
 
 
 class StepInfo(NamedTuple):
@@ -163,9 +116,10 @@ class BatchSim:
         self.cfg = config or SimConfig()
         c = self.cfg
         self.scene = scene or CrossingScene(c.geometry, c.dims)
-        self.ped_norm = Normaliser(pedestrian_features(variant))
-        self.veh_norm = Normaliser(vehicle_features(variant))
-        self._plan_observations()
+        self.ped_norm = Normaliser(pedestrian_features(variant, c.extent))
+        self.veh_norm = Normaliser(vehicle_features(variant, c.extent))
+        self._obs_scale, self._obs_offset, self._ped_rows, self._veh_rows = observation_plan(
+            RAW_ROWS, _RAW_SIGN[:, 0], self.ped_norm, self.veh_norm)
         self.gait = BallisticGait(n, dt=c.dt)
         # Per-step constants as arrays (pedmujoco.numeric): action bounds, dt.
         self.action_bounds = action_bounds(variant, c)
@@ -185,13 +139,10 @@ class BatchSim:
         b = lambda: np.zeros(n, dtype=bool)  # noqa: E731
         self.ped_done, self.veh_done, self.ended, self.collided = b(), b(), b(), b()
         self.nonyield_given, self.veh_in_zone = b(), b()
-        self.params = {p: z() for p in PARAM_NAMES}
-        self.pop_mu = {p: z() for p in PARAM_NAMES}
-        self.pop_sigma = {p: z() for p in PARAM_NAMES}
         self.noise_z = np.zeros((n, c.max_steps + 1, len(PERCEIVED)))
-        # Rows of the raw feature matrix, from params and populations at reset. A plain
-        # array, not views of params: checkpoints pickle the sim, which would split views.
-        self._episode_rows = np.zeros((len(_EPISODE_ROWS), n))
+        # The per-episode values, rows as EPISODE_ROWS: the one copy eq. (1), the effort and
+        # low-pass weights, the observations and the traces all read (by name).
+        self.episode = np.zeros((len(EPISODE_ROWS), n))
         zeros3 = np.zeros((n, len(PERCEIVED)))
         self.percept = Percept(zeros3, zeros3, zeros3, zeros3)  # set by _perceive
 
@@ -208,11 +159,7 @@ class BatchSim:
         for a in (self.ped_done, self.veh_done, self.ended, self.collided, self.nonyield_given):
             a[i] = False
         self.veh_in_zone[i] = bool(zones.veh_in_nonyield_zone(s.veh_x, self.cfg.geometry, self.cfg.dims))
-        for p in PARAM_NAMES:
-            self.params[p][i] = d.individual[p]
-            self.pop_mu[p][i] = d.population.mu[p]
-            self.pop_sigma[p][i] = d.population.sigma[p]
-        self._episode_rows[:, i] = [self._episode_value(name)[i] for name in _EPISODE_ROWS]
+        self.episode[:, i] = [d.value(name) for name in EPISODE_ROWS]
         self.noise_z[i] = d.noise_z
         self.gait.reset(np.array([i]), np.array([s.ped_speed]))
         if self.variant.kalman:
@@ -252,7 +199,7 @@ class BatchSim:
         """Speed command through the gait, heading change, gaze; returns the weighted effort."""
         v = self.variant
         b = self.action_bounds
-        a = np.minimum(np.maximum(a, b.ped_low), b.ped_high)
+        a = clip(a, b.ped_low, b.ped_high)
         v_target = np.where(ped_live, a[:, 0], self.gait.speed)
         new_step, effort_u = self.gait.command(v_target, self._ballistic, with_effort=v.ped_effort)
         new_step = new_step & ped_live
@@ -266,14 +213,14 @@ class BatchSim:
             self.gaze = np.where(ped_live, a[:, 2], self.gaze)
         if not v.ped_effort:
             return np.zeros(self.n)
-        return self.params["w_ped"] * np.where(new_step, effort_u, ZERO)
+        return self.episode[_EPISODE_ROW["w_ped"]] * np.where(new_step, effort_u, ZERO)
 
     def _actuate_vehicle(self, a: np.ndarray, veh_live: np.ndarray) -> None:
         b = self.action_bounds
-        target = np.minimum(np.maximum(a[:, 0], b.veh_low), b.veh_high)
+        target = clip(a[:, 0], b.veh_low, b.veh_high)
         self.veh_target = np.where(veh_live, target, self.veh_target)
         if self.variant.veh_lowpass:
-            new = lowpass_accel(self.veh_accel, self.veh_target, self.params["w_veh"])
+            new = lowpass_accel(self.veh_accel, self.veh_target, self.episode[_EPISODE_ROW["w_veh"]])
         else:
             new = self.veh_target
         self.veh_accel = np.where(veh_live, new, self.veh_accel)
@@ -314,7 +261,7 @@ class BatchSim:
         """
         d = np.hypot(self.ped_x - self.veh_x, self.ped_y - self.veh_y)
         d_long = np.abs(np.array((self.veh_x, self.ped_y)))
-        nu = self._episode_rows[:2]  # rad, rows nu_ped, nu_veh: (observer, N)
+        nu = self.episode[_NU_ROWS]  # rad, rows nu_ped, nu_veh: (observer, N)
         sd = position_noise_sd(d_long, d, self._eye_height, nu)  # (observer, N)
         sd_ped, sd_drv = sd
         if self.variant.acuity:
@@ -350,16 +297,18 @@ class BatchSim:
         return self.percept.pos[:, 0]
 
     @property
-    def veh_v_est(self) -> np.ndarray:
-        """(N,) m/s along +x: the pedestrian's belief of the vehicle's velocity."""
-        return self.percept.vel[:, 0]
+    def veh_speed_est(self) -> np.ndarray:
+        """(N,) m/s, >= 0 when approaching: the pedestrian's belief of the vehicle's speed
+        (the feature ``veh_speed_est``; the percept holds the velocity along +x)."""
+        return -self.percept.vel[:, 0]
 
     @property
     def veh_x_var(self) -> np.ndarray:
         return self.percept.pos_var[:, 0]
 
     @property
-    def veh_v_var(self) -> np.ndarray:
+    def veh_speed_var(self) -> np.ndarray:
+        """(N,) (m/s)^2: the variance of ``veh_speed_est``."""
         return self.percept.vel_var[:, 0]
 
     @property
@@ -377,64 +326,54 @@ class BatchSim:
     # --- reward and termination -----------------------------------------------------
     def _reward_and_terminate(self, live: np.ndarray, ped_live: np.ndarray, veh_live: np.ndarray,
                               dy: np.ndarray, effort: np.ndarray, collided: np.ndarray) -> StepInfo:
-        c, g, dims = self.cfg, self.cfg.geometry, self.cfg.dims
-        no_collision = ~collided
-        ped_arrived = ped_live & zones.ped_at_goal(self.ped_y, g) & no_collision
-        veh_arrived = veh_live & zones.veh_at_goal(self.veh_x, g, dims) & no_collision
-        in_zone = zones.veh_in_nonyield_zone(self.veh_x, g, dims)
-        entering = in_zone & ~self.veh_in_zone & veh_live & ~self.nonyield_given
-        if any_true(entering):  # rare: only the step the vehicle enters the zone
-            nonyield = entering & zones.ped_near_crossing(self.ped_x, self.ped_y, g) & ~self.ped_done
-        else:
-            nonyield = entering
-        self.nonyield_given = self.nonyield_given | nonyield
-        self.veh_in_zone = in_zone
-        off = ped_live & zones.ped_on_road_off_crossing(self.ped_x, self.ped_y, g)
-        # dy and effort are already 0 for a pedestrian who has left (_move, _actuate_pedestrian).
-        ped_terms = pedestrian_terms(c.reward, self.t, ped_arrived, dy, effort, off, collided & ped_live)
-        veh_terms = vehicle_terms(c.reward, self.t, veh_arrived, nonyield, collided & veh_live)
-        self.collided = self.collided | collided
-        self.ped_done = self.ped_done | ped_arrived
-        self.veh_done = self.veh_done | veh_arrived
-        both_done = self.ped_done & self.veh_done
-        truncated = live & no_collision & (self.steps >= c.max_steps) & ~both_done
-        ended_now = live & (collided | truncated | both_done)
-        self.ended = self.ended | ended_now
+        """Events -> reward terms -> termination (pedmujoco.outcome), then the latches."""
+        c = self.cfg
+        ev = detect_events(c.geometry, c.dims, self.ped_x, self.ped_y, self.veh_x, collided, ped_live,
+                           veh_live, self.ped_done, self.veh_in_zone, self.nonyield_given)
+        ped_terms, veh_terms = reward_terms(c.reward, self.t, ev, dy, effort, ped_live, veh_live)
+        end = terminate(ev, live, ped_live, veh_live, self.steps, c.max_steps, self.ped_done,
+                        self.veh_done, self.collided, self.ended)
+        self.veh_in_zone, self.nonyield_given = ev.veh_in_zone, ev.nonyield_given
+        self.ped_done, self.veh_done, self.collided, self.ended = end.ped_done, end.veh_done, \
+            end.collided, end.ended
         return StepInfo(
             ped_reward=total(ped_terms), veh_reward=total(veh_terms),
-            ped_terms=ped_terms, veh_terms=veh_terms,
-            ped_done=ped_live & (ped_arrived | ended_now),
-            veh_done=veh_live & (veh_arrived | ended_now),
-            collided=collided, truncated=truncated, ended=ended_now,
+            ped_terms=ped_terms, veh_terms=veh_terms, ped_done=end.ped_left_now,
+            veh_done=end.veh_left_now, collided=collided, truncated=end.truncated, ended=end.ended_now,
         )
 
     # --- observations -------------------------------------------------------------
-    def _plan_observations(self) -> None:
-        """Per raw row, the affine map to [0, 1] of its feature table; per agent, its rows.
+    def episode_value(self, name: str) -> np.ndarray:
+        """(N,) a parameter (``nu_ped``) or a population statistic (``mu_nu_ped``), by name."""
+        try:
+            return self.episode[_EPISODE_ROW[name]]
+        except KeyError:
+            raise KeyError(f"unknown per-episode value {name!r}; known: {', '.join(EPISODE_ROWS)}") from None
 
-        Why a plan and not a dict per step: one matrix, one scaling and two gathers cost
-        a third of building and normalising a dict of 38 arrays at N = 1. The result is
-        the tables' ``Normaliser`` applied to ``raw_features()`` (tested).
-        """
-        table: dict[str, Feature] = {}
-        for f in self.ped_norm.features + self.veh_norm.features:
-            if table.setdefault(f.name, f) != f:
-                raise ValueError(f"feature {f.name!r} is scaled differently for the two agents")
-        scale, offset = np.zeros((len(RAW_ROWS), 1)), np.zeros((len(RAW_ROWS), 1))
-        for r, name in enumerate(RAW_ROWS):
-            if name in table:  # rows no agent observes in this variant stay 0
-                f = table[name]
-                scale[r], offset[r] = _RAW_SIGN[r] / (f.high - f.low), -f.low / (f.high - f.low)
-        self._obs_scale, self._obs_offset = scale, offset
-        self._ped_rows = np.array([RAW_ROWS.index(n) for n in self.ped_norm.names])
-        self._veh_rows = np.array([RAW_ROWS.index(n) for n in self.veh_norm.names])
+    # --- checkpoints ---------------------------------------------------------------
+    def state_dict(self) -> dict[str, object]:
+        """Everything that changes while stepping, by name (copies): what a checkpoint saves.
 
-    def _episode_value(self, name: str) -> np.ndarray:
-        """(N,) a parameter (``nu_ped``) or a population statistic (``mu_nu_ped``)."""
-        for prefix, table in (("mu_", self.pop_mu), ("sigma_", self.pop_sigma)):
-            if name.startswith(prefix):
-                return table[name[len(prefix):]]
-        return self.params[name]
+        Construction inputs (variant, config, scene) are not state: the loader builds the
+        sim from the run's saved settings and then loads this into it."""
+        p = self.percept
+        return {"version": SIM_STATE_VERSION, "n": self.n, "variant": self.variant.name,
+                "arrays": get_arrays(self, _SIM_ARRAYS),
+                "percept": {k: np.array(v, copy=True) for k, v in p._asdict().items()},
+                "gait": self.gait.state_dict(), "belief": self.belief.state_dict()}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Inverse of :meth:`state_dict`; a state of another version, size or variant is refused."""
+        if state.get("version") != SIM_STATE_VERSION:
+            raise ValueError(f"BatchSim state version {state.get('version')!r}, this code reads "
+                             f"{SIM_STATE_VERSION}")
+        if state.get("n") != self.n or state.get("variant") != self.variant.name:
+            raise ValueError(f"BatchSim state of {state.get('n')} {state.get('variant')} episodes, "
+                             f"this sim has {self.n} {self.variant.name}")
+        set_arrays(self, _SIM_ARRAYS, state["arrays"], "BatchSim")
+        self.percept = Percept(**{k: np.array(v, dtype=float) for k, v in state["percept"].items()})
+        self.gait.load_state_dict(state["gait"])
+        self.belief.load_state_dict(state["belief"])
 
     def _raw_matrix(self) -> np.ndarray:
         """(len(RAW_ROWS), N): every observable quantity, rows as RAW_ROWS."""
@@ -442,7 +381,7 @@ class BatchSim:
         state = np.array((self.t, self.ped_x, self.ped_y, self.gait.speed, self.ped_heading,
                           self.gaze, self.gait.step_time_left, self.veh_x, self.veh_speed,
                           self.veh_accel, self.veh_target))
-        return np.concatenate((state, p.pos.T, p.vel.T, p.pos_var.T, p.vel_var.T, self._episode_rows))
+        return np.concatenate((state, p.pos.T, p.vel.T, p.pos_var.T, p.vel_var.T, self.episode))
 
     def raw_features(self) -> dict[str, np.ndarray]:
         """Every observable feature of both agents by name, physical units, (N,) each."""
@@ -452,5 +391,5 @@ class BatchSim:
         """Normalised observations (N, k_ped), (N, k_veh), columns as ``ped_norm`` and
         ``veh_norm`` name them, clipped to [0, 1]."""
         x = self._raw_matrix() * self._obs_scale + self._obs_offset
-        x = np.minimum(np.maximum(x, ZERO), ONE)
+        x = clip(x, ZERO, ONE)
         return np.ascontiguousarray(x[self._ped_rows].T), np.ascontiguousarray(x[self._veh_rows].T)

@@ -1,15 +1,18 @@
 """Start states of an episode, and the embedded generator used when no data set is given.
 
 A start-state source is any object with ``sample(rng) -> StartState``; the data
-package's KDE is one, :class:`EmbeddedStartSampler` (DESIGN.md section 1) the default.
+package's KDE is one, :class:`EmbeddedStartSampler` (docs/design.md "Frame") the default.
 """
 
 from __future__ import annotations
 
+import math
+from collections.abc import Iterable, Mapping
 from typing import NamedTuple, Protocol
 
 import numpy as np
 
+from pedmujoco.extent import ScenarioExtent
 from pedmujoco.geometry import SiteGeometry
 
 
@@ -36,22 +39,25 @@ class StartSampler(Protocol):
 
 
 class EmbeddedStartSampler:
-    """DESIGN.md section 1: vehicle 10-30 m upstream at 4-13 m/s; pedestrian 0-10 m
-    from the crossing along x on either side, 0-5 m behind the near kerb, 0.8-1.8 m/s,
-    heading towards the crossing."""
+    """docs/design.md "Frame": vehicle 10-30 m upstream at 4-13 m/s (the extent's
+    ``approach_min..approach_length`` and ``veh_speed_min..veh_speed_max``, unless given);
+    pedestrian 0-10 m from the crossing along x on either side, 0-5 m behind the near kerb,
+    0.8-1.8 m/s, heading towards the crossing."""
 
     def __init__(
         self,
         geometry: SiteGeometry | None = None,
-        veh_x_range: tuple[float, float] = (10.0, 30.0),  # m
-        veh_speed_range: tuple[float, float] = (4.0, 13.0),  # m/s
+        veh_x_range: tuple[float, float] | None = None,  # m; None: from the extent
+        veh_speed_range: tuple[float, float] | None = None,  # m/s; None: from the extent
         ped_dx_range: tuple[float, float] = (0.0, 10.0),  # m, |x| from crossing point
         ped_behind_kerb_range: tuple[float, float] = (0.0, 5.0),  # m
         ped_speed_range: tuple[float, float] = (0.8, 1.8),  # m/s
+        extent: ScenarioExtent | None = None,
     ) -> None:
         self.geometry = geometry or SiteGeometry()
-        self.veh_x_range = veh_x_range
-        self.veh_speed_range = veh_speed_range
+        e = extent or ScenarioExtent()
+        self.veh_x_range = veh_x_range or (e.approach_min, e.approach_length)
+        self.veh_speed_range = veh_speed_range or (e.veh_speed_min, e.veh_speed_max)
         self.ped_dx_range = ped_dx_range
         self.ped_behind_kerb_range = ped_behind_kerb_range
         self.ped_speed_range = ped_speed_range
@@ -70,3 +76,54 @@ class EmbeddedStartSampler:
             veh_x=float(rng.uniform(*self.veh_x_range)),
             veh_speed=float(rng.uniform(*self.veh_speed_range)),
         )
+
+
+def as_start_state(obj: object) -> StartState:
+    """A StartState from a StartState, a mapping of its fields or a sequence in field
+    order; anything else is a ValueError naming the option."""
+    if isinstance(obj, StartState):
+        return obj
+    try:
+        if isinstance(obj, Mapping):
+            return StartState(**obj)
+        if isinstance(obj, (str, bytes)) or not isinstance(obj, Iterable):
+            raise TypeError(f"got {type(obj).__name__}")
+        return StartState(*obj)
+    except TypeError as e:
+        raise ValueError(f"reset option 'start_state' must be a StartState (fields "
+                         f"{', '.join(StartState._fields)}): {e}") from None
+
+
+# Plausibility limits of a start state (SI). Loose on purpose: real pedestrians start
+# 13 m behind the kerb and run at 3 m/s (DUT), beyond the observation tables, which
+# saturate but still work. What they refuse is a unit slip or a garbage value.
+START_LIMITS: dict[str, tuple[float, float]] = {
+    "ped_x": (-100.0, 100.0),  # m from the crossing point; the road model is 80 m long
+    "ped_y": (-100.0, 100.0),  # m
+    "veh_x": (-100.0, 100.0),  # m
+    "ped_speed": (0.0, 12.5),  # m/s, above the fastest human sprint
+    "veh_speed": (0.0, 60.0),  # m/s, the canonical format's MAX_SPEED
+    "veh_accel": (-10.0, 10.0),  # m/s^2, about 1 g: beyond what brakes or engines give
+}
+
+
+def check_start_state(s: StartState,
+                      limits: Mapping[str, tuple[float, float]] = START_LIMITS) -> StartState:
+    """Every field a finite real number inside ``limits`` (field -> (low, high), SI);
+    fields without limits need only be finite. Raises ValueError naming the field.
+
+    Why: a NaN start gives a whole episode of NaN observations and rewards, a state
+    1e9 m away is a unit slip or garbage (the agents could not perceive it: their
+    normalised observation saturates) and a negative speed one the model has no
+    meaning for, so all are refused at reset. Headings need only be finite."""
+    for name, v in s._asdict().items():
+        if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
+            raise ValueError(f"start_state.{name} must be a number, got {v!r}")
+        if not math.isfinite(v):
+            raise ValueError(f"start_state.{name} is {v}: must be finite")
+        if name in limits:
+            lo, hi = limits[name]
+            if not lo <= v <= hi:
+                raise ValueError(f"start_state.{name} = {v} outside [{lo}, {hi}] "
+                                 "(START_LIMITS, SI units)")
+    return s

@@ -1,4 +1,4 @@
-"""One episode as a record: true states, beliefs, gaze, actions, reward terms, parameters.
+"""Run one episode and keep it as a record (:class:`~pedmujoco.episode_trace.EpisodeTrace`).
 
 Rendering (``pedmujoco.render``) and rerun logging (``pedmujoco.record``) both draw
 from an :class:`EpisodeTrace`, so a rollout is simulated once and every view of it
@@ -14,74 +14,16 @@ action taken in state k and the reward received on reaching state k + 1).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import numpy as np
 
 from pedmujoco.env import PED, VEH, CrossingEnv
+from pedmujoco.episode_trace import STATE_FIELDS, EpisodeTrace
 from pedmujoco.params import PARAM_NAMES, Population
 from pedmujoco.policy import JointPolicy
 from pedmujoco.rewards import PED_TERMS, VEH_TERMS
 from pedmujoco.sim import SimConfig
 from pedmujoco.start_states import StartState
 from pedmujoco.variants import Variant, get_variant
-
-STATE_FIELDS = (
-    "t",  # s
-    "ped_x", "ped_y",  # m
-    "ped_speed",  # m/s
-    "ped_heading",  # rad, from +y, positive towards +x
-    "gaze",  # rad, relative to the body
-    "veh_x", "veh_y",  # m, vehicle centre
-    "veh_speed",  # m/s, towards -x
-    "veh_accel",  # m/s^2, along the direction of travel
-    "veh_x_est", "veh_x_var",  # pedestrian's belief of the vehicle centre x: m, m^2
-    "veh_v_est", "veh_v_var",  # ... of its velocity along +x: m/s, (m/s)^2 (negative = approaching)
-)
-"""Scalar per-step state fields, each an array of shape (n_steps + 1,)."""
-
-
-@dataclass
-class EpisodeTrace:
-    """A simulated episode, SI units, crossing frame (DESIGN.md section 1)."""
-
-    variant: str
-    dt: float  # s
-    seed: int | None
-    start: StartState
-    config: SimConfig
-    states: dict[str, np.ndarray]  # STATE_FIELDS -> (n_steps + 1,)
-    ped_est: np.ndarray  # (n_steps + 1, 4): driver's belief of the pedestrian x, y (m), vx, vy (m/s)
-    ped_var: np.ndarray  # (n_steps + 1, 4): its variances (m^2, (m/s)^2)
-    ped_action: np.ndarray  # (n_steps, a_ped): speed (m/s), heading change (rad)[, gaze (rad)]
-    veh_action: np.ndarray  # (n_steps, 1): target acceleration (m/s^2)
-    ped_terms: dict[str, np.ndarray]  # PED_TERMS -> (n_steps,), 0 after the pedestrian left
-    veh_terms: dict[str, np.ndarray]  # VEH_TERMS -> (n_steps,)
-    params: dict[str, float]  # individual non-policy parameters of this episode
-    population_mu: dict[str, float]
-    population_sigma: dict[str, float]
-    outcome: dict[str, bool] = field(default_factory=dict)  # collision, ped_at_goal, veh_at_goal, truncated
-
-    @property
-    def n_steps(self) -> int:
-        return len(self.veh_action)
-
-    def __getattr__(self, name: str) -> np.ndarray:
-        # States read as attributes (trace.ped_x); only called when normal lookup fails.
-        states = self.__dict__.get("states")
-        if states is not None and name in states:
-            return states[name]
-        raise AttributeError(name)
-
-    def gaze_heading(self) -> np.ndarray:
-        """World gaze direction (rad, from +y, positive towards +x), (n_steps + 1,)."""
-        return self.states["ped_heading"] + self.states["gaze"]
-
-    def ped_return(self) -> float:
-        return float(sum(v.sum() for v in self.ped_terms.values()))
-
-    def veh_return(self) -> float:
-        return float(sum(v.sum() for v in self.veh_terms.values()))
 
 
 def _snapshot(env: CrossingEnv) -> tuple[dict[str, float], np.ndarray, np.ndarray]:
@@ -91,7 +33,7 @@ def _snapshot(env: CrossingEnv) -> tuple[dict[str, float], np.ndarray, np.ndarra
         "ped_heading": s.ped_heading[0], "gaze": s.gaze[0], "veh_x": s.veh_x[0],
         "veh_y": s.veh_y[0], "veh_speed": s.veh_speed[0], "veh_accel": s.veh_accel[0],
         "veh_x_est": s.veh_x_est[0], "veh_x_var": s.veh_x_var[0],
-        "veh_v_est": s.veh_v_est[0], "veh_v_var": s.veh_v_var[0],
+        "veh_speed_est": s.veh_speed_est[0], "veh_speed_var": s.veh_speed_var[0],
     }
     return {k: float(v) for k, v in row.items()}, s.ped_est[0].copy(), s.ped_var[0].copy()
 
@@ -174,9 +116,9 @@ def run_episode(
         veh_action=np.array(veh_actions).reshape(-1, 1),
         ped_terms={k: np.array(x) for k, x in ped_terms.items()},
         veh_terms={k: np.array(x) for k, x in veh_terms.items()},
-        params={p: float(s.params[p][0]) for p in PARAM_NAMES},
-        population_mu={p: float(s.pop_mu[p][0]) for p in PARAM_NAMES},
-        population_sigma={p: float(s.pop_sigma[p][0]) for p in PARAM_NAMES},
+        params={p: float(s.episode_value(p)[0]) for p in PARAM_NAMES},
+        population_mu={p: float(s.episode_value(f"mu_{p}")[0]) for p in PARAM_NAMES},
+        population_sigma={p: float(s.episode_value(f"sigma_{p}")[0]) for p in PARAM_NAMES},
         outcome={
             "collision": bool(s.collided[0]),
             "ped_at_goal": bool(s.ped_done[0] and not s.collided[0]),

@@ -8,7 +8,7 @@ re-targeted. Step length follows Grieve (1968), ``s = v^0.42`` (m, v in m/s), he
 pendulum push-off per unit mass, ``U = (v- cos 2θ - v+)^2 / (2 sin^2 2θ)`` (J/kg),
 where 2θ is the angle between the legs.
 
-Decisions where the paper is silent (DESIGN.md section 2):
+Decisions where the paper is silent (docs/design.md "Open decisions"):
 
 - ``T_step`` diverges at v -> 0, so the speed used in it is the NEW step's target
   speed bounded below by ``V_MIN = 0.5 m/s``: a step from or to standstill lasts
@@ -25,10 +25,13 @@ Decisions where the paper is silent (DESIGN.md section 2):
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import numpy as np
 import numpy.typing as npt
 
-from pedmujoco.numeric import HALF, ZERO, any_true, const
+from pedmujoco.numeric import HALF, ZERO, any_true, clip, const
+from pedmujoco.state_dict import get_arrays, set_arrays
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -106,6 +109,15 @@ class BallisticGait:
         self.step_accel: FloatArray = np.zeros(self.n_envs)
         self.step_time_left: FloatArray = np.zeros(self.n_envs)
 
+    STATE = ("speed", "step_target", "step_accel", "step_time_left")
+    """The arrays that make up the gait's state (checkpoints save exactly these)."""
+
+    def state_dict(self) -> dict[str, FloatArray]:
+        return get_arrays(self, self.STATE)
+
+    def load_state_dict(self, state: Mapping[str, FloatArray]) -> None:
+        set_arrays(self, self.STATE, state, "BallisticGait")
+
     def reset(self, idx: npt.NDArray[np.intp] | npt.NDArray[np.bool_] | slice,
               speed: float | FloatArray) -> None:
         """Set the selected envs (bool mask or indices) to ``speed`` (m/s) with no step running."""
@@ -167,7 +179,7 @@ class BallisticGait:
         """
         dt_a = self._dt if dt == self.dt else const(dt)
         left = self.step_time_left
-        t_acc = np.minimum(np.maximum(left, ZERO), dt_a)  # s of acceleration in this interval
+        t_acc = clip(left, ZERO, dt_a)  # s of acceleration in this interval
         if not any_true(t_acc):  # no step running (always so without ballistic gait)
             return self.speed * dt_a
         ends = (left > _END_TOL) & (left <= dt_a + _END_TOL)  # a running step ends in this interval
