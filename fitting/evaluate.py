@@ -210,7 +210,7 @@ def table_markdown(models: dict[str, dict[str, Any]], real_outcomes: dict[str, f
     return "\n".join(lines) + "\n"
 
 
-def _representative_rows(real_classes: list[str]) -> tuple[list[int], list[str]]:
+def representative_rows(real_classes: list[str]) -> tuple[list[int], list[str]]:
     """One pair per real outcome class (the paper's three interaction types), in rule order."""
     rows, labels = [], []
     for o in OUTCOMES[:3]:
@@ -276,7 +276,7 @@ def write_figures(out: Path, models: dict, rolls: dict[str, Rollouts],
     figures.distributions(real_features, feats, scores, FEATURES, out / "distributions_all.png")
     states = {n: rolls[n].states for n in sim_names}
     segment = {n: rolls[n].segment for n in sim_names}
-    rows, labels = _representative_rows(real_classes)
+    rows, labels = representative_rows(real_classes)
     pair_ids = [rolls[sim_names[0]].segments[i].pair_id for i in rows]
     figures.trajectories(real_states, states, segment, rows,
                          [f"{pid}\n{lab}" for pid, lab in zip(pair_ids, labels, strict=True)],

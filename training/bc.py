@@ -41,7 +41,8 @@ from training.bc_model import BCPolicy, TrainResult, train_net
 matplotlib.use("Agg")  # files only; never a display
 import matplotlib.pyplot as plt  # noqa: E402
 
-__all__ = ["FORMAT", "BCConfig", "bc_sim_config", "fit_bc", "is_bc_dir", "load_bc", "main", "run"]
+__all__ = ["FORMAT", "BCConfig", "bc_sim_config", "fit_bc", "is_bc_dir", "load_bc", "losses_csv", "main",
+           "plot_losses", "run"]
 
 
 @dataclass(frozen=True)
@@ -95,7 +96,8 @@ def plot_losses(results: dict[str, TrainResult], path: Path) -> None:
     atomic_write_bytes(path, buf.getvalue())
 
 
-def _losses_csv(results: dict[str, TrainResult]) -> bytes:
+def losses_csv(results: dict[str, TrainResult]) -> bytes:
+    """``losses.csv``: one row per agent and epoch, the training and (if held out) validation loss."""
     f = io.StringIO()
     w = csv.writer(f)
     w.writerow(["agent", "epoch", "train_loss", "val_loss"])
@@ -166,7 +168,7 @@ def run(cfg: BCConfig) -> dict[str, Any]:
     save_bc(out, results["pedestrian"], results["vehicle"], policy.dt,
             extra={"settings": asdict(cfg), "split": split, "training": training,
                    "data": {"path": str(cfg.data), "source": s.source, "pairs": len(s.pairs)}})
-    atomic_write_bytes(out / "losses.csv", _losses_csv(results))
+    atomic_write_bytes(out / "losses.csv", losses_csv(results))
     plot_losses(results, out / "loss_curves.png")
     return training
 
