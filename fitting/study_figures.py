@@ -19,6 +19,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from data.plot import dut_background  # noqa: E402
+from fitting.evaluate import representative_rows  # noqa: E402
+from fitting.features import states_from_pairs  # noqa: E402
+from fitting.metrics import classify_outcomes  # noqa: E402
 from pedmujoco.atomic import atomic_path  # noqa: E402
 from pedmujoco.variants import VARIANTS  # noqa: E402
 
@@ -35,12 +39,8 @@ def _save(fig: Any, path: Path) -> None:
 def representative_row(doc: Mapping[str, Any], segs: Sequence[Any]) -> int:
     """The first pair of the first real outcome class in rule order (the evaluator's
     choice for its trajectory figure)."""
-    from fitting.evaluate import _representative_rows
-    from fitting.features import states_from_pairs
-    from fitting.metrics import classify_outcomes
-
-    classes = classify_outcomes(states_from_pairs([s.pair for s in segs]))
-    return _representative_rows(classes)[0][0]
+    classes = classify_outcomes(states_from_pairs(segs))
+    return representative_rows(classes)[0][0]
 
 
 def reward_curves(runs: Mapping[str, Sequence[Path]], path: Path) -> None:
@@ -76,8 +76,6 @@ def site_and_gaze(pair: Any, rolls: Mapping[str, Any], out: Path, dut_root: str 
     ``gaze_arrows.png`` (when a model has gaze); returns the file names written."""
     written = []
     if getattr(pair, "source", "") == "dut":
-        from data.plot import dut_background
-
         bg = dut_background(pair, dut_root)
         if bg is not None:
             im, to_px = bg

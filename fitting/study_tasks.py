@@ -19,7 +19,21 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from pedmujoco.atomic import atomic_write_json
+from data.canonical import load_set
+from data.splits import kfold_pairs
+from fitting import study_figures
+from fitting.bo import BOSettings
+from fitting.evaluate import ModelSpec, evaluate, load_policy, load_population
+from fitting.fit import RunSpec, default_bounds, fit_one, make_objective, policy_for_fit, subset
+from fitting.rollout import full_segments, rollout
+from pedmujoco.atomic import atomic_write_bytes, atomic_write_json
+from pedmujoco.params import Population
+from training.bc import BCConfig, fit_bc, losses_csv, plot_losses
+from training.bc_io import save_bc
+from training.checkpoint import STATE_FILE
+from training.config import PRESETS, TrainConfig
+from training.run_dir import CHECKPOINT
+from training.sac import resume_run, start_run
 
 TaskFn = Callable[[Path, dict[str, Any]], dict[str, Any]]
 
@@ -27,10 +41,6 @@ TaskFn = Callable[[Path, dict[str, Any]], dict[str, Any]]
 def _data(path: str, fold: int | None = None, folds: int = 0, fold_seed: int = 0,
           part: str = "train") -> Any:
     """The canonical set at ``path``, or the ``part`` ("train"/"test") of one of its folds."""
-    from data.canonical import load_set
-    from data.splits import kfold_pairs
-    from fitting.fit import subset
-
     data = load_set(path)
     if fold is None:
         return data
@@ -46,16 +56,13 @@ def train_task(work: Path, s: dict[str, Any]) -> dict[str, Any]:
 
     Resumes from ``work/checkpoint`` when an earlier attempt left one; otherwise starts
     afresh (a folder without a checkpoint holds nothing worth keeping)."""
-    from training.config import PRESETS, TrainConfig
-    from training.sac import CHECKPOINT, resume_run, start_run
-
     over = dict(s["train"])
     d: dict[str, Any] = dict(PRESETS[over.pop("preset", "fast")])
     d.update(over)
     if "net_arch" in d:
         d["net_arch"] = tuple(d["net_arch"])
     cfg = TrainConfig(**d, variant=s["variant"], seed=int(s["seed"]), data=s["data"], torch_threads=1)
-    has_ckpt = any((work / c / "state.pkl").is_file() for c in (CHECKPOINT, f"{CHECKPOINT}.old"))
+    has_ckpt = any((work / c / STATE_FILE).is_file() for c in (CHECKPOINT, f"{CHECKPOINT}.old"))
     if has_ckpt:
         tr = resume_run(work)
     else:
@@ -69,8 +76,6 @@ def train_task(work: Path, s: dict[str, Any]) -> dict[str, Any]:
 
 def train_cleanup(final: Path) -> None:
     """After a run is finished its checkpoint (replay buffers: the bulk) is not needed."""
-    from training.sac import CHECKPOINT
-
     for c in (CHECKPOINT, f"{CHECKPOINT}.old"):
         shutil.rmtree(final / c, ignore_errors=True)
 
@@ -81,16 +86,13 @@ def train_cleanup(final: Path) -> None:
 def bc_task(work: Path, s: dict[str, Any]) -> dict[str, Any]:
     """Behavioural cloning on all pairs, or (``fold`` given) on that fold's training pairs
     only: the validation pairs are not in the set the nets are fitted on."""
-    from pedmujoco.atomic import atomic_write_bytes
-    from training.bc import BCConfig, _losses_csv, fit_bc, plot_losses, save_bc
-
     data = _data(s["data"], s.get("fold"), s.get("folds", 0), s.get("fold_seed", 0), "train")
     cfg = BCConfig(data=s["data"], out=str(work), ped_epochs=int(s["ped_epochs"]),
                    veh_epochs=int(s["veh_epochs"]), seed=int(s["seed"]))
     policy, results, split = fit_bc(data, cfg, where=s["data"])
     save_bc(work, results["pedestrian"], results["vehicle"], policy.dt,
             extra={"settings": dict(s), "split": split})
-    atomic_write_bytes(work / "losses.csv", _losses_csv(results))
+    atomic_write_bytes(work / "losses.csv", losses_csv(results))
     plot_losses(results, work / "loss_curves.png")
     return {"train_pairs": split["train"]}
 
@@ -101,11 +103,8 @@ def bc_task(work: Path, s: dict[str, Any]) -> dict[str, Any]:
 def fit_task(work: Path, s: dict[str, Any]) -> dict[str, Any]:
     """Bayesian optimisation of one trained run's population on all pairs or on one
     fold's training pairs (``fitting.fit.fit_one``; resumes from its checkpoint)."""
-    from fitting.bo import BOSettings
-    from fitting.fit import RunSpec, default_bounds, fit_one, load_policy, make_objective
-
     data = _data(s["data"], s.get("fold"), s.get("folds", 0), s.get("fold_seed", 0), "train")
-    policy = load_policy(RunSpec(s["variant"], s["run"]), data)
+    policy = policy_for_fit(RunSpec(s["variant"], s["run"]), data)
     obj = make_objective(policy, data, int(s["repeats"]), int(s["seed"]), float(s["segment_s"]))
     settings = BOSettings(n_calls=int(s["iters"]), n_initial=int(s["initial"]), seed=int(s["seed"]))
     context: dict[str, Any] = {k: s[k] for k in ("variant", "seed", "fold", "folds", "fold_seed", "repeats",
@@ -120,9 +119,6 @@ def fit_task(work: Path, s: dict[str, Any]) -> dict[str, Any]:
 
 def _policies(models: dict[str, dict[str, Any]], data: Any) -> dict[str, tuple[Any, Any, str]]:
     """name -> (JointPolicy, Population, where the population comes from)."""
-    from fitting.evaluate import load_policy, load_population
-    from pedmujoco.params import Population
-
     out = {}
     for name, m in models.items():
         pol = load_policy(name, m["run"], data)
@@ -137,10 +133,6 @@ def evaluate_task(work: Path, s: dict[str, Any]) -> dict[str, Any]:
     """``fitting.evaluate.evaluate`` of BC and every fitted variant on one data set (full
     length), its tables and (``figures``, the main data set) its figures plus the study's
     site and gaze figures."""
-    from fitting import study_figures
-    from fitting.evaluate import ModelSpec, evaluate
-    from fitting.rollout import full_segments, rollout
-
     data = _data(s["data"])
     specs = [ModelSpec("replay", "replay", None, None, "n/a (replay of the real data)")]
     pols = _policies(s["models"], data)
@@ -160,10 +152,8 @@ def evaluate_task(work: Path, s: dict[str, Any]) -> dict[str, Any]:
 
 
 def cv_score_task(work: Path, s: dict[str, Any]) -> dict[str, Any]:
-    """Validation composite NLL (2 s segments, ``fitting.rollout.Objective``) of every
+    """Validation composite NLL (2 s segments, ``fitting.objective.Objective``) of every
     model fitted on the other folds, on this fold's pairs."""
-    from fitting.fit import make_objective
-
     val = _data(s["data"], s["fold"], s["folds"], s["fold_seed"], "test")
     scores = {}
     for name, (pol, pop, _) in _policies(s["models"], val).items():
