@@ -25,10 +25,14 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from data.canonical import load_set
+from data.dut import resolve_root
 from fitting import study_store
 from fitting.study_plan import STAGES, Task, count_by_stage, plan
 from fitting.study_profiles import StudySettings, profile_defaults, setting_differences
+from fitting.study_report import write_report
 from pedmujoco.atomic import atomic_write_json
+from pedmujoco.variants import VARIANTS
 
 FORMAT = "pedmujoco-study"
 STUDY_JSON = "study.json"
@@ -54,8 +58,6 @@ def _csv_path(text: str, what: str) -> Path:
     if not meta.is_file():
         raise StudyError(f"{what} {text}: its metadata file {meta} is missing")
     try:
-        from data.canonical import load_set
-
         load_set(p)
     except ValueError as e:
         raise StudyError(f"{what} {text}: not a valid canonical data set: {e}") from e
@@ -74,8 +76,6 @@ def _int_list(text: str, what: str) -> tuple[int, ...]:
 
 def settings_from_args(a: argparse.Namespace) -> StudySettings:
     """Profile, then the explicit options; every value checked, nothing written."""
-    from pedmujoco.variants import VARIANTS
-
     d = profile_defaults(a.profile)
     variants = tuple(v.strip() for v in a.variants.split(",") if v.strip())
     bad = [v for v in variants if v not in VARIANTS]
@@ -96,8 +96,6 @@ def settings_from_args(a: argparse.Namespace) -> StudySettings:
         raise StudyError(f"--repeats must be >= 1, got {d['repeats']}")
     if not 1 <= d["initial"] <= d["iters"]:
         raise StudyError(f"--initial must be in [1, --iters={d['iters']}], got {d['initial']}")
-    from data.canonical import load_set
-
     n_pairs = len(load_set(data).pairs)
     if not 2 <= d["folds"] <= n_pairs:
         raise StudyError(f"--folds must be in [2, {n_pairs}] (pairs in {a.data}), got {d['folds']}")
@@ -176,7 +174,7 @@ class Progress:
 
 
 def _remote_execute() -> Any:
-    import ray
+    import ray  # heavy and only needed to run the graph: off the import path of planning
 
     @ray.remote(num_cpus=1)
     def run_task(tasks: str, task_id: str, kind: str, settings: dict[str, Any], *deps: Any) -> dict:
@@ -187,7 +185,7 @@ def _remote_execute() -> Any:
 
 def run_graph(tasks: list[Task], tasks_dir: Path, state: dict[str, Any], save: Any) -> None:
     """Submit every unfinished task with its dependencies' ObjectRefs, collect as they end."""
-    import ray
+    import ray  # off the import path (see _remote_execute)
 
     run_task = _remote_execute().options(max_retries=TASK_RETRIES, retry_exceptions=True)
     refs: dict[str, Any] = {}
@@ -234,7 +232,7 @@ def run_graph(tasks: list[Task], tasks_dir: Path, state: dict[str, Any], save: A
 
 def _init_ray(address: str | None, cpus: int | None) -> bool:
     """Connect (True if this call started or joined a runtime it must shut down)."""
-    import ray
+    import ray  # off the import path (see _remote_execute)
 
     if ray.is_initialized():  # a caller (a test) already holds a runtime: use it
         return False
@@ -248,8 +246,6 @@ def _init_ray(address: str | None, cpus: int | None) -> bool:
 
 def _dut_root() -> str | None:
     try:
-        from data.dut import resolve_root
-
         return str(resolve_root())
     except FileNotFoundError:
         return None
@@ -285,7 +281,7 @@ def run_study(a: argparse.Namespace) -> int:
                        invocation=p.get("invocation"))
         state["tasks"][t.id] = rec
     started = _init_ray(a.ray_address, a.cpus)
-    import ray
+    import ray  # off the import path (see _remote_execute)
 
     state["ray"] = {"address": a.ray_address or "local", "cpus": ray.cluster_resources().get("CPU")}
     w0 = time.perf_counter()
@@ -304,8 +300,6 @@ def run_study(a: argparse.Namespace) -> int:
     state["summary"] = {s: statuses.count(s) for s in ("done", "reused", "failed", "skipped")}
     state["summary"]["task_wall_s"] = sum(float(r.get("wall_s", 0.0)) for r in state["tasks"].values())
     state["summary"]["task_cpu_s"] = sum(float(r.get("cpu_s", 0.0)) for r in state["tasks"].values())
-    from fitting.study_report import write_report
-
     write_report(out, st, tasks, state)
     save()
     bad = {k: r["error"] for k, r in state["tasks"].items() if r["status"] in ("failed", "skipped")}

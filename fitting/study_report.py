@@ -22,6 +22,7 @@ import numpy as np
 from fitting.study_plan import BC, MAIN, Task
 from fitting.study_profiles import StudySettings
 from pedmujoco.atomic import atomic_write_bytes, atomic_write_json, atomic_write_text
+from pedmujoco.variants import VARIANTS
 
 #: The paper's Table 2 (Leeds data, another site and data set than the study's).
 PAPER_LEEDS = {"NLL": {"BC": 3.92, "NC": 3.57, "VC": 3.28, "MC": 3.19, "VMC": 2.42},
@@ -57,8 +58,6 @@ def _read(path: Path) -> dict[str, Any] | None:
 def _own_params(pop: Mapping[str, float] | None, variant: str) -> dict[str, float]:
     """The population values of the parameters ``variant`` has (the fitted ones); the
     evaluator stores all eight, the rest at the midpoint, unused by the model."""
-    from pedmujoco.variants import VARIANTS
-
     if not pop or variant not in VARIANTS:
         return {}
     names = VARIANTS[variant].params
@@ -221,6 +220,7 @@ def report_markdown(st: StudySettings, res: Mapping[str, Any], state: Mapping[st
 
 def write_report(out: Path, st: StudySettings, tasks: Sequence[Task], state: Mapping[str, Any]) -> None:
     """results.json, REPORT.md and figures/ from whatever tasks finished."""
+    # matplotlib and the evaluator stack (torch) only when a report is written
     from fitting.study_figures import reward_curves
 
     tdir = out / "tasks"

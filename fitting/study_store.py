@@ -50,6 +50,7 @@ def execute(tasks: str, task_id: str, kind: str, settings: dict[str, Any]) -> di
 
     Idempotent: a task already published (an earlier attempt finished but its answer was
     lost with a killed driver) is not run again."""
+    # the project's whole stack (torch, SB3, MuJoCo): imported in the worker that runs a task
     from fitting.study_tasks import CLEANUP, TASKS
 
     root = Path(tasks)
