@@ -76,6 +76,9 @@ class TrainConfig:
     budget that means the same on a shared, loaded machine as on an idle one."""
     data: str = ""
     """Canonical data set (CSV with meta.json): its start-state KDE and site geometry; '' = embedded."""
+    tensorboard: bool = True
+    """Write SB3's and the trainer's scalars for both agents to RUN/tensorboard/<agent>
+    (training.tb_log); --no-tensorboard turns it off."""
 
     def __post_init__(self) -> None:
         get_variant(self.variant)  # raises with the known names
@@ -132,7 +135,7 @@ def build_parser(prog: str = "python -m training.sac") -> argparse.ArgumentParse
     p = argparse.ArgumentParser(prog=prog, description="Train pedestrian and vehicle SAC agents "
                                 "together from the same joint episodes.")
     docs = field_docs(TrainConfig)
-    add_fields(p, TrainConfig, given_only=True, skip=("rerun_every", "variant"))
+    add_fields(p, TrainConfig, given_only=True, skip=("rerun_every", "variant", "tensorboard"))
     p.add_argument("--variant", type=str, default=None,
                    help=f"{docs['variant']} (default: 'VMC'); known: {', '.join(VARIANTS)}")
     p.add_argument("--rerun", "--rerun-every", dest="rerun_every", type=int, default=None, metavar="N",
@@ -145,12 +148,14 @@ def build_parser(prog: str = "python -m training.sac") -> argparse.ArgumentParse
                    help="continue the run in DIR from its last checkpoint (replay buffers included); "
                         "only --steps and the stopping settings may change")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--no-tensorboard", dest="tensorboard", action="store_false", default=None,
+                   help="write no TensorBoard event files (default: RUN/tensorboard/<agent>)")
     return p
 
 
 #: Settings that may differ on --resume (they change when to stop, not what is learned).
 RESUMABLE = ("steps", "stop_success", "max_minutes", "max_cpu_minutes", "eval_every", "log_every",
-             "checkpoint_every", "rerun_every", "rerun_rollouts")
+             "checkpoint_every", "rerun_every", "rerun_rollouts", "tensorboard")
 
 
 def explicit_overrides(ns: argparse.Namespace) -> dict[str, Any]:

@@ -16,13 +16,11 @@ from __future__ import annotations
 import sys
 import time
 from collections import deque
-from importlib.util import find_spec
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
-from stable_baselines3.common.logger import configure
 from tqdm import tqdm
 
 from pedmujoco.env import PED, VEH
@@ -40,6 +38,7 @@ from training.policy import SACJointPolicy
 from training.run_dir import AGENTS
 from training.schedules import EveryNSteps, StopAfterMinutes, first_stop
 from training.site import Site
+from training.tb_log import TensorBoardLog
 
 
 class Timers:
@@ -103,17 +102,11 @@ class Trainer:
                            for k, a in enumerate(AGENTS)}
             for i in range(n):
                 self._reset_slot(i)
-        for a in AGENTS:
-            self._set_logger(a)
+        self.tb = TensorBoardLog(self.out, n, enabled=cfg.tensorboard)  # SB3's loggers, per agent
+        self.tb.attach(self.models)
         self.obs = dict(zip(AGENTS, self.sim.observe(), strict=True))
 
     # --- models --------------------------------------------------------------------
-    def _set_logger(self, agent: str) -> None:
-        """SB3's logger: TensorBoard when installed, otherwise records kept in memory only."""
-        formats = ["tensorboard"] if find_spec("tensorboard") is not None else []
-        folder = str(self.out / "tensorboard" / agent) if formats else None
-        self.models[agent].set_logger(configure(folder, formats))
-
     def grad_steps(self) -> int:
         return int(self.models[PED]._n_updates)
 
@@ -173,6 +166,7 @@ class Trainer:
                 buf.add(self.obs[a][i], nxt[a][i], scaled[a][i], np.array([rewards[a][i]]),
                         np.array([terminal[i]]), [{}])
             self.ret[a] += np.where(was_live[a], rewards[a], 0.0)
+        self.tb.add_step(info, was_live)
         t3 = time.perf_counter()
         now = self.sim.steps
         for a, arrived in ((PED, sim.ped_done & ~sim.collided), (VEH, sim.veh_done & ~sim.collided)):
@@ -180,6 +174,7 @@ class Trainer:
             self.goal_step[a][newly] = now[newly]
         for slot in np.flatnonzero(info.ended).tolist():
             self._record_episode(slot)
+            self.tb.end_episode(slot)
             self._reset_slot(slot)
         if info.ended.any():
             o_ped, o_veh = sim.observe()
@@ -225,6 +220,7 @@ class Trainer:
                    grad_steps=self.grad_steps())
         self.eval_rows.append(row)
         write_csv(self.out / "eval.csv", EVAL_FIELDS, self.eval_rows)
+        self.tb.log_eval(self.models, row, self.env_steps)
         self.timers.add("evaluate", time.perf_counter() - t0)
         return row
 
@@ -260,11 +256,7 @@ class Trainer:
                "veh_first": mean("veh_first"), "window_episodes": len(self.window)}
         self.progress_rows.append(row)
         self.window = []
-        for a in AGENTS:
-            lg = self.models[a].logger
-            for k in ("ped_return", "veh_return", "success_rate", "collision_rate"):
-                lg.record(f"rollout/{k}", row[k])
-            lg.dump(self.env_steps)
+        self.tb.log(self.models, row, self.env_steps)
         write_csv(self.out / "progress.csv", PROGRESS_FIELDS, self.progress_rows)
 
     def write_outputs(self) -> None:
