@@ -21,7 +21,8 @@ of rollout ``R`` is also called ``R`` and holds simulation time in seconds):
 - ``R/params`` (static): individual non-policy parameters, population, outcome.
 - ``R/pedestrian/eye``, ``R/vehicle/eye`` (optional): rendered egocentric frames.
 
-Open with ``rerun OUT.rrd``. Read back offline with ``rerun rrd print OUT.rrd``.
+Open with ``rerun OUT.rrd``: it opens with the blueprint of :mod:`pedmujoco.record_layout`
+(top-down view, gaze view, speeds, beliefs with their sd, reward terms; a tab per rollout). Read back offline with ``rerun rrd print OUT.rrd``.
 
 The command line that loads a run and records it is ``python -m training.views record``.
 """
@@ -39,6 +40,7 @@ import rerun as rr
 from pedmujoco.atomic import atomic_path
 from pedmujoco.episode_trace import EpisodeTrace
 from pedmujoco.gl import render_safely
+from pedmujoco.record_layout import recording_blueprint
 from pedmujoco.render import BELIEF_SD_MULT, GAZE_RAY_LENGTH, EpisodeRenderer  # the views draw alike
 from pedmujoco.vision import eccentricity_deg
 
@@ -188,14 +190,17 @@ def record_rollouts(traces: Sequence[EpisodeTrace], rrd_path: str | os.PathLike[
         raise ValueError("record_rollouts: no traces given")
     out = Path(rrd_path)
     with atomic_path(out) as tmp:
-        rec = rr.RecordingStream(APPLICATION_ID)
-        rec.save(str(tmp))
-        if recording_name:
-            rec.send_recording_name(recording_name)
-        _log_site(rec, traces[0])
         rendered: list[dict[str, list[np.ndarray]] | None] = [None] * len(traces)
         if frames:
             rendered = [render_safely(_egocentric_frames, t) for t in traces]
+        with_frames = all(r is not None for r in rendered)
+        rec = rr.RecordingStream(APPLICATION_ID)
+        # The layout the viewer opens with (pedmujoco.record_layout), in the same file.
+        rec.save(str(tmp), default_blueprint=recording_blueprint(
+            [rollout_name(i) for i in range(len(traces))], frames=with_frames))
+        if recording_name:
+            rec.send_recording_name(recording_name)
+        _log_site(rec, traces[0])
         for i, (trace, fr) in enumerate(zip(traces, rendered, strict=True)):
             _log_rollout(rec, trace, i, fr)
         rec.flush()

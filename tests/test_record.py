@@ -144,3 +144,22 @@ def test_noisy_variant_has_uncertain_beliefs_and_a_mismatched_variant_is_refused
     assert np.all(tr.veh_x_var > 0) and np.all(tr.ped_var[:, :2] > 0)
     with pytest.raises(ValueError, match="does not match"):
         run_episode(ConstantPolicy("VC"), "NC", seed=2)
+
+
+def test_recording_opens_with_the_blueprint(traces, tmp_path):
+    # `rerun rrd print` lists the blueprint store beside the recording; -vvv prints its views:
+    # per rollout a tab with the top-down view, the gaze view and six time series (speeds,
+    # three belief plots with their sd, gaze, reward terms) on that rollout's entities.
+    rrd = record_rollouts(traces, tmp_path / "bp.rrd")
+    summary = _rrd_print(rrd)
+    assert "Blueprint" in summary and "/viewport" in summary
+    full = _rrd_print(rrd, "-vvv")
+    assert full.count("TimeSeries") == 6 * len(traces)
+    for name in ("top-down", "pedestrian gaze", "speeds (m/s)", "reward terms", "belief of the vehicle x",
+                 "belief of the vehicle speed", "belief of the pedestrian x, y"):
+        assert full.count(name) == len(traces), name
+    for i in range(len(traces)):
+        p = rollout_name(i)
+        for query in (f"/{p}/pedestrian/**", f"/{p}/vehicle/**", f"/{p}/plots/state/ped_speed_mps",
+                      f"/{p}/plots/belief/veh_x_*"):
+            assert query in full, query
