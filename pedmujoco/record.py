@@ -22,7 +22,8 @@ of rollout ``R`` is also called ``R`` and holds simulation time in seconds):
 - ``R/pedestrian/eye``, ``R/vehicle/eye`` (optional): rendered egocentric frames.
 
 Open with ``rerun OUT.rrd``: it opens with the blueprint of :mod:`pedmujoco.record_layout`
-(top-down view, gaze view, speeds, beliefs with their sd, reward terms; a tab per rollout). Read back offline with ``rerun rrd print OUT.rrd``.
+(top-down view, gaze view, speeds, beliefs with their sd, reward terms; a tab per rollout).
+Read back offline with ``rerun rrd print OUT.rrd``.
 
 The command line that loads a run and records it is ``python -m training.views record``.
 """
