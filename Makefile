@@ -21,6 +21,7 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(PY) -m pedmujoco.demo
 	$(PY) -m training.demo
+	$(PY) -m fitting.demo_replay
 
 test: $(STAMP)
 	$(PY) -m pytest -q -n 2 tests

@@ -21,10 +21,11 @@ from typing import NamedTuple
 import numpy as np
 
 from data.canonical import MAX_SPEED, DataFormatError
+from data.sources import CQUT
 
 PROJECT_ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_ROOT = PROJECT_ROOT / ".." / "shared" / "data" / "cqut"
-ENV_VAR = "PEDMUJOCO_CQUT"
+ENV_VAR = CQUT.env_var  # "PEDMUJOCO_CQUT"
 FILE_GLOB = "*.txt"
 N_CELLS = 13  # cells holding data; any further cells must be empty
 COLUMNS = (
@@ -38,11 +39,12 @@ SPEED_COLUMNS = ("ped_speed", "veh_speed")
 def resolve_root(root: str | os.PathLike[str] | None = None) -> Path:
     """``root`` if given, else ``$PEDMUJOCO_CQUT``, else ``../shared/data/cqut``.
     ``root`` may be this folder or the upstream ``CQUT-PVI/`` folder (any ``*.txt``)."""
+    given = root is not None or bool(os.environ.get(ENV_VAR))
     if root is None:
         root = os.environ.get(ENV_VAR) or DEFAULT_ROOT
     p = Path(root)
     if not p.is_dir() or not data_files(p):
-        raise FileNotFoundError(f"{p}: no CQUT-PVI data here (expected {FILE_GLOB} event files)")
+        raise FileNotFoundError(CQUT.missing_message(p, given, f"{FILE_GLOB} event files"))
     return p.resolve()
 
 

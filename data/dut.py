@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from data.canonical import MAX_SPEED, DataFormatError
+from data.sources import DUT
 from data.tracks import Clip, FrameMap, Track
 from pedmujoco.geometry import SiteGeometry
 
@@ -35,7 +36,7 @@ DT = 0.1  # s, resampled step
 PROJECT_ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_ROOT = PROJECT_ROOT / ".." / "shared" / "data" / "dut"
 SITE_FILE = Path(__file__).with_name("dut_site.txt")
-ENV_VAR = "PEDMUJOCO_DUT"
+ENV_VAR = DUT.env_var  # "PEDMUJOCO_DUT"
 PED_COLUMNS = ("id", "frame", "label", "x_est", "y_est", "vx_est", "vy_est")
 VEH_COLUMNS = ("id", "frame", "label", "x_est", "y_est", "psi_est", "vel_est")
 CROSSER_Y_MARGIN = 3.0  # m beyond the zebra along the road where a crossing still counts
@@ -45,11 +46,12 @@ MIN_OFFSET_NCC = 0.5  # an estimated clip offset needs this correlation (annotat
 
 def resolve_root(root: str | os.PathLike[str] | None = None) -> Path:
     """``root`` if given, else ``$PEDMUJOCO_DUT``, else ``../shared/data/dut``."""
+    given = root is not None or bool(os.environ.get(ENV_VAR))
     if root is None:
         root = os.environ.get(ENV_VAR) or DEFAULT_ROOT
     p = Path(root)
     if not (p / "trajectories_filtered").is_dir():
-        raise FileNotFoundError(f"{p}: no DUT data here (expected trajectories_filtered/)")
+        raise FileNotFoundError(DUT.missing_message(p, given, "trajectories_filtered/"))
     return p.resolve()
 
 

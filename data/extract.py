@@ -46,8 +46,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m data.extract", description=__doc__.split("\n")[0])
     ap.add_argument("--source", required=True, choices=["dut", "cqut", "canonical"])
     ap.add_argument("--root", default=None,
-                    help="DUT folder (default $PEDMUJOCO_DUT or ../shared/data/dut), "
-                         "or the canonical CSV for --source canonical")
+                    help="the upstream repository's data folder as it is: DUT's data/ (default "
+                         "$PEDMUJOCO_DUT or ../shared/data/dut), CQUT-PVI's CQUT-PVI/ (default "
+                         "$PEDMUJOCO_CQUT or ../shared/data/cqut); the canonical CSV for --source "
+                         "canonical")
     ap.add_argument("--window", type=float, default=None,
                     help="synchronised window kept (s; default 6, CQUT 4: its events are short)")
     ap.add_argument("--strict", action="store_true",

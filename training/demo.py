@@ -1,9 +1,11 @@
-"""``make demo`` part 2: a short VMC training run, then its success rate on fresh start states.
+"""``make demo`` part 2: a short VMC training run, its success rate on fresh start states, a video.
 
 A few minutes of wall-clock are far from a trained model (see docs/training.md for
 the time to 95% success); the point is to show the whole path: training writes a run
 folder, ``training.policy.load_run`` loads it, and the batched evaluator scores it on
-start states that neither training nor its periodic evaluations used.
+start states that neither training nor its periodic evaluations used. It ends by
+rendering one episode of the trained pair (top and pedestrian-gaze views) to
+``demo/episode.mp4`` so there is something to watch.
 """
 
 from __future__ import annotations
@@ -15,7 +17,10 @@ from pathlib import Path
 
 import numpy as np
 
+from pedmujoco.gl import GLUnavailable
+from pedmujoco.render import render_episode
 from pedmujoco.sim import BatchSim, draw_episode
+from pedmujoco.trace import run_episode
 from training.config import TrainConfig
 from training.evaluator import evaluate_policy_batch
 from training.policy import load_run
@@ -39,12 +44,25 @@ def score_on_fresh_states(run_dir: Path, episodes: int, seed: int) -> dict[str, 
     return evaluate_policy_batch(sim, draws, act)
 
 
+DEMO_VIDEO = Path("demo") / "episode.mp4"
+DEMO_VIEWS = ("top", "pedestrian")  # the site from above and what the pedestrian's gaze sees
+
+
+def render_demo_episode(run_dir: Path, out: Path, seed: int) -> str:
+    """One episode of the run's deterministic pair rendered to ``out``; returns its outcome."""
+    pol = load_run(run_dir)
+    trace = run_episode(pol, seed=seed, config=pol.sim_config)
+    render_episode(trace, DEMO_VIEWS, out=out)
+    return ", ".join(k for k, v in trace.outcome.items() if v) or "no outcome"
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--minutes", type=float, default=4.0, help="training wall-clock budget")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--episodes", type=int, default=300, help="fresh evaluation episodes")
     p.add_argument("--out", default=None)
+    p.add_argument("--video", type=Path, default=DEMO_VIDEO, help="mp4 of one episode of the trained pair")
     a = p.parse_args(argv)
     out = Path(a.out) if a.out else Path("runs") / f"demo-VMC-{a.seed}-{time.strftime('%Y%m%d-%H%M%S')}"
     cfg = TrainConfig(variant="VMC", seed=a.seed, steps=10**8, max_minutes=a.minutes)
@@ -60,6 +78,12 @@ def main(argv: list[str] | None = None) -> int:
           f"pedestrian crossed first {r['ped_first']:.1%}")
     print(f"reward curve: {out / 'reward_curve.png'}; continue training with: "
           f"python -m training.sac --resume {out} --steps N")
+    try:
+        outcome = render_demo_episode(out, a.video, a.seed)
+    except GLUnavailable as e:
+        print(f"no video: {e}", file=sys.stderr)
+        return 0
+    print(f"one episode of the trained pair ({outcome}), top and pedestrian-gaze views: {a.video}")
     return 0
 
 
