@@ -1,0 +1,91 @@
+"""make demo's videos: one episode of the trained pair, and a real DUT pair against the fitted VMC
+(with a tiny stand-in for the committed models/dut/VMC made here)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import imageio.v3 as iio
+import numpy as np
+import pytest
+
+import pedmujoco.gl as G
+from data.canonical import Pair, load_set, make_set, write_set
+from fitting import demo_replay
+from pedmujoco.geometry import SiteGeometry
+from pedmujoco.params import Population
+from pedmujoco.scene import CrossingScene
+from training.config import TrainConfig
+from training.demo import DEMO_VIEWS, render_demo_episode
+from training.sac import train
+
+TINY = dict(n_envs=4, net_arch=(8,), batch_size=16, buffer_size=1_000, learning_starts=32,
+            gradient_steps=1, eval_every=10_000, eval_episodes=4, log_every=64, checkpoint_every=10_000,
+            tensorboard=False)
+
+
+def _needs_gl() -> None:
+    try:
+        G.make_renderer(CrossingScene().model, 32, 24).close()
+    except G.GLUnavailable as e:
+        pytest.skip(f"no OpenGL backend on this machine, nothing can be rendered: {e}")
+
+
+def _synthetic_dut_like(path: Path) -> None:
+    site = SiteGeometry()
+    rng = np.random.default_rng(0)
+    pairs = []
+    for k in range(10):  # the start-state KDE needs more pairs than its 5 features
+        n = 21
+        t = np.arange(n) * 0.1
+        v, w = rng.uniform(3.0, 6.0), rng.uniform(1.0, 1.6)
+        pairs.append(Pair(
+            pair_id=f"clip01_p{k}", source="dut", dt=0.1, site=site, t=t,
+            ped_x=np.full(n, rng.uniform(-2.0, 2.0)), ped_y=rng.uniform(-5.0, -3.5) + w * t,
+            ped_speed=np.full(n, w), ped_heading=np.zeros(n),
+            veh_x=rng.uniform(12.0, 25.0) - v * t, veh_y=np.zeros(n),
+            veh_speed=np.full(n, v), veh_heading=np.full(n, np.pi),
+            meta={"clip": "c1", "ped_track_id": k, "veh_track_id": 100 + k, "time_offset_s": 0.0,
+                  "n_others_within_10m": 0}))
+    write_set(make_set(pairs, "dut", 0.1, site), path)
+
+
+def test_demo_episode_video_has_both_views(tmp_path: Path) -> None:
+    _needs_gl()
+    run = train(TrainConfig(**TINY, variant="VMC", steps=64), tmp_path / "run")
+    out = tmp_path / "demo" / "episode.mp4"
+    outcome = render_demo_episode(run, out, seed=0)
+    assert outcome and out.is_file()
+    frames = iio.imread(out)
+    assert frames.shape[0] >= 2 and frames.std() > 1.0  # a moving, non-blank picture
+    assert frames.shape[2] == len(DEMO_VIEWS) * G.DEFAULT_WIDTH  # the views side by side
+
+
+def test_dut_replay_without_models_is_skipped_with_a_message(tmp_path: Path,
+                                                             capsys: pytest.CaptureFixture[str]) -> None:
+    assert demo_replay.main(["--models", str(tmp_path / "models" / "dut" / "VMC"),
+                             "--out", str(tmp_path / "x.mp4")]) == 0
+    assert "no committed DUT models" in capsys.readouterr().out
+    assert not (tmp_path / "x.mp4").exists()
+
+
+def test_dut_replay_renders_a_real_pair_against_the_fitted_vmc(tmp_path: Path,
+                                                              capsys: pytest.CaptureFixture[str]) -> None:
+    _needs_gl()
+    data = tmp_path / "dut.csv"
+    _synthetic_dut_like(data)
+    models = tmp_path / "models" / "dut" / "VMC"
+    train(TrainConfig(**TINY, variant="VMC", steps=64, data=str(data)), models)
+    fitted = Population.midpoint().to_flat()
+    (models / "result.json").write_text(json.dumps({"best": fitted, "nll": 1.0, "evaluations": []}))
+    out = tmp_path / "demo" / "dut_pair.mp4"
+    pair = load_set(data).pairs[1].pair_id
+    assert demo_replay.main(["--models", str(models), "--pair", pair, "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert f"DUT pair {pair}" in printed and str(out) in printed
+    assert iio.imread(out).shape[0] >= 2
+    # A result.json without the fitted population is refused, naming the file.
+    (models / "result.json").write_text(json.dumps({"nll": 1.0}))
+    assert demo_replay.main(["--models", str(models), "--out", str(tmp_path / "y.mp4")]) == 2
+    assert "result.json" in capsys.readouterr().err
