@@ -61,7 +61,8 @@ def replay_pair(models: Path, data: Path, pair_id: str | None, out: Path, seed: 
 
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m fitting.demo_replay", description=__doc__.split("\n")[0])
-    p.add_argument("--models", type=Path, default=DEFAULT_MODELS, help="run folder with the fit's result.json")
+    p.add_argument("--models", type=Path, default=DEFAULT_MODELS,
+                   help="run folder with the fit's result.json")
     p.add_argument("--data", type=Path, default=None,
                    help="canonical DUT set (default: the one the run was trained on, from its config.json)")
     p.add_argument("--pair", default=None, help="pair_id (default: the first pair)")
