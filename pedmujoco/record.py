@@ -19,7 +19,7 @@ of rollout ``R`` is also called ``R`` and holds simulation time in seconds):
   actions (logged at the state they were taken in), reward terms (at the state they
   were received in).
 - ``R/params`` (static): individual non-policy parameters, population, outcome.
-- ``R/pedestrian/eye``, ``R/vehicle/eye`` (optional): rendered egocentric frames.
+- ``R/pedestrian/eye``, ``R/driver/eye`` (optional): rendered egocentric frames.
 
 Open with ``rerun OUT.rrd``: it opens with the blueprint of :mod:`pedmujoco.record_layout`
 (top-down view, gaze view, speeds, beliefs with their sd, reward terms; a tab per rollout).
