@@ -99,6 +99,9 @@ def test_frames_are_recorded_when_gl_works(traces, tmp_path):
     rows = _rows_per_entity(record_rollouts([short], tmp_path / "f.rrd", frames=True))
     p = "/" + rollout_name(0)
     assert rows[f"{p}/pedestrian/eye"] == rows[f"{p}/driver/eye"] == short.n_steps + 1
+    # With frames the blueprint's gaze view is the rendered eye camera.
+    full = _rrd_print(tmp_path / "f.rrd", "-vvv")
+    assert "pedestrian gaze (eye camera)" in full and "following the pedestrian" not in full
 
 
 def test_no_gl_still_writes_the_recording_and_warns_once(traces, tmp_path, monkeypatch):
