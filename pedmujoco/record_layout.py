@@ -72,4 +72,5 @@ def recording_blueprint(rollouts: list[str], frames: bool) -> rrb.Blueprint:
     if not rollouts:
         raise ValueError("recording_blueprint: no rollouts")
     tabs = rrb.Tabs(*(rollout_layout(p, frames) for p in rollouts), active_tab=0)
-    return rrb.Blueprint(tabs, rrb.TimePanel(state="expanded"), collapse_panels=True)
+    # The first rollout's timeline is selected, so pressing play plays the first tab.
+    return rrb.Blueprint(tabs, rrb.TimePanel(state="expanded", timeline=rollouts[0]), collapse_panels=True)
