@@ -82,3 +82,12 @@ def test_no_tensorboard_writes_no_event_files(tmp_path: Path) -> None:
     run = train(cfg, tmp_path / "run")
     assert not list(run.rglob("events.out.tfevents*"))
     assert (run / "progress.csv").is_file()
+
+
+def test_missing_tensorboard_package_is_a_clear_error(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import training.tb_log as T
+
+    monkeypatch.setattr(T, "find_spec", lambda name: None)
+    with pytest.raises(RuntimeError, match="--no-tensorboard"):
+        T.TensorBoardLog(tmp_path, 4).attach({})
+    T.TensorBoardLog(tmp_path, 4, enabled=False)  # off: no package needed

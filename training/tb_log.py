@@ -23,6 +23,7 @@ that were running start their sums at 0 (only the first window's ``reward/*`` is
 
 from __future__ import annotations
 
+from importlib.util import find_spec
 from pathlib import Path
 from typing import Any
 
@@ -48,6 +49,9 @@ class TensorBoardLog:
 
     def attach(self, models: dict[str, SAC]) -> None:
         """Point each model's SB3 logger at ``RUN/tensorboard/<agent>`` (or at memory only)."""
+        if self.enabled and find_spec("tensorboard") is None:
+            raise RuntimeError("the tensorboard package is not installed (it is a dependency of "
+                               "pedmujoco: pip install tensorboard), or train with --no-tensorboard")
         for a in AGENTS:
             if self.enabled:
                 models[a].set_logger(configure(str(self.out / TENSORBOARD_DIR / a), ["tensorboard"]))
