@@ -84,7 +84,8 @@ def test_no_tensorboard_writes_no_event_files(tmp_path: Path) -> None:
     assert (run / "progress.csv").is_file()
 
 
-def test_missing_tensorboard_package_is_a_clear_error(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_missing_tensorboard_package_is_a_clear_error(tmp_path: Path,
+                                                      monkeypatch: pytest.MonkeyPatch) -> None:
     import training.tb_log as T
 
     monkeypatch.setattr(T, "find_spec", lambda name: None)
