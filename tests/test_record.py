@@ -99,6 +99,9 @@ def test_frames_are_recorded_when_gl_works(traces, tmp_path):
     rows = _rows_per_entity(record_rollouts([short], tmp_path / "f.rrd", frames=True))
     p = "/" + rollout_name(0)
     assert rows[f"{p}/pedestrian/eye"] == rows[f"{p}/driver/eye"] == short.n_steps + 1
+    # With frames the blueprint's gaze view is the rendered eye camera.
+    full = _rrd_print(tmp_path / "f.rrd", "-vvv")
+    assert "pedestrian gaze (eye camera)" in full and "following the pedestrian" not in full
 
 
 def test_no_gl_still_writes_the_recording_and_warns_once(traces, tmp_path, monkeypatch):
@@ -144,3 +147,22 @@ def test_noisy_variant_has_uncertain_beliefs_and_a_mismatched_variant_is_refused
     assert np.all(tr.veh_x_var > 0) and np.all(tr.ped_var[:, :2] > 0)
     with pytest.raises(ValueError, match="does not match"):
         run_episode(ConstantPolicy("VC"), "NC", seed=2)
+
+
+def test_recording_opens_with_the_blueprint(traces, tmp_path):
+    # `rerun rrd print` lists the blueprint store beside the recording; -vvv prints its views:
+    # per rollout a tab with the top-down view, the gaze view and six time series (speeds,
+    # three belief plots with their sd, gaze, reward terms) on that rollout's entities.
+    rrd = record_rollouts(traces, tmp_path / "bp.rrd")
+    summary = _rrd_print(rrd)
+    assert "Blueprint" in summary and "/viewport" in summary
+    full = _rrd_print(rrd, "-vvv")
+    assert full.count("TimeSeries") == 6 * len(traces)
+    for name in ("top-down", "pedestrian gaze", "speeds (m/s)", "reward terms", "belief of the vehicle x",
+                 "belief of the vehicle speed", "belief of the pedestrian x, y"):
+        assert full.count(name) == len(traces), name
+    for i in range(len(traces)):
+        p = rollout_name(i)
+        for query in (f"/{p}/pedestrian/**", f"/{p}/vehicle/**", f"/{p}/plots/state/ped_speed_mps",
+                      f"/{p}/plots/belief/veh_x_*"):
+            assert query in full, query
