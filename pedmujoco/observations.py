@@ -31,6 +31,7 @@ _T = Feature("t", 0.0, 20.0, "s")
 _PED_X = Feature("ped_x", -20.0, 20.0, "m")
 _PED_Y = Feature("ped_y", -12.0, 8.0, "m")
 _HEADING = Feature("ped_heading", -math.pi, math.pi, "rad")
+_C_TIME_PED = Feature("c_time_ped", 0.0, 1.5, "1/s")
 
 
 def pedestrian_features(v: Variant) -> list[Feature]:
@@ -61,6 +62,13 @@ def pedestrian_features(v: Variant) -> list[Feature]:
         f += [Feature("mu_nu_veh", 0.0, 0.1, "rad"), Feature("sigma_nu_veh", 0.0, 0.01, "rad")]
     if v.veh_lowpass:
         f += [Feature("mu_w_veh", 0.0, 10.0, "-"), Feature("sigma_w_veh", 0.0, 1.0, "-")]
+    # Opt-in parameters (issue 15), appended so the paper's variants' tables are unchanged.
+    if v.time_cost:
+        f += [_C_TIME_PED, Feature("mu_c_time_veh", 0.0, 1.0, "1/s"),
+              Feature("sigma_c_time_veh", 0.0, 0.1, "1/s")]
+    if v.veh_comfort:
+        f += [Feature("mu_c_comfort_veh", 0.0, 0.5, "1/((m/s^2)^2 s)"),
+              Feature("sigma_c_comfort_veh", 0.0, 0.05, "1/((m/s^2)^2 s)")]
     return f
 
 
@@ -97,6 +105,12 @@ def vehicle_features(v: Variant) -> list[Feature]:
         f += [Feature("mu_nu_ped", 0.0, 0.1, "rad"), Feature("sigma_nu_ped", 0.0, 0.01, "rad")]
     if v.ped_effort:
         f += [Feature("mu_w_ped", 0.0, 0.5, "-"), Feature("sigma_w_ped", 0.0, 0.05, "-")]
+    # Opt-in parameters (issue 15), appended so the paper's variants' tables are unchanged.
+    if v.time_cost:
+        f += [Feature("c_time_veh", 0.0, 1.5, "1/s"), Feature("mu_c_time_ped", 0.0, 1.0, "1/s"),
+              Feature("sigma_c_time_ped", 0.0, 0.1, "1/s")]
+    if v.veh_comfort:
+        f.append(Feature("c_comfort_veh", 0.0, 0.7, "1/((m/s^2)^2 s)"))
     return f
 
 

@@ -9,6 +9,7 @@ highway-env's ``_rewards`` / ``_is_terminated`` / ``_is_truncated``.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import NamedTuple
 
 import numpy as np
@@ -16,7 +17,8 @@ import numpy as np
 from pedmujoco import zones
 from pedmujoco.geometry import AgentDims, SiteGeometry
 from pedmujoco.numeric import any_true
-from pedmujoco.rewards import RewardConfig, pedestrian_terms, vehicle_terms
+from pedmujoco.rewards import RewardConfig, comfort_cost, pedestrian_terms, vehicle_terms
+from pedmujoco.variants import Variant
 
 
 class Events(NamedTuple):
@@ -59,13 +61,38 @@ def detect_events(g: SiteGeometry, dims: AgentDims, ped_x: np.ndarray, ped_y: np
     return Events(ped_arrived, veh_arrived, nonyield, off, collided, in_zone, nonyield_given | nonyield)
 
 
+class EpisodeCosts(NamedTuple):
+    """The opt-in reward coefficients of a step, (N,) each, or None where the variant keeps the
+    paper's fixed reward (``RewardConfig.arrive_time_cost``, no comfort term)."""
+
+    ped_time: np.ndarray | None = None  # 1/s
+    veh_time: np.ndarray | None = None  # 1/s
+    veh_comfort: np.ndarray | None = None  # the step's comfort cost (reward units)
+
+
+_NO_COSTS = EpisodeCosts()
+
+
+def episode_costs(v: Variant, value: Callable[[str], np.ndarray], veh_accel: np.ndarray, dt: float,
+                  veh_live: np.ndarray) -> EpisodeCosts:
+    """The coefficients the variant draws per episode, read by name (``BatchSim.episode_value``)."""
+    if not (v.time_cost or v.veh_comfort):
+        return EpisodeCosts()
+    comfort = comfort_cost(veh_accel, value("c_comfort_veh"), dt, veh_live) if v.veh_comfort else None
+    if v.time_cost:
+        return EpisodeCosts(value("c_time_ped"), value("c_time_veh"), comfort)
+    return EpisodeCosts(veh_comfort=comfort)
+
+
 def reward_terms(cfg: RewardConfig, t: np.ndarray, ev: Events, dy: np.ndarray, effort: np.ndarray,
-                 ped_live: np.ndarray, veh_live: np.ndarray
+                 ped_live: np.ndarray, veh_live: np.ndarray, costs: EpisodeCosts = _NO_COSTS
                  ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
     """Both agents' named reward terms. ``dy`` (m) and ``effort`` (J/kg, weighted) are
-    already 0 for a pedestrian who has left."""
-    ped = pedestrian_terms(cfg, t, ev.ped_arrived, dy, effort, ev.off_crossing, ev.collided & ped_live)
-    veh = vehicle_terms(cfg, t, ev.veh_arrived, ev.nonyield, ev.collided & veh_live)
+    already 0 for a pedestrian who has left; ``costs``: the opt-in coefficients."""
+    ped = pedestrian_terms(cfg, t, ev.ped_arrived, dy, effort, ev.off_crossing, ev.collided & ped_live,
+                           costs.ped_time)
+    veh = vehicle_terms(cfg, t, ev.veh_arrived, ev.nonyield, ev.collided & veh_live, costs.veh_time,
+                        costs.veh_comfort)
     return ped, veh
 
 

@@ -13,6 +13,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 PARAM_NAMES = ("nu_ped", "nu_veh", "w_ped", "w_veh")
+"""The paper's four; training draws them first, in this order (seeding contract)."""
+EXTRA_PARAM_NAMES = ("c_time_ped", "c_time_veh", "c_comfort_veh")
+"""Opt-in parameters the paper's Discussion proposes to fit (docs/environment.md "Opt-in
+parameters"): each agent's time-cost coefficient (reward per second of simulation time at
+arrival) and the driver's comfort cost on acceleration. Only variants with
+``time_cost`` / ``veh_comfort`` use them; they are drawn after every other random number of
+an episode, so the paper's variants see exactly the draws they saw before."""
+ALL_PARAM_NAMES = PARAM_NAMES + EXTRA_PARAM_NAMES
 
 # Paper ranges: ((mu_low, mu_high), (sigma_low, sigma_high)).
 PARAM_RANGES: dict[str, tuple[tuple[float, float], tuple[float, float]]] = {
@@ -20,27 +28,39 @@ PARAM_RANGES: dict[str, tuple[tuple[float, float], tuple[float, float]]] = {
     "nu_veh": ((0.01, 0.1), (0.001, 0.01)),  # rad
     "w_ped": ((0.05, 0.5), (0.005, 0.05)),  # dimensionless effort weight
     "w_veh": ((1.0, 10.0), (0.1, 1.0)),  # dimensionless low-pass constant
+    # Opt-in (not the paper's): ranges centred on the paper's fixed values where it has one.
+    "c_time_ped": ((0.0, 1.0), (0.0, 0.1)),  # 1/s: reward lost per second before arrival (paper 0.5)
+    "c_time_veh": ((0.0, 1.0), (0.0, 0.1)),  # 1/s (paper 0.5)
+    "c_comfort_veh": ((0.0, 0.5), (0.0, 0.05)),  # 1/((m/s^2)^2 s): cost of a^2 per second (paper 0)
 }
 
 # Individual values are kept at or above these floors ("kept positive"); w_veh >= 1
 # because a low-pass constant below 1 would overshoot its target.
-PARAM_FLOORS = {"nu_ped": 1e-4, "nu_veh": 1e-4, "w_ped": 1e-4, "w_veh": 1.0}
+PARAM_FLOORS = {"nu_ped": 1e-4, "nu_veh": 1e-4, "w_ped": 1e-4, "w_veh": 1.0,
+                "c_time_ped": 0.0, "c_time_veh": 0.0, "c_comfort_veh": 0.0}
+EXTRA_DEFAULTS = {"c_time_ped": 0.5, "c_time_veh": 0.5, "c_comfort_veh": 0.0}
+"""The paper's fixed values of the opt-in parameters (RewardConfig.arrive_time_cost; no comfort
+term): a Population built without them holds these with sigma 0."""
 
 
-def population_keys(params: tuple[str, ...] = PARAM_NAMES) -> list[str]:
+def population_keys(params: tuple[str, ...] = ALL_PARAM_NAMES) -> list[str]:
     """Flat names used by fitting: mu_nu_ped, sigma_nu_ped, ..."""
     return [f"{s}_{p}" for p in params for s in ("mu", "sigma")]
 
 
 @dataclass(frozen=True)
 class Population:
-    """Population (mu, sigma) of each of the four non-policy parameters."""
+    """Population (mu, sigma) of each non-policy parameter: the paper's four (required) and
+    the opt-in ones (missing ones take ``EXTRA_DEFAULTS`` with sigma 0)."""
 
     mu: Mapping[str, float] = field(default_factory=dict)
     sigma: Mapping[str, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        for p in PARAM_NAMES:
+        if any(p not in self.mu or p not in self.sigma for p in EXTRA_PARAM_NAMES):
+            object.__setattr__(self, "mu", {**EXTRA_DEFAULTS, **self.mu})
+            object.__setattr__(self, "sigma", {**{p: 0.0 for p in EXTRA_PARAM_NAMES}, **self.sigma})
+        for p in ALL_PARAM_NAMES:
             if p not in self.mu or p not in self.sigma:
                 raise ValueError(f"Population needs mu and sigma for {p}")
             if not (self.sigma[p] >= 0) or not np.isfinite(self.mu[p]):
@@ -48,10 +68,11 @@ class Population:
 
     @classmethod
     def midpoint(cls) -> Population:
-        """The centre of the paper's ranges: the default when nothing is fitted."""
+        """The centre of the paper's ranges: the default when nothing is fitted (the opt-in
+        parameters at the paper's fixed values)."""
         return cls(
-            mu={p: float(np.mean(r[0])) for p, r in PARAM_RANGES.items()},
-            sigma={p: float(np.mean(r[1])) for p, r in PARAM_RANGES.items()},
+            mu={p: float(np.mean(PARAM_RANGES[p][0])) for p in PARAM_NAMES},
+            sigma={p: float(np.mean(PARAM_RANGES[p][1])) for p in PARAM_NAMES},
         )
 
     @classmethod
@@ -77,21 +98,32 @@ class Population:
             (mu if kind == "mu" else sigma)[name] = float(v)
         return cls(mu=mu, sigma=sigma)
 
+    def with_sampled_extras(self, rng: np.random.Generator) -> Population:
+        """This population with the opt-in parameters' (mu, sigma) drawn uniformly from
+        their ranges (training; drawn after the episode's other numbers)."""
+        mu, sigma = dict(self.mu), dict(self.sigma)
+        for p in EXTRA_PARAM_NAMES:
+            (ml, mh), (sl, sh) = PARAM_RANGES[p]
+            mu[p], sigma[p] = float(rng.uniform(ml, mh)), float(rng.uniform(sl, sh))
+        return Population(mu=mu, sigma=sigma)
+
     def to_flat(self) -> dict[str, float]:
         out = {}
-        for p in PARAM_NAMES:
+        for p in ALL_PARAM_NAMES:
             out[f"mu_{p}"] = float(self.mu[p])
             out[f"sigma_{p}"] = float(self.sigma[p])
         return out
 
-    def draw_individual(self, rng: np.random.Generator) -> dict[str, float]:
+    def draw_individual(self, rng: np.random.Generator,
+                        params: tuple[str, ...] = PARAM_NAMES) -> dict[str, float]:
         """One individual per agent from N(mu, sigma), kept above the floors.
 
         Values below the floor are redrawn (truncated normal) a few times, then clipped,
         so a population centred near the floor still gives a valid individual.
+        ``params``: the paper's four by default; ``EXTRA_PARAM_NAMES`` for the opt-in ones.
         """
         out = {}
-        for p in PARAM_NAMES:
+        for p in params:
             v = rng.normal(self.mu[p], self.sigma[p])
             for _ in range(20):
                 if v >= PARAM_FLOORS[p]:

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 PED_TERMS = ("arrive", "move", "walk", "off", "collision")
-VEH_TERMS = ("arrive", "nonyield", "collision")
+VEH_TERMS = ("arrive", "nonyield", "collision", "comfort")
 
 
 @dataclass(frozen=True)
@@ -32,10 +32,13 @@ def pedestrian_terms(
     effort_weighted: np.ndarray,
     off_crossing: np.ndarray,
     collided: np.ndarray,
+    time_cost: np.ndarray | None = None,
 ) -> dict[str, np.ndarray]:
-    """r_ped = arrive + move + walk + off + collision; ``effort_weighted`` is w_ped * U (J/kg)."""
+    """r_ped = arrive + move + walk + off + collision; ``effort_weighted`` is w_ped * U (J/kg);
+    ``time_cost`` (1/s, per episode) replaces ``cfg.arrive_time_cost`` in variants that draw it."""
+    c_time = cfg.arrive_time_cost if time_cost is None else time_cost
     return {
-        "arrive": arrived * (cfg.arrive_base - cfg.arrive_time_cost * t),
+        "arrive": arrived * (cfg.arrive_base - c_time * t),
         "move": dy,
         "walk": -effort_weighted,
         "off": off_crossing * cfg.off_crossing,
@@ -49,13 +52,24 @@ def vehicle_terms(
     arrived: np.ndarray,
     nonyield: np.ndarray,
     collided: np.ndarray,
+    time_cost: np.ndarray | None = None,
+    comfort: np.ndarray | None = None,
 ) -> dict[str, np.ndarray]:
-    """r_veh = arrive + nonyield + collision."""
+    """r_veh = arrive + nonyield + collision + comfort. ``time_cost`` as for the pedestrian;
+    ``comfort`` is the step's comfort cost (``comfort_cost``), 0 in the paper's variants."""
+    c_time = cfg.arrive_time_cost if time_cost is None else time_cost
     return {
-        "arrive": arrived * (cfg.arrive_base - cfg.arrive_time_cost * t),
+        "arrive": arrived * (cfg.arrive_base - c_time * t),
         "nonyield": nonyield * cfg.nonyield,
         "collision": collided * cfg.collision,
+        "comfort": -comfort if comfort is not None else np.zeros(np.shape(arrived)),
     }
+
+
+def comfort_cost(accel: np.ndarray, coef: np.ndarray, dt: float, live: np.ndarray) -> np.ndarray:
+    """c_comfort_veh * a^2 * dt for a live vehicle (a in m/s^2, dt in s): the integral of a
+    quadratic discomfort over the step, 0 at constant speed (docs/environment.md)."""
+    return live * coef * accel * accel * dt
 
 
 def total(terms: dict[str, np.ndarray]) -> np.ndarray:

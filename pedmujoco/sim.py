@@ -20,24 +20,19 @@ from pedmujoco import zones
 from pedmujoco.driver import integrate_vehicle, lowpass_accel
 from pedmujoco.numeric import ONE, PI, TWO_PI, ZERO, any_true, clip, const
 from pedmujoco.observations import Normaliser, observation_plan, pedestrian_features, vehicle_features
-from pedmujoco.outcome import detect_events, reward_terms, terminate
+from pedmujoco.outcome import detect_events, episode_costs, reward_terms, terminate
 from pedmujoco.perception import BatchKalman
 from pedmujoco.rewards import total
 from pedmujoco.scene import CrossingScene
 from pedmujoco.sim_config import ActionBounds, EpisodeDraws, SimConfig, action_bounds, draw_episode
 from pedmujoco.state_dict import get_arrays, set_arrays
 from pedmujoco.variants import Variant
-from pedmujoco.vision import (
-    acuity_noise_factor,
-    eccentricity_deg,
-    position_noise_sd,
-)
+from pedmujoco.vision import acuity_noise_factor, eccentricity_deg, fixation_gaze, position_noise_sd
 from pedmujoco.walking import BallisticGait
 
+# Re-exported from pedmujoco.sim_config: every caller of the simulator needs them with it.
 __all__ = ["ActionBounds", "BatchSim", "EpisodeDraws", "Percept", "SimConfig", "StepInfo", "action_bounds",
            "draw_episode"]
-"""SimConfig, ActionBounds, EpisodeDraws and their functions live in pedmujoco.sim_config; they
-are re-exported here because every caller of the simulator needs them with it."""
 
 _MIN_SD = const(1e-3)  # m, floor on the observation noise so the Kalman update stays regular
 
@@ -56,7 +51,10 @@ _PERCEPT_ROWS = ("veh_x_est", "ped_x_est", "ped_y_est",  # Percept.pos, columns 
 EPISODE_ROWS = ("nu_ped", "nu_veh",  # constant over an episode; eq. (1) reads nu_ped..nu_veh by name
                 "w_ped", "w_veh",
                 "mu_nu_ped", "sigma_nu_ped", "mu_w_ped", "sigma_w_ped",
-                "mu_nu_veh", "sigma_nu_veh", "mu_w_veh", "sigma_w_veh")
+                "mu_nu_veh", "sigma_nu_veh", "mu_w_veh", "sigma_w_veh",
+                "c_time_ped", "c_time_veh", "c_comfort_veh",  # opt-in (pedmujoco.params)
+                "mu_c_time_ped", "sigma_c_time_ped", "mu_c_time_veh", "sigma_c_time_veh",
+                "mu_c_comfort_veh", "sigma_c_comfort_veh")
 """The per-episode values (individual parameters, population statistics), each stored once,
 as one row of ``BatchSim.episode``; read them with ``BatchSim.episode_value(name)``."""
 RAW_ROWS = _STATE_ROWS + _PERCEPT_ROWS + EPISODE_ROWS
@@ -72,7 +70,7 @@ def _row_span(first: str, last: str) -> slice:
 
 
 _NU_ROWS = _row_span("nu_ped", "nu_veh")  # eq. (1): rows (observer pedestrian, observer driver)
-SIM_STATE_VERSION = 1
+SIM_STATE_VERSION = 2  # 2: the opt-in parameters' rows in ``episode``
 """Version of :meth:`BatchSim.state_dict`'s layout; bump it when the named arrays change."""
 _SIM_ARRAYS = ("t", "ped_x", "ped_y", "ped_heading", "gaze", "veh_x", "veh_y", "veh_speed", "veh_accel",
                "veh_target", "steps", "ped_done", "veh_done", "ended", "collided", "nonyield_given",
@@ -153,8 +151,11 @@ class BatchSim:
         self.t[i] = 0.0
         self.steps[i] = 0
         self.ped_x[i], self.ped_y[i], self.ped_heading[i] = s.ped_x, s.ped_y, s.ped_heading
-        self.gaze[i] = 0.0
         self.veh_x[i], self.veh_y[i] = s.veh_x, 0.0
+        # The gaze at reset: a look at the vehicle, or straight ahead (SimConfig.initial_belief).
+        look = self.variant.acuity and self.cfg.initial_belief == "fixation"
+        self.gaze[i] = fixation_gaze(s.ped_x, s.ped_y, s.ped_heading, s.veh_x, 0.0, self.cfg.gaze_max) \
+            if look else 0.0
         self.veh_speed[i], self.veh_accel[i], self.veh_target[i] = s.veh_speed, s.veh_accel, s.veh_accel
         for a in (self.ped_done, self.veh_done, self.ended, self.collided, self.nonyield_given):
             a[i] = False
@@ -330,7 +331,8 @@ class BatchSim:
         c = self.cfg
         ev = detect_events(c.geometry, c.dims, self.ped_x, self.ped_y, self.veh_x, collided, ped_live,
                            veh_live, self.ped_done, self.veh_in_zone, self.nonyield_given)
-        ped_terms, veh_terms = reward_terms(c.reward, self.t, ev, dy, effort, ped_live, veh_live)
+        costs = episode_costs(self.variant, self.episode_value, self.veh_accel, c.dt, veh_live)
+        ped_terms, veh_terms = reward_terms(c.reward, self.t, ev, dy, effort, ped_live, veh_live, costs)
         end = terminate(ev, live, ped_live, veh_live, self.steps, c.max_steps, self.ped_done,
                         self.veh_done, self.collided, self.ended)
         self.veh_in_zone, self.nonyield_given = ev.veh_in_zone, ev.nonyield_given

@@ -15,10 +15,14 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from pedmujoco.geometry import AgentDims, SiteGeometry
-from pedmujoco.params import Population
+from pedmujoco.params import EXTRA_PARAM_NAMES, Population
 from pedmujoco.rewards import RewardConfig
 from pedmujoco.start_states import StartSampler, StartState
 from pedmujoco.variants import Variant
+
+INITIAL_BELIEFS = ("fixation", "paper")
+LEGACY_INITIAL_BELIEF = "paper"
+"""What a saved config without ``initial_belief`` (written before the field existed) ran with."""
 
 
 @dataclass(frozen=True)
@@ -38,11 +42,21 @@ class SimConfig:
     veh_accel_max: float = 3.0  # m/s^2
     ped_speed_belief_sd: float = 0.3  # m/s, initial belief sd of the pedestrian's speed
     veh_speed_belief_sd: float = 1.5  # m/s, initial belief sd of the vehicle's speed
+    initial_belief: str = "fixation"
+    """How the pedestrian's initial belief of the vehicle's position is formed (acuity variants):
+    "fixation" = from a look at the vehicle (the gaze at reset points at it, as far as the gaze
+    range allows; sd = eq. (1) x eq. (2) at the remaining eccentricity); "paper" = the paper's
+    literal reading, gaze 0 (straight ahead). docs/environment.md "Initial belief"."""
     ped_accel_sd: float = 1.0  # m/s^2, Kalman process noise for a pedestrian target
     veh_accel_sd: float = 2.0  # m/s^2, Kalman process noise for a vehicle target
     geometry: SiteGeometry = field(default_factory=SiteGeometry)
     dims: AgentDims = field(default_factory=AgentDims)
     reward: RewardConfig = field(default_factory=RewardConfig)
+
+    def __post_init__(self) -> None:
+        if self.initial_belief not in INITIAL_BELIEFS:
+            raise ValueError(f"SimConfig.initial_belief must be one of {INITIAL_BELIEFS}, "
+                             f"got {self.initial_belief!r}")
 
     @property
     def max_steps(self) -> int:
@@ -55,15 +69,21 @@ class SimConfig:
     @classmethod
     def from_dict(cls, d: Mapping[str, Any], where: str = "sim config") -> SimConfig:
         """Inverse of :meth:`to_dict`. Missing fields take today's defaults (older runs saved
-        fewer); unknown fields are an error naming ``where`` and the field."""
+        fewer), except ``initial_belief``, which takes the reading those runs were trained with
+        (``LEGACY_INITIAL_BELIEF``); unknown fields are an error naming ``where`` and the field."""
         nested: dict[str, type] = {"geometry": SiteGeometry, "dims": AgentDims, "reward": RewardConfig}
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = set(d) - known
         if unknown:
             raise ValueError(f"{where}: unknown field(s) {sorted(unknown)}; known: {sorted(known)}")
-        kw: dict[str, Any] = {}
+        kw: dict[str, Any] = {"initial_belief": LEGACY_INITIAL_BELIEF}
         for name, value in d.items():
-            if name in nested:
+            if name == "initial_belief":
+                if value not in INITIAL_BELIEFS:
+                    raise ValueError(f"{where}.initial_belief: expected one of {INITIAL_BELIEFS}, "
+                                     f"got {value!r}")
+                kw[name] = value
+            elif name in nested:
                 kw[name] = _nested_from_dict(nested[name], value, f"{where}.{name}")
             else:
                 try:
@@ -112,7 +132,7 @@ class EpisodeDraws(NamedTuple):
     """Every random number of one episode, drawn at reset."""
 
     population: Population
-    individual: dict[str, float]  # nu_ped, w_ped (pedestrian); nu_veh, w_veh (vehicle)
+    individual: dict[str, float]  # nu_ped, w_ped (pedestrian); nu_veh, w_veh (vehicle); the opt-in ones
     start: StartState
     belief_z: np.ndarray  # (6,) standard normals for the initial beliefs
     noise_z: np.ndarray  # (max_steps + 1, 3) observation noise per step, columns as PERCEIVED
@@ -138,4 +158,8 @@ def draw_episode(
     st = start if start is not None else sampler.sample(rng)
     belief_z = rng.standard_normal(6)
     noise_z = rng.standard_normal((n_steps + 1, 3))
+    # The opt-in parameters last, so the draws above are those of the paper's variants.
+    if population is None:
+        pop = pop.with_sampled_extras(rng)
+    indiv = {**indiv, **pop.draw_individual(rng, EXTRA_PARAM_NAMES)}
     return EpisodeDraws(pop, indiv, st, belief_z, noise_z)

@@ -27,6 +27,11 @@ class Variant:
     """Walking-effort penalty -w_ped * U at each new step (Carlisle 2023)."""
     veh_lowpass: bool = False
     """Driver acceleration follows the target through a low-pass with w_veh."""
+    time_cost: bool = False
+    """Opt-in: each agent's time-cost coefficient (c_time_ped, c_time_veh, 1/s) is a non-policy
+    parameter drawn per episode and observed, instead of the paper's fixed 0.5."""
+    veh_comfort: bool = False
+    """Opt-in: the driver pays c_comfort_veh * a^2 * dt per step (a = its actual acceleration)."""
 
     def __post_init__(self) -> None:
         if (self.kalman or self.acuity) and not self.noise:
@@ -50,6 +55,10 @@ class Variant:
             out.append("w_ped")
         if self.veh_lowpass:
             out.append("w_veh")
+        if self.time_cost:
+            out += ["c_time_ped", "c_time_veh"]
+        if self.veh_comfort:
+            out.append("c_comfort_veh")
         return tuple(out)
 
 
@@ -68,6 +77,10 @@ VARIANTS: dict[str, Variant] = {
         Variant("VC_noise", noise=True),
         Variant("VC_kalman", noise=True, kalman=True),
         Variant("VC_gaze", noise=True, acuity=True),
+        # Opt-in parameters the paper's Discussion proposes to fit (issue 15).
+        Variant("VMC_time", **_VISUAL, **_MOTOR, time_cost=True),
+        Variant("VMC_comfort", **_VISUAL, **_MOTOR, veh_comfort=True),
+        Variant("VMC_time_comfort", **_VISUAL, **_MOTOR, time_cost=True, veh_comfort=True),
     )
 }
 

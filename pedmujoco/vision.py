@@ -18,6 +18,8 @@ Headings are measured from ``+y``, positive towards ``+x``, so heading
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import numpy.typing as npt
 
@@ -105,3 +107,16 @@ def eccentricity_deg(eye_x: ArrayLike, eye_y: ArrayLike, gaze_heading: ArrayLike
     bearing = np.arctan2(np.subtract(target_x, eye_x), np.subtract(target_y, eye_y))
     diff = (bearing - gaze_heading + PI) % TWO_PI - PI
     return np.degrees(np.abs(diff))
+
+
+def fixation_gaze(eye_x: float, eye_y: float, heading: float, target_x: float, target_y: float,
+                  gaze_max: float) -> float:
+    """Gaze (rad, relative to the body) of a look at the target: its bearing minus the body
+    heading, wrapped, clipped to ``[-gaze_max, gaze_max]``. Within reach the eccentricity
+    of the target is then 0; behind the reach it is what the clip leaves.
+
+    Why: a pedestrian about to cross has been looking at the approaching vehicle, so the
+    initial belief is that of a fixation on it (docs/environment.md "Initial belief")."""
+    bearing = math.atan2(target_x - eye_x, target_y - eye_y)
+    rel = (bearing - heading + math.pi) % (2 * math.pi) - math.pi
+    return float(min(max(rel, -gaze_max), gaze_max))

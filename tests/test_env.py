@@ -202,8 +202,10 @@ def test_walking_effort_is_charged_once_per_step_in_motor_variants() -> None:
 # --- visual constraints ----------------------------------------------------------------------
 def test_looking_at_the_vehicle_lowers_the_pedestrians_uncertainty() -> None:
     var = {}
+    # From the paper's blind start (gaze 0 at reset), so only the gaze chosen here informs.
     for label, gaze in (("at", math.radians(90)), ("away", math.radians(-90))):
-        env = CrossingEnv("VC", population=fixed_population(nu_ped=0.05))
+        env = CrossingEnv("VC", config=SimConfig(initial_belief="paper"),
+                          population=fixed_population(nu_ped=0.05))
         # pedestrian faces +y; the vehicle is to its right (+x): gaze +90 deg looks at it
         env.reset(seed=5, options={"start_state": StartState(0.0, -5.0, 0.0, 0.0, 25.0, 0.0)})
         run(env, ped_action(env, 0.0, gaze=gaze), np.array([0.0]), 15)
