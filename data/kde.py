@@ -17,6 +17,7 @@ import numpy as np
 from scipy.stats import gaussian_kde
 
 from data.canonical import InteractionSet, Pair
+from data.splits import segments
 from pedmujoco.start_states import StartState, heading_towards_crossing
 
 DEFAULT_FEATURES: tuple[str, ...] = ("ped_x", "ped_y", "ped_speed", "veh_x", "veh_speed")
@@ -84,6 +85,20 @@ class StartStateKDE:
     def from_set(cls, s: InteractionSet, index: int = 0, **kw) -> StartStateKDE:  # type: ignore[no-untyped-def]
         """KDE over the start state (sample ``index``) of every pair in ``s``."""
         return cls.from_pairs(s.pairs, index=index, **kw)
+
+    @classmethod
+    def from_segment_starts(cls, s: InteractionSet | Iterable[Pair], seg_s: float = 2.0,
+                            **kw) -> StartStateKDE:  # type: ignore[no-untyped-def]
+        """KDE over the start state of every ``seg_s`` segment of every pair (``data.splits.
+        segments``: t = 0, 2 s, 4 s, ...), the states fitting starts its rollouts from.
+
+        Why: fitting judges the model from every segment start, two thirds of which lie
+        inside a pair (the vehicle slower and nearer, the pedestrian at the kerb), so training
+        must start episodes there too (docs/environment.md "Start states")."""
+        segs = segments(s, seg_s)
+        if not segs:
+            raise ValueError(f"start-state KDE: no pair is at least {seg_s} s long")
+        return cls([g.start_state() for g in segs], **kw)
 
     def _state(self, row: np.ndarray) -> StartState:
         v = dict(zip(self.features, (float(x) for x in row), strict=True))

@@ -9,16 +9,43 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
+import numpy as np
+
 from pedmujoco.sim import SimConfig
+
+
+def speed_belief_sds(data: Any) -> dict[str, Any]:
+    """The initial belief's speed sds (m/s) from the data: the sd of every sample's speed of
+    each agent over all pairs (paper: the initial speed sd comes from "the variability of speed
+    observed in the data"). Empty when ``data`` has no pairs (the constants of SimConfig stay).
+
+    Why pooled over samples: before the first look the observer knows only what speeds such
+    agents have at this site, which is the spread of speeds the data holds."""
+    pairs = getattr(data, "pairs", None)
+    if not pairs:
+        return {}
+    out: dict[str, Any] = {}
+    for name, col in (("ped_speed_belief_sd", "ped_speed"), ("veh_speed_belief_sd", "veh_speed")):
+        v = np.concatenate([np.asarray(getattr(p, col), dtype=float) for p in pairs])
+        v = v[np.isfinite(v)]
+        if len(v) < 2 or not np.std(v) > 0:
+            raise ValueError(f"data set: the {col} column has no variability to set {name} from")
+        out[name] = float(max(np.std(v, ddof=1), MIN_SPEED_BELIEF_SD))
+    return out
+
+
+MIN_SPEED_BELIEF_SD = 0.05  # m/s: a floor so a near-constant column keeps the Kalman prior regular
 
 
 def sim_config_for(data: Any, dt: float, horizon_steps: int, base: SimConfig | None = None) -> SimConfig:
     """``base`` (default ``SimConfig()``) at the data's site (``data.site``, if it has one) and
-    ``dt`` (s), with ``max_time`` raised if needed so that ``horizon_steps`` steps fit."""
+    ``dt`` (s), with ``max_time`` raised if needed so that ``horizon_steps`` steps fit, and the
+    initial speed sds from the data's speed variability (:func:`speed_belief_sds`)."""
     cfg = base or SimConfig()
     site = getattr(data, "site", None)
     if site is not None:
         cfg = dataclasses.replace(cfg, geometry=site)
+    cfg = dataclasses.replace(cfg, **speed_belief_sds(data))
     cfg = dataclasses.replace(cfg, dt=dt)
     if cfg.max_steps < horizon_steps:
         cfg = dataclasses.replace(cfg, max_time=horizon_steps * dt)

@@ -126,15 +126,17 @@ def score(r: Rollouts, ref: RealReference, real_features: dict[str, np.ndarray],
     n_seg = len(r.segments)
     feats = compute_features(r.states)
     nll = feature_nll(ref, feats, r.segment, n_seg)
+    bounded = feature_nll(ref, feats, r.segment, n_seg, bounded=True)
     ks = ks_statistics(ref, feats)
     rev = reverse_nll(ref, feats, real_features, r.segment, n_seg)
     d = displacement_errors(r.states, r.real_states(), r.segment)
     classes = classify_outcomes(r.states)
     return {
         "NLL": composite(nll),
+        "bounded_NLL": composite(bounded),
         "ADE": d.ade,
         "FDE": d.fde,
-        "features": {f: {"NLL": nll[f], "KS": ks[f]} for f in ref.features},
+        "features": {f: {"NLL": nll[f], "bounded_NLL": bounded[f], "KS": ks[f]} for f in ref.features},
         "outcomes": outcome_shares(classes, real_classes, r.segment),
         "reverse": {"NLL": composite(rev), "likelihood": float(np.exp(-composite(rev))),
                     "features": rev},
@@ -156,20 +158,23 @@ def table_markdown(models: dict[str, dict[str, Any]], real_outcomes: dict[str, f
              f"{meta['n_pairs']} pairs, {meta['repeats']} rollouts each, full length, seed {meta['seed']}, "
              f"{'deterministic' if meta['deterministic'] else 'stochastic'} policies.", "",
              "## Table 2: NLL, ADE, FDE", "", head.rstrip("\n")]
-    for key, label in (("NLL", "NLL"), ("ADE", "ADE (m)"), ("FDE", "FDE (m)")):
+    for key, label in (("NLL", "NLL"), ("bounded_NLL", "bounded NLL"), ("ADE", "ADE (m)"),
+                       ("FDE", "FDE (m)")):
         vals = [models[n][key] for n in names]
         best = np.nanargmin(vals) if np.any(np.isfinite(vals)) else -1
         cells = [f"**{_fmt(v)}**" if i == best else _fmt(v) for i, v in enumerate(vals)]
         lines.append(f"| {label} | " + " | ".join(cells) + " |")
     lines += ["", "ADE/FDE: mean of the pedestrian's (Euclidean) and the vehicle's (along the road) "
               "errors; per-agent values in table.json `details`. NLL: composite (mean over the "
-              f"{len(FEATURES)} features and the pairs) of the model's samples under the real data's KDE.",
+              f"{len(FEATURES)} features and the pairs) of the model's samples under the real data's KDE; "
+              "bounded NLL: the same with the density floored 3 bandwidths past the real data's "
+              "extremes (docs/fitting.md \"Bounded NLL\").",
               "", "Population each model was scored at:", ""]
     for n in names:
         lines.append(f"- {n} ({models[n]['variant']}): {models[n]['population_source']}")
-    lines += ["", "## Per-feature NLL / KS", "", head.rstrip("\n")]
+    lines += ["", "## Per-feature NLL / bounded NLL / KS", "", head.rstrip("\n")]
     for f in FEATURES:
-        cells = [f"{_fmt(models[n]['features'][f]['NLL'])} / {_fmt(models[n]['features'][f]['KS'])}"
+        cells = [" / ".join(_fmt(models[n]["features"][f][k]) for k in ("NLL", "bounded_NLL", "KS"))
                  for n in names]
         lines.append(f"| {f} | " + " | ".join(cells) + " |")
     lines += ["", "## Outcomes (share of rollouts)", "",

@@ -1,7 +1,9 @@
 """Realism scores: per-feature KDE NLL, composite NLL, KS, ADE/FDE, outcome shares and
 the Waymo-style reverse view (paper, "Fitting of non-policy parameters" and Results).
 
-Two directions of likelihood, both per feature, both averaged over segments:
+Two directions of likelihood, both per feature, both averaged over segments (and a
+bounded forward one, ``feature_nll(..., bounded=True)``: the density floored a few
+bandwidths past the real data's extremes):
 
 - forward (the paper's NLL): a Gaussian KDE with Scott's bandwidth is fitted to the
   real data once; the model's samples are scored under it. Low = the model stays
@@ -35,6 +37,8 @@ _GRID_POINTS = (256, 20000)  # bounds on the number of grid points
 _GRID_PAD_BW = 8.0  # bandwidths beyond the data's extremes covered by the grid
 _TAIL_BW = 6.0  # data within this many bandwidths of an extreme carry the tail beyond the grid
 MIN_BANDWIDTH = 1e-3  # in the feature's unit; used only when the real data is constant
+BOUNDED_FLOOR_BW = 3.0  # bounded NLL: the density is floored at its value this many bandwidths
+# past the real data's extremes (the lower of the two sides), docs/fitting.md "Bounded NLL"
 
 # Waymo-style histogram (reverse view)
 HIST_BINS = 20
@@ -96,6 +100,19 @@ class FeatureKDE:
         lse = zmax + np.log(np.exp(z - zmax[:, None]).sum(axis=1))
         return lse - np.log(self.n * h * np.sqrt(2 * np.pi))
 
+    @property
+    def floor_logpdf(self) -> float:
+        """log density at ``BOUNDED_FLOOR_BW`` bandwidths past the data's extremes, the lower
+        side's: the bounded NLL's cost of any sample further out."""
+        ends = np.array([self._grid[0] + (_GRID_PAD_BW - BOUNDED_FLOOR_BW) * self.bandwidth,
+                         self._grid[-1] - (_GRID_PAD_BW - BOUNDED_FLOOR_BW) * self.bandwidth])
+        return float(self.logpdf(ends).min())
+
+    def bounded_logpdf(self, x: np.ndarray) -> np.ndarray:
+        """``logpdf`` floored at :attr:`floor_logpdf`: a sample far outside the real data
+        costs a fixed, finite amount instead of its squared distance in bandwidths."""
+        return np.maximum(self.logpdf(x), self.floor_logpdf)
+
     def logpdf(self, x: np.ndarray) -> np.ndarray:
         """log density (1/unit) at ``x`` (finite values): grid cache inside, exact outside."""
         x = np.asarray(x, dtype=float)
@@ -147,16 +164,19 @@ def _by_group(values: np.ndarray, group: np.ndarray, n_groups: int) -> list[np.n
 
 
 def feature_nll(ref: RealReference, model_features: Mapping[str, np.ndarray], segment: np.ndarray,
-                n_segments: int) -> dict[str, float]:
+                n_segments: int, bounded: bool = False) -> dict[str, float]:
     """Per feature: mean over segments of the mean -log KDE_real(model sample), nats.
 
-    Segments with no finite value of a feature (e.g. an undefined PET) are skipped for it."""
+    ``bounded``: the density floored ``BOUNDED_FLOOR_BW`` bandwidths past the real data's
+    extremes (``FeatureKDE.bounded_logpdf``), so no single sample or feature can decide the
+    composite. Segments with no finite value of a feature (e.g. an undefined PET) are skipped."""
     out = {}
     for f in ref.features:
         vals = np.asarray(model_features[f], dtype=float)
         finite = np.isfinite(vals)
         nll = np.where(finite, 0.0, np.nan)
-        nll[finite] = -ref.kdes[f].logpdf(vals[finite])
+        kde = ref.kdes[f]
+        nll[finite] = -(kde.bounded_logpdf(vals[finite]) if bounded else kde.logpdf(vals[finite]))
         per_seg = []
         for g in range(n_segments):
             v = nll[segment == g]

@@ -19,8 +19,8 @@ from pedmujoco.policy import JointPolicy
 from pedmujoco.sim import SimConfig
 from pedmujoco.variants import get_variant
 
-OBJECTIVES = ("nll", "reverse")
-"""Forward (the paper's) and reverse composite NLL."""
+OBJECTIVES = ("nll", "reverse", "bounded")
+"""Forward (the paper's), reverse, and bounded forward composite NLL (docs/fitting.md)."""
 
 
 class ObjectiveResult(NamedTuple):
@@ -35,8 +35,10 @@ class Objective:
     ``kind="nll"`` is the paper's forward NLL (model samples under a KDE of the real data);
     ``kind="reverse"`` the Waymo-style reverse NLL (``fitting.metrics.reverse_nll``: real
     values under each segment's histogram of model samples), on the same segments, seeds
-    and rollouts. Why both: the forward NLL rewards a population that makes behaviour
-    *less variable* and nearer the real mode; the recovery test (docs/fitting.md) shows
+    and rollouts; ``kind="bounded"`` the forward NLL with the density floored a few bandwidths
+    past the real data (``fitting.metrics.BOUNDED_FLOOR_BW``), so one far sample cannot
+    decide the composite. Why more than one: the forward NLL rewards a population that
+    makes behaviour *less variable* and nearer the real mode; the recovery test (docs/fitting.md) shows
     the driver's low-pass w_veh pulled to its lower bound by it and recovered by the
     reverse one.
 
@@ -76,8 +78,9 @@ class Objective:
         r = rollout(self.policy, self.variant, population, self.segments, self.repeats, self.seed,
                     config=self.config, deterministic=self.deterministic)
         model = compute_features(r.states)
-        if self.kind == "nll":
-            per = feature_nll(self.reference, model, r.segment, len(self.segments))
+        if self.kind in ("nll", "bounded"):
+            per = feature_nll(self.reference, model, r.segment, len(self.segments),
+                              bounded=self.kind == "bounded")
         else:
             per = reverse_nll(self.reference, model, self.real_features, r.segment, len(self.segments))
         self.n_calls += 1

@@ -15,10 +15,15 @@ from typing import Any
 
 from data.canonical import load_set
 from data.kde import StartStateKDE
+from data.sim_config import speed_belief_sds
 from pedmujoco.sim import SimConfig
 from pedmujoco.start_states import EmbeddedStartSampler, StartSampler
 from training.config import TrainConfig
 from training.run_dir import RunError
+
+SEGMENT_S = 2.0
+"""s: the fitting segments' length (fitting.fit --segment's default); training starts episodes
+from every segment start of the data, with the clock at 0 as fitting does."""
 
 
 @dataclass
@@ -38,10 +43,10 @@ def training_site(cfg: TrainConfig) -> Site:
         raise RunError(f"--data {path}: no such file")
     try:
         s = load_set(path)
-        kde = StartStateKDE.from_set(s)
+        kde = StartStateKDE.from_segment_starts(s, SEGMENT_S)
     except ValueError as e:  # DataFormatError is a ValueError and names file/row/column
         raise RunError(f"--data {path}: not a valid canonical data set: {e}") from e
-    sim_cfg = SimConfig(geometry=s.site)
+    sim_cfg = SimConfig(geometry=s.site, **speed_belief_sds(s))
     if abs(s.dt - sim_cfg.dt) > 1e-9:
         print(f"note: data set dt {s.dt} s differs from the control step {sim_cfg.dt} s; "
               "only its start states are used", file=sys.stderr)
