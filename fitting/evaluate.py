@@ -59,6 +59,7 @@ from fitting.rollout import Rollouts, full_segments, replay, rollout
 from pedmujoco.atomic import atomic_write_text
 from pedmujoco.params import Population
 from pedmujoco.policy import JointPolicy
+from pedmujoco.sim_config import INITIAL_BELIEFS, SimConfig
 from pedmujoco.variants import VARIANTS, get_variant
 from training.policy import load_policy as load_any_policy
 
@@ -215,9 +216,12 @@ def _representative_rows(real_classes: list[str]) -> tuple[list[int], list[str]]
 
 
 def evaluate(data: Any, specs: list[ModelSpec], out: Path, repeats: int = 5, seed: int = 0,
-             deterministic: bool = False, make_figures: bool = True, data_path: str = "") -> dict:
-    """Roll out, score and write the report; returns the table.json document."""
+             deterministic: bool = False, make_figures: bool = True, data_path: str = "",
+             initial_belief: str = "fixation") -> dict:
+    """Roll out, score and write the report; returns the table.json document.
+    ``initial_belief``: ``SimConfig.initial_belief`` of the rollouts (docs/environment.md)."""
     segs: list[Segment] = full_segments(data)
+    base = SimConfig(initial_belief=initial_belief)
     real_states = states_from_pairs(segs)
     real_features = compute_features(real_states)
     ref = RealReference.fit(real_features)
@@ -234,7 +238,8 @@ def evaluate(data: Any, specs: list[ModelSpec], out: Path, repeats: int = 5, see
             variant = get_variant(m.policy.variant).name
             pop = m.population or Population.midpoint()
             try:
-                r = rollout(m.policy, variant, pop, segs, repeats, seed, data=data,
+                cfg = sim_config_for(data, float(m.policy.dt), max(g.n_steps for g in segs), base)
+                r = rollout(m.policy, variant, pop, segs, repeats, seed, config=cfg,
                             deterministic=deterministic)
             except ValueError as e:
                 raise EvaluationError(f"model {m.name}: {e}") from e
@@ -247,7 +252,7 @@ def evaluate(data: Any, specs: list[ModelSpec], out: Path, repeats: int = 5, see
         models[m.name] = s
         rolls[m.name] = r
     meta = {"data": data_path, "n_pairs": len(segs), "repeats": repeats, "seed": seed,
-            "deterministic": deterministic, "features": list(FEATURES)}
+            "deterministic": deterministic, "features": list(FEATURES), "initial_belief": initial_belief}
     doc = {"models": models, "real_outcomes": real_outcomes, "meta": meta}
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / "table.json", json.dumps(doc, indent=2, sort_keys=False, default=float) + "\n")
@@ -309,6 +314,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0, help="seed of the rollouts' episode seeds")
     ap.add_argument("--deterministic", action="store_true", help="deterministic policy actions")
     ap.add_argument("--no-figures", action="store_true", help="tables only")
+    ap.add_argument("--initial-belief", default="fixation", choices=INITIAL_BELIEFS,
+                    help="the pedestrian's belief at a rollout's start: a look at the vehicle, or the "
+                         "paper's literal gaze 0 (docs/environment.md \"Initial belief\")")
     a = ap.parse_args(argv)
     try:
         if not a.model:
@@ -346,7 +354,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                             f"site {data.site.to_dict()}")
                 print(f"warning: {warn[-1]}", file=sys.stderr)
             specs.append(ModelSpec(name, spec, policy, pop, src, warn))
-        evaluate(data, specs, Path(a.out), a.repeats, a.seed, a.deterministic, not a.no_figures, a.data)
+        evaluate(data, specs, Path(a.out), a.repeats, a.seed, a.deterministic, not a.no_figures, a.data,
+                 a.initial_belief)
     except (EvaluationError, ValueError, OSError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
