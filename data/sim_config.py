@@ -17,7 +17,8 @@ from pedmujoco.sim import SimConfig
 def speed_belief_sds(data: Any) -> dict[str, Any]:
     """The initial belief's speed sds (m/s) from the data: the sd of every sample's speed of
     each agent over all pairs (paper: the initial speed sd comes from "the variability of speed
-    observed in the data"). Empty when ``data`` has no pairs (the constants of SimConfig stay).
+    observed in the data"). Without pairs, or for a column without variability, SimConfig's
+    constant stays.
 
     Why pooled over samples: before the first look the observer knows only what speeds such
     agents have at this site, which is the spread of speeds the data holds."""
@@ -28,9 +29,8 @@ def speed_belief_sds(data: Any) -> dict[str, Any]:
     for name, col in (("ped_speed_belief_sd", "ped_speed"), ("veh_speed_belief_sd", "veh_speed")):
         v = np.concatenate([np.asarray(getattr(p, col), dtype=float) for p in pairs])
         v = v[np.isfinite(v)]
-        if len(v) < 2 or not np.std(v) > 0:
-            raise ValueError(f"data set: the {col} column has no variability to set {name} from")
-        out[name] = float(max(np.std(v, ddof=1), MIN_SPEED_BELIEF_SD))
+        if len(v) >= 2 and np.std(v) > 0:  # else (a constant column) SimConfig's constant stays
+            out[name] = float(max(np.std(v, ddof=1), MIN_SPEED_BELIEF_SD))
     return out
 
 

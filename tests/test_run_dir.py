@@ -68,7 +68,8 @@ def test_a_version_1_run_still_loads_with_todays_defaults_for_what_it_did_not_sa
         d["format_version"] = 1
         d["sim"] = {"dt": 0.1, "max_time": 15.0, "geometry": d["sim"]["geometry"]}
     pol = load_run(_edit_config(run, tmp_path, edit))
-    assert pol.sim_config == replace(SimConfig(), max_time=15.0)
+    # ... except the initial belief: the paper's reading, the one such a run was trained with.
+    assert pol.sim_config == replace(SimConfig(), max_time=15.0, initial_belief="paper")
 
 
 def test_unknown_format_version_is_refused_naming_it(run: Path, tmp_path: Path) -> None:

@@ -95,5 +95,5 @@ def test_the_initial_speed_sd_is_the_datas_speed_variability() -> None:
     sim = _reset(StartState(0.0, -5.0, 1.2, 0.0, 25.0, 8.0), cfg)
     assert math.sqrt(float(sim.veh_speed_var[0])) == pytest.approx(cfg.veh_speed_belief_sd)
     assert sim_config_for(None, 0.1, 20).veh_speed_belief_sd == SimConfig().veh_speed_belief_sd
-    with pytest.raises(ValueError, match="veh_speed"):
-        speed_belief_sds(_data(ped, [np.full(40, 5.0)] * 5))
+    # A speed column without variability says nothing: the constant stays.
+    assert set(speed_belief_sds(_data(ped, [np.full(40, 5.0)] * 5))) == {"ped_speed_belief_sd"}

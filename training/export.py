@@ -45,7 +45,7 @@ from torch import nn
 
 from pedmujoco.env import PED, VEH, action_spaces
 from pedmujoco.observations import Feature, pedestrian_features, vehicle_features
-from pedmujoco.params import PARAM_NAMES, PARAM_RANGES, Population
+from pedmujoco.params import ALL_PARAM_NAMES, PARAM_RANGES, Population
 from pedmujoco.variants import Variant
 from training.policy import SACJointPolicy, load_run
 from training.sac import RunError
@@ -128,7 +128,7 @@ def physical_actor(model: SAC, features: list[Feature]) -> PhysicalActor:
 # ---------------------------------------------------------------------------- the sidecar
 def feature_kind(name: str) -> str:
     """What an observation feature is, for a user who must fill it in."""
-    if name in PARAM_NAMES:
+    if name in ALL_PARAM_NAMES:
         return "parameter"  # this agent's own non-policy parameter, constant over an episode
     if name.startswith(("mu_", "sigma_")):
         return "population"  # the other agent's population (mu, sigma), constant
