@@ -34,7 +34,8 @@ def pedestrian_reward(v: float, w_ped: float, width: float, r: RewardConfig) -> 
     """Crossing ``width`` m straight at steady ``v`` (m/s): move + arrive - w_ped U per step."""
     t = width / v
     steps = t / float(step_duration(v))
-    return width + r.arrive_base - r.arrive_time_cost * t - w_ped * float(walking_effort(v, v, leg_angle(v))) * steps
+    effort = w_ped * float(walking_effort(v, v, leg_angle(v))) * steps
+    return width + r.arrive_base - r.arrive_time_cost * t - effort
 
 
 def driver_reward(v0: float, dist: float, accel: float, v_max: float, r: RewardConfig) -> float:
@@ -43,7 +44,10 @@ def driver_reward(v0: float, dist: float, accel: float, v_max: float, r: RewardC
         return r.arrive_base - r.arrive_time_cost * dist / v0
     t_acc = (v_max - v0) / accel
     d_acc = v0 * t_acc + 0.5 * accel * t_acc**2
-    t = t_acc + (dist - d_acc) / v_max if d_acc < dist else (-v0 + math.sqrt(v0**2 + 2 * accel * dist)) / accel
+    if d_acc < dist:
+        t = t_acc + (dist - d_acc) / v_max
+    else:
+        t = (-v0 + math.sqrt(v0**2 + 2 * accel * dist)) / accel
     return r.arrive_base - r.arrive_time_cost * t
 
 
@@ -55,16 +59,19 @@ def main() -> None:
     r = RewardConfig()
     # m: the median distance from a pair's first pedestrian position to the goal (y = W/2)
     width = float(np.median([s.site.lane_width / 2 - p.ped_y[0] for p in s.pairs]))
-    print(f"(1) pedestrian, {width:.1f} m (median start to goal) at steady speed: reward (w_ped = low / mid / high of the range)")
+    print(f"(1) pedestrian, {width:.1f} m (median start to goal) at steady speed: reward "
+          "(w_ped = low / mid / high of the range)")
     lo, hi = PARAM_RANGES["w_ped"][0]
     for v in (1.0, 1.4, 1.9, 2.4):
         vals = [pedestrian_reward(v, w, width, r) for w in (lo, 0.5 * (lo + hi), hi)]
         print(f"    v = {v:.1f} m/s: " + " / ".join(f"{x:.2f}" for x in vals))
     print("(2) driver from 1 m/s, 25 m to its goal: arrival reward")
     for acc, vmax in ((0.0, 1.0), (1.0, 2.0), (3.0, 9.0)):
-        print(f"    accel {acc:.0f} m/s^2 up to {vmax:.0f} m/s: {driver_reward(1.0, 25.0, acc, vmax, r):.2f}")
+        reward = driver_reward(1.0, 25.0, acc, vmax, r)
+        print(f"    accel {acc:.0f} m/s^2 up to {vmax:.0f} m/s: {reward:.2f}")
     segs = segments(s, 2.0)
-    print(f"(3) {len(segs)} segment starts, {sum(g.start == 0 for g in segs)} at t = 0: KS (t = 0 vs later starts)")
+    n0 = sum(g.start == 0 for g in segs)
+    print(f"(3) {len(segs)} segment starts, {n0} at t = 0: KS (t = 0 vs later starts)")
     for f in ("veh_speed", "veh_x", "ped_y", "ped_speed"):
         first = [getattr(g.start_state(), f) for g in segs if g.start == 0]
         later = [getattr(g.start_state(), f) for g in segs if g.start > 0]
