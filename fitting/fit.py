@@ -360,7 +360,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="seed of the optimiser and of the rollouts (common random numbers)")
     ap.add_argument("--objective", default="nll", choices=OBJECTIVES,
                     help="nll: the paper's composite NLL (model samples under the real KDE); "
-                         "reverse: real values under the model's histograms (docs/fitting.md)")
+                         "reverse: real values under the model's histograms; bounded: the forward NLL "
+                         "with the density floored 3 bandwidths past the real data (docs/fitting.md)")
     ap.add_argument("--folds", type=int, default=None, help="K-fold check over pairs (paper: 3)")
     ap.add_argument("--fold-seed", type=int, default=0, help="seed of the fold assignment")
     ap.add_argument("--resume", action="store_true", help="continue from the checkpoints in --out")
