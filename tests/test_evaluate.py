@@ -55,8 +55,13 @@ def test_replay_is_at_its_best_and_the_report_is_complete(tmp_path: Path) -> Non
     assert set(human["outcomes"]) >= {"vehicle_first", "ped_first_yield", "ped_first_no_yield"}
     assert sum(human["outcomes"][o] for o in ("vehicle_first", "ped_first_yield", "ped_first_no_yield",
                                                "undecided")) == pytest.approx(1.0)
+    # The bounded NLL is reported beside the NLL and never exceeds it (the floor only lifts
+    # the density); the replay's samples are the data, where the floor never acts.
+    assert mc["bounded_NLL"] <= mc["NLL"] and human["bounded_NLL"] == pytest.approx(human["NLL"])
+    assert all(mc["features"][f]["bounded_NLL"] <= mc["features"][f]["NLL"] for f in FEATURES)
+    assert doc["meta"]["initial_belief"] == "fixation"
     md = (out / "table.md").read_text()
-    assert "| ADE (m) | **0.00** |" in md
+    assert "| ADE (m) | **0.00** |" in md and "| bounded NLL |" in md
     for fig in ("distributions.png", "trajectories.png", "speed_profiles.png", "target_accel.png"):
         assert (out / fig).stat().st_size > 1000
     assert not (out / "gaze.png").exists()  # MC has no gaze
