@@ -68,11 +68,12 @@ class Population:
 
     @classmethod
     def midpoint(cls) -> Population:
-        """The centre of the paper's ranges: the default when nothing is fitted (the opt-in
-        parameters at the paper's fixed values)."""
+        """The centre of the ranges: the default when nothing is fitted. The opt-in parameters
+        too (c_time 0.5, the paper's value; c_comfort_veh 0.25), so an opt-in variant is
+        evaluated unfitted at the centre of what it was trained on."""
         return cls(
-            mu={p: float(np.mean(PARAM_RANGES[p][0])) for p in PARAM_NAMES},
-            sigma={p: float(np.mean(PARAM_RANGES[p][1])) for p in PARAM_NAMES},
+            mu={p: float(np.mean(PARAM_RANGES[p][0])) for p in ALL_PARAM_NAMES},
+            sigma={p: float(np.mean(PARAM_RANGES[p][1])) for p in ALL_PARAM_NAMES},
         )
 
     @classmethod

@@ -40,7 +40,9 @@ def test_the_papers_variants_are_unchanged() -> None:
     assert {p: d.individual[p] for p in PARAM_NAMES} == indiv and d.start == start
     np.testing.assert_array_equal(d.belief_z, rng.standard_normal(6))
     # A population given without them holds the paper's fixed values.
-    assert {p: Population.midpoint().mu[p] for p in EXTRA} == EXTRA_DEFAULTS
+    four = Population(mu={p: 0.1 for p in PARAM_NAMES}, sigma={p: 0.0 for p in PARAM_NAMES})
+    assert {p: four.mu[p] for p in EXTRA} == EXTRA_DEFAULTS
+    assert all(four.sigma[p] == 0.0 for p in EXTRA)
 
 
 def test_the_parameters_reach_the_observation() -> None:
@@ -107,4 +109,4 @@ def test_fitting_searches_the_new_parameters_in_their_ranges() -> None:
     assert b["mu_c_time_ped"][0] < EXTRA_DEFAULTS["c_time_ped"] < b["mu_c_time_ped"][1]
     assert "mu_c_time_ped" not in default_bounds("VMC")
     flat = Population.from_flat({"mu_c_comfort_veh": 0.3}).to_flat()
-    assert flat["mu_c_comfort_veh"] == 0.3 and flat["mu_c_time_veh"] == EXTRA_DEFAULTS["c_time_veh"]
+    assert flat["mu_c_comfort_veh"] == 0.3 and flat["mu_c_time_veh"] == Population.midpoint().mu["c_time_veh"]
