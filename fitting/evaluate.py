@@ -60,6 +60,7 @@ from fitting.rollout import Rollouts, full_segments, replay, rollout
 from pedmujoco.atomic import atomic_write_text
 from pedmujoco.params import Population
 from pedmujoco.policy import JointPolicy
+from pedmujoco.sim_config import INITIAL_BELIEFS, SimConfig
 from pedmujoco.variants import VARIANTS, get_variant
 from training.policy import load_policy as load_any_policy
 
@@ -140,15 +141,17 @@ def score(r: Rollouts, ref: RealReference, real_features: dict[str, np.ndarray],
     n_seg = len(r.segments)
     feats = compute_features(r.states)
     nll = feature_nll(ref, feats, r.segment, n_seg)
+    bounded = feature_nll(ref, feats, r.segment, n_seg, bounded=True)
     ks = ks_statistics(ref, feats)
     rev = reverse_nll(ref, feats, real_features, r.segment, n_seg)
     d = displacement_errors(r.states, r.real_states(), r.segment)
     classes = classify_outcomes(r.states)
     return {
         "NLL": composite(nll),
+        "bounded_NLL": composite(bounded),
         "ADE": d.ade,
         "FDE": d.fde,
-        "features": {f: {"NLL": nll[f], "KS": ks[f]} for f in ref.features},
+        "features": {f: {"NLL": nll[f], "bounded_NLL": bounded[f], "KS": ks[f]} for f in ref.features},
         "outcomes": outcome_shares(classes, real_classes, r.segment),
         "reverse": {"NLL": composite(rev), "likelihood": float(np.exp(-composite(rev))),
                     "features": rev},
@@ -170,20 +173,23 @@ def table_markdown(models: dict[str, dict[str, Any]], real_outcomes: dict[str, f
              f"{meta['n_pairs']} pairs, {meta['repeats']} rollouts each, full length, seed {meta['seed']}, "
              f"{'deterministic' if meta['deterministic'] else 'stochastic'} policies.", "",
              "## Table 2: NLL, ADE, FDE", "", head.rstrip("\n")]
-    for key, label in (("NLL", "NLL"), ("ADE", "ADE (m)"), ("FDE", "FDE (m)")):
+    for key, label in (("NLL", "NLL"), ("bounded_NLL", "bounded NLL"), ("ADE", "ADE (m)"),
+                       ("FDE", "FDE (m)")):
         vals = [models[n][key] for n in names]
         best = np.nanargmin(vals) if np.any(np.isfinite(vals)) else -1
         cells = [f"**{_fmt(v)}**" if i == best else _fmt(v) for i, v in enumerate(vals)]
         lines.append(f"| {label} | " + " | ".join(cells) + " |")
     lines += ["", "ADE/FDE: mean of the pedestrian's (Euclidean) and the vehicle's (along the road) "
               "errors; per-agent values in table.json `details`. NLL: composite (mean over the "
-              f"{len(FEATURES)} features and the pairs) of the model's samples under the real data's KDE.",
+              f"{len(FEATURES)} features and the pairs) of the model's samples under the real data's KDE; "
+              "bounded NLL: the same with the density floored 3 bandwidths past the real data's "
+              "extremes (docs/fitting.md \"Bounded NLL\").",
               "", "Population each model was scored at:", ""]
     for n in names:
         lines.append(f"- {n} ({models[n]['variant']}): {models[n]['population_source']}")
-    lines += ["", "## Per-feature NLL / KS", "", head.rstrip("\n")]
+    lines += ["", "## Per-feature NLL / bounded NLL / KS", "", head.rstrip("\n")]
     for f in FEATURES:
-        cells = [f"{_fmt(models[n]['features'][f]['NLL'])} / {_fmt(models[n]['features'][f]['KS'])}"
+        cells = [" / ".join(_fmt(models[n]["features"][f][k]) for k in ("NLL", "bounded_NLL", "KS"))
                  for n in names]
         lines.append(f"| {f} | " + " | ".join(cells) + " |")
     lines += ["", "## Outcomes (share of rollouts)", "",
@@ -224,9 +230,12 @@ def _representative_rows(real_classes: list[str]) -> tuple[list[int], list[str]]
 
 
 def evaluate(data: Any, specs: list[ModelSpec], out: Path, repeats: int = 5, seed: int = 0,
-             deterministic: bool = False, make_figures: bool = True, data_path: str = "") -> dict:
-    """Roll out, score and write the report; returns the table.json document."""
+             deterministic: bool = False, make_figures: bool = True, data_path: str = "",
+             initial_belief: str = "fixation") -> dict:
+    """Roll out, score and write the report; returns the table.json document.
+    ``initial_belief``: ``SimConfig.initial_belief`` of the rollouts (docs/environment.md)."""
     segs: list[Segment] = full_segments(data)
+    base = SimConfig(initial_belief=initial_belief)
     real_states = states_from_pairs(segs)
     real_features = compute_features(real_states)
     ref = RealReference.fit(real_features)
@@ -243,7 +252,8 @@ def evaluate(data: Any, specs: list[ModelSpec], out: Path, repeats: int = 5, see
             variant = get_variant(m.policy.variant).name
             pop = m.population or Population.midpoint()
             try:
-                r = rollout(m.policy, variant, pop, segs, repeats, seed, data=data,
+                cfg = sim_config_for(data, float(m.policy.dt), max(g.n_steps for g in segs), base)
+                r = rollout(m.policy, variant, pop, segs, repeats, seed, config=cfg,
                             deterministic=deterministic)
             except ValueError as e:
                 raise EvaluationError(f"model {m.name}: {e}") from e
@@ -256,7 +266,7 @@ def evaluate(data: Any, specs: list[ModelSpec], out: Path, repeats: int = 5, see
         models[m.name] = s
         rolls[m.name] = r
     meta = {"data": data_path, "n_pairs": len(segs), "repeats": repeats, "seed": seed,
-            "deterministic": deterministic, "features": list(FEATURES)}
+            "deterministic": deterministic, "features": list(FEATURES), "initial_belief": initial_belief}
     doc = {"models": models, "real_outcomes": real_outcomes, "meta": meta}
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / "table.json", json.dumps(doc, indent=2, sort_keys=False, default=float) + "\n")
@@ -318,6 +328,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0, help="seed of the rollouts' episode seeds")
     ap.add_argument("--deterministic", action="store_true", help="deterministic policy actions")
     ap.add_argument("--no-figures", action="store_true", help="tables only")
+    ap.add_argument("--initial-belief", default="fixation", choices=INITIAL_BELIEFS,
+                    help="the pedestrian's belief at a rollout's start: a look at the vehicle, or the "
+                         "paper's literal gaze 0 (docs/environment.md \"Initial belief\")")
     a = ap.parse_args(argv)
     try:
         if not a.model:
@@ -358,7 +371,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             if ext_warn:
                 warn.append(ext_warn)
             specs.append(ModelSpec(name, spec, policy, pop, src, warn))
-        evaluate(data, specs, Path(a.out), a.repeats, a.seed, a.deterministic, not a.no_figures, a.data)
+        evaluate(data, specs, Path(a.out), a.repeats, a.seed, a.deterministic, not a.no_figures, a.data,
+                 a.initial_belief)
     except (EvaluationError, ValueError, OSError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
