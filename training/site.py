@@ -19,13 +19,19 @@ from pathlib import Path
 from typing import Any
 
 from data.canonical import load_set
-from data.extent import describe, extent_from_states, outside_extent, outside_physical, start_states
+from data.extent import describe, extent_from_states, outside_extent, outside_physical
 from data.kde import PhysicalBounds, StartStateKDE
+from data.sim_config import speed_belief_sds
+from data.splits import segments
 from pedmujoco.extent import ScenarioExtent
 from pedmujoco.sim import SimConfig
 from pedmujoco.start_states import EmbeddedStartSampler, StartSampler
 from training.config import TrainConfig
 from training.run_dir import RunError
+
+SEGMENT_S = 2.0
+"""s: the fitting segments' length (fitting.fit --segment's default); training starts episodes
+from every segment start of the data, with the clock at 0 as fitting does."""
 
 
 @dataclass
@@ -78,7 +84,11 @@ def training_site(cfg: TrainConfig, resumed: ScenarioExtent | None = None) -> Si
         s = load_set(path)
     except ValueError as e:  # DataFormatError is a ValueError and names file/row/column
         raise RunError(f"--data {path}: not a valid canonical data set: {e}") from e
-    states = start_states(s)
+    # Every 2 s segment start (t = 0, 2 s, 4 s, ...), the states fitting starts rollouts from
+    # (docs/environment.md "Start states"); the extent is derived from the same states.
+    states = [g.start_state() for g in segments(s, SEGMENT_S)]
+    if not states:
+        raise RunError(f"--data {path}: no pair is at least {SEGMENT_S} s long")
     if given is not None:
         outside = outside_extent(states, given)
         if outside and resumed is not None:
@@ -102,7 +112,7 @@ def training_site(cfg: TrainConfig, resumed: ScenarioExtent | None = None) -> Si
         fixed = ", ".join(f"{k} = {v:g}" for k, v in kde.fixed.items())
         print(f"note: --data {path}: constant in the data, held fixed (not in the KDE): {fixed}",
               file=sys.stderr)
-    sim_cfg = _sim_config(extent, geometry=s.site)
+    sim_cfg = _sim_config(extent, geometry=s.site, **speed_belief_sds(s))
     if abs(s.dt - sim_cfg.dt) > 1e-9:
         print(f"note: data set dt {s.dt} s differs from the control step {sim_cfg.dt} s; "
               "only its start states are used", file=sys.stderr)
