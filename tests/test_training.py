@@ -7,6 +7,7 @@ speed and learning quality are measured by bench/train_speed.py, not here.
 from __future__ import annotations
 
 import json
+import signal
 from pathlib import Path
 
 import numpy as np
@@ -117,14 +118,14 @@ def test_ctrl_c_writes_a_checkpoint_that_resumes(tmp_path: Path, monkeypatch) ->
 
     def step_then_interrupt() -> None:
         calls["n"] += 1
-        if calls["n"] == 20:
-            raise KeyboardInterrupt
         real_step()
+        if calls["n"] == 20:  # Ctrl-C in the middle of the iteration: deferred to its end
+            tr._request_stop(signal.SIGINT, None)
 
     monkeypatch.setattr(tr, "step", step_then_interrupt)
     assert tr.run() == "interrupted"
     again = resume_run(tmp_path / "run")
-    assert again.env_steps == 19 * 8
+    assert again.env_steps == 20 * 8
     assert again.models[PED].replay_buffer.size() == tr.models[PED].replay_buffer.size()
     again.run()
     assert again.env_steps == 400

@@ -13,6 +13,7 @@ from __future__ import annotations
 import os
 import pickle
 import shutil
+import sys
 import tempfile
 from collections import deque
 from pathlib import Path
@@ -24,6 +25,10 @@ from stable_baselines3 import SAC
 
 from training.agents import AgentSpaces
 from training.run_dir import AGENTS, CHECKPOINT, RunError
+
+
+class CheckpointUnreadable(RunError):
+    """A checkpoint file is missing, truncated or not ours; the message names the file."""
 
 
 class Trainer(Protocol):
@@ -55,6 +60,7 @@ class Trainer(Protocol):
 CHECKPOINT_VERSION = 2
 """Layout of state.pkl; 2 = the run format version that introduced BatchSim.state_dict()."""
 STATE_FILE = "state.pkl"
+TEMP_PREFIX = f".{CHECKPOINT}."  # a checkpoint being written; stale ones are removed on resume
 RECENT = 100  # episodes in the live success/collision rates of the progress bar
 
 
@@ -74,46 +80,113 @@ def trainer_state(tr: Trainer) -> dict[str, Any]:
 
 
 def save_checkpoint(tr: Trainer) -> None:
-    """Write everything to a fresh folder, then swap it in: never half a checkpoint."""
-    tmp = Path(tempfile.mkdtemp(prefix=f".{CHECKPOINT}.", dir=tr.out))
+    """Write everything to a fresh folder, then swap it in: never half a checkpoint.
+
+    The previous checkpoint is kept as ``checkpoint.old`` (twice the disk, 45-100 MB per
+    checkpoint at the defaults): if the newest one is ever found unreadable, resuming falls
+    back to it instead of losing the run."""
+    tmp = Path(tempfile.mkdtemp(prefix=f"{TEMP_PREFIX}", dir=tr.out))
     try:
         for a in AGENTS:
             tr.models[a].save(tmp / f"{a}.zip")
             tr.models[a].save_replay_buffer(tmp / f"{a}_buffer.pkl")
         with open(tmp / STATE_FILE, "wb") as f:
             pickle.dump(trainer_state(tr), f, protocol=pickle.HIGHEST_PROTOCOL)
+            f.flush()
+            os.fsync(f.fileno())
         final, old = tr.out / CHECKPOINT, tr.out / f"{CHECKPOINT}.old"
         if final.exists():
             if old.exists():
                 shutil.rmtree(old)
             os.replace(final, old)
         os.replace(tmp, final)
-        shutil.rmtree(old, ignore_errors=True)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
 
 
-def load_checkpoint(tr: Trainer) -> None:
-    """Restore models, buffers and the loop state of ``tr.out``'s last checkpoint into ``tr``."""
-    ck = tr.out / CHECKPOINT
-    if not (ck / STATE_FILE).exists():
-        ck = tr.out / f"{CHECKPOINT}.old"
-    if not (ck / STATE_FILE).exists():
-        raise RunError(f"--resume {tr.out}: no checkpoint in it (checkpoint/{STATE_FILE})")
-    with open(ck / STATE_FILE, "rb") as f:
-        st = pickle.load(f)  # noqa: S301 - our own checkpoint
-    version = st.get("checkpoint_version", 1)
-    if version != CHECKPOINT_VERSION:
-        raise RunError(f"--resume {tr.out}: checkpoint of run format version {version} (it pickled the "
-                       f"simulator's attributes); this code resumes version {CHECKPOINT_VERSION} only. "
-                       "Its final policies still load (training.policy.load_run); train a new run "
-                       "to continue")
-    tr.models = {}
+def remove_stale_temps(out: Path) -> list[Path]:
+    """Remove the ``.checkpoint.*`` folders a kill during a checkpoint write left behind
+    (each as large as a checkpoint); returns what was removed. Call it only while no
+    other process trains in ``out`` (resuming: the run is not running)."""
+    stale = sorted(p for p in Path(out).glob(f"{TEMP_PREFIX}*") if p.is_dir())
+    for p in stale:
+        shutil.rmtree(p, ignore_errors=True)
+    return stale
+
+
+def has_checkpoint(out: Path) -> bool:
+    """Whether ``out`` holds a checkpoint (whole or not) to resume from."""
+    return any((Path(out) / name / STATE_FILE).exists() for name in (CHECKPOINT, f"{CHECKPOINT}.old"))
+
+
+def _read_state(path: Path) -> dict[str, Any]:
+    try:
+        with open(path, "rb") as f:
+            st = pickle.load(f)  # noqa: S301 - our own checkpoint
+    except Exception as e:  # noqa: BLE001 - truncated, empty or random bytes: any unpickling error
+        raise CheckpointUnreadable(f"{path}: unreadable ({type(e).__name__}: {e or 'empty'})") from e
+    if not isinstance(st, dict) or "env_steps" not in st:
+        raise CheckpointUnreadable(f"{path}: not a training checkpoint state")
+    return st
+
+
+def _read_models(tr: Trainer, ck: Path) -> dict[str, SAC]:
+    models: dict[str, SAC] = {}
     for a in AGENTS:
-        m = SAC.load(ck / f"{a}.zip", env=AgentSpaces(*tr.spaces[a]), device="cpu")
-        m.load_replay_buffer(ck / f"{a}_buffer.pkl")
-        tr.models[a] = m
+        for name in (f"{a}.zip", f"{a}_buffer.pkl"):
+            if not (ck / name).is_file():
+                raise CheckpointUnreadable(f"{ck / name}: missing")
+        try:
+            m = SAC.load(ck / f"{a}.zip", env=AgentSpaces(*tr.spaces[a]), device="cpu")
+        except Exception as e:  # noqa: BLE001 - a damaged zip fails in many ways
+            raise CheckpointUnreadable(f"{ck / f'{a}.zip'}: unreadable ({type(e).__name__}: {e})") from e
+        try:
+            m.load_replay_buffer(ck / f"{a}_buffer.pkl")
+        except Exception as e:  # noqa: BLE001 - truncated pickle: EOFError, UnpicklingError, ...
+            raise CheckpointUnreadable(
+                f"{ck / f'{a}_buffer.pkl'}: unreadable ({type(e).__name__}: {e or 'empty'})") from e
+        models[a] = m
+    return models
+
+
+def load_checkpoint(tr: Trainer) -> None:
+    """Restore models, buffers and the loop state of ``tr.out``'s last whole checkpoint into ``tr``.
+
+    ``checkpoint/`` first; when a file of it is unreadable, an ``error:`` line names the
+    file and ``checkpoint.old/`` (the one before) is tried. ``tr`` is changed only once a
+    checkpoint has been read whole."""
+    problems: list[str] = []
+    for name in (CHECKPOINT, f"{CHECKPOINT}.old"):
+        ck = tr.out / name
+        if not (ck / STATE_FILE).exists():
+            continue
+        try:
+            st = _read_state(ck / STATE_FILE)
+            version = st.get("checkpoint_version", 1)
+            if version != CHECKPOINT_VERSION:
+                raise RunError(f"--resume {tr.out}: checkpoint of run format version {version} (it "
+                               "pickled the simulator's attributes); this code resumes version "
+                               f"{CHECKPOINT_VERSION} only. Its final policies still load "
+                               "(training.policy.load_run); train a new run to continue")
+            models = _read_models(tr, ck)
+        except CheckpointUnreadable as e:
+            problems.append(str(e))
+            more = "; trying checkpoint.old" if name == CHECKPOINT else ""
+            print(f"error: {e}{more}", file=sys.stderr)
+            continue
+        if problems:
+            print(f"note: resuming from {ck} (the checkpoint before the unreadable one)", file=sys.stderr)
+        _restore(tr, models, st)
+        return
+    if problems:
+        raise RunError(f"--resume {tr.out}: no whole checkpoint ({'; '.join(problems)}). Delete "
+                       f"{tr.out / CHECKPOINT} and {tr.out / CHECKPOINT}.old to restart the run from step 0")
+    raise RunError(f"--resume {tr.out}: no checkpoint in it (checkpoint/{STATE_FILE})")
+
+
+def _restore(tr: Trainer, models: dict[str, SAC], st: dict[str, Any]) -> None:
+    tr.models = models
     tr.env_steps, tr.episodes, tr.wall_s = st["env_steps"], st["episodes"], st["wall_s"]
     tr.cpu_s = st["cpu_s"]
     tr.master.bit_generator.state = st["master"]

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import numbers
 from collections.abc import Sequence
 from dataclasses import dataclass, fields
 from typing import Any
@@ -62,6 +63,9 @@ class TrainConfig:
     """Joint environment steps between rows of progress.csv."""
     checkpoint_every: int = 100_000
     """Joint environment steps between atomic checkpoints (models, replay buffers, state)."""
+    checkpoint_minutes: float = 5.0
+    """Wall-clock minutes between atomic checkpoints as well (0 = steps only): what a hard kill
+    (kill -9) can lose at most, whatever the machine's speed (docs/reliability.md)."""
     stop_success: float = 0.0
     """Stop early once an evaluation reaches this success rate (0 = never; bench uses 0.95)."""
     max_minutes: float = 0.0
@@ -79,6 +83,11 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         get_variant(self.variant)  # raises with the known names
+        if isinstance(self.seed, bool) or not isinstance(self.seed, numbers.Integral) or self.seed < 0:
+            raise ValueError(f"setting seed (--seed) must be an integer >= 0, got {self.seed!r}")
+        if not self.checkpoint_minutes >= 0:
+            raise ValueError(f"setting checkpoint_minutes (--checkpoint-minutes) must be >= 0, got "
+                             f"{self.checkpoint_minutes!r}")
         positive = ("steps", "n_envs", "batch_size", "buffer_size", "train_every", "gradient_steps",
                     "torch_threads", "eval_every", "eval_episodes", "log_every", "checkpoint_every")
         for name in positive:
@@ -150,7 +159,7 @@ def build_parser(prog: str = "python -m training.sac") -> argparse.ArgumentParse
 
 #: Settings that may differ on --resume (they change when to stop, not what is learned).
 RESUMABLE = ("steps", "stop_success", "max_minutes", "max_cpu_minutes", "eval_every", "log_every",
-             "checkpoint_every", "rerun_every", "rerun_rollouts")
+             "checkpoint_every", "checkpoint_minutes", "rerun_every", "rerun_rollouts")
 
 
 def explicit_overrides(ns: argparse.Namespace) -> dict[str, Any]:

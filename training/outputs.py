@@ -45,12 +45,14 @@ def plot_reward_curve(path: Path, rows: list[dict[str, Any]], eval_rows: list[di
         ax2.plot([r["env_steps"] for r in eval_rows], [r["success_rate"] for r in eval_rows], "o-",
                  label="success (evaluation, deterministic)")
     ax1.set_ylabel("episode return")
-    ax1.legend()
+    if ax1.get_legend_handles_labels()[0]:  # no rows yet: no legend (matplotlib would warn)
+        ax1.legend()
     ax1.set_title(title)
     ax2.set_ylabel("rate")
     ax2.set_ylim(-0.02, 1.02)
     ax2.set_xlabel("joint environment steps")
-    ax2.legend(fontsize=8)
+    if ax2.get_legend_handles_labels()[0]:
+        ax2.legend(fontsize=8)
     fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=100)

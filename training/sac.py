@@ -14,7 +14,6 @@ continues the run as if it had not stopped.
 from __future__ import annotations
 
 import json
-import signal
 import sys
 import time
 from collections.abc import Sequence
@@ -22,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from pedmujoco.atomic import atomic_write_text
+from pedmujoco.destinations import check_writable
 from training.config import RESUMABLE, TrainConfig, build_parser, config_from_args, explicit_overrides
 from training.run_dir import (
     CONFIG_JSON,
@@ -32,6 +32,8 @@ from training.run_dir import (
     run_config_dict,
     sim_config_from_run,
 )
+from training.agents import agent_spaces
+from training.checkpoint import has_checkpoint, remove_stale_temps
 from training.site import training_site
 from training.trainer import Trainer
 
@@ -43,13 +45,15 @@ def start_run(cfg: TrainConfig, out: Path | None = None, progress: bool = False)
     """A new run in ``out`` (new or empty folder): writes config.json, returns the trainer."""
     out = Path(out) if out is not None else default_out(cfg)
     check_new_out(out)
+    check_writable(out, "--out")
     site = training_site(cfg)
     out.mkdir(parents=True, exist_ok=True)
-    tr = Trainer(cfg, out, site, resume=False, progress=progress)
+    # config.json first: a run killed at any later moment is a run folder --resume continues.
+    spaces = agent_spaces(cfg, site.sim_cfg)
     atomic_write_text(out / CONFIG_JSON,
-                      json.dumps(run_config_dict(cfg, site.sim_cfg, site.data_info, tr.spaces), indent=2)
+                      json.dumps(run_config_dict(cfg, site.sim_cfg, site.data_info, spaces), indent=2)
                       + "\n")
-    return tr
+    return Trainer(cfg, out, site, resume=False, progress=progress)
 
 
 def resume_run(run_dir: Path, overrides: dict[str, Any] | None = None,
@@ -71,11 +75,14 @@ def resume_run(run_dir: Path, overrides: dict[str, Any] | None = None,
     # The run carries its whole simulation: a resumed run trains in the saved one, whatever
     # the defaults have become since.
     site.sim_cfg = sim_config_from_run(d, str(run_dir / CONFIG_JSON))
-    old_sha = (d.get("data") or {}).get("sha256")
-    if old_sha and site.data_info.get("sha256") != old_sha:
-        raise RunError(f"--resume {run_dir}: data set {cfg.data} changed since the run started "
-                       "(sha256 differs); resuming would train on other start states")
-    tr = Trainer(cfg, run_dir, site, resume=True, progress=progress)
+    check_same_data(run_dir, d, site.data_info, cfg.data)
+    for p in remove_stale_temps(run_dir):
+        print(f"note: removed {p}, a checkpoint left half-written by a kill", file=sys.stderr)
+    resume = has_checkpoint(run_dir)
+    if not resume:
+        print(f"note: --resume {run_dir}: no checkpoint yet (stopped before the first one); "
+              "restarting the run from step 0 with its saved settings", file=sys.stderr)
+    tr = Trainer(cfg, run_dir, site, resume=resume, progress=progress)
     if cfg != saved:
         d["settings"] = cfg.to_dict()
         d.setdefault("resumed", []).append({"time": time.strftime("%Y-%m-%dT%H:%M:%S"),
@@ -84,15 +91,22 @@ def resume_run(run_dir: Path, overrides: dict[str, Any] | None = None,
     return tr
 
 
+def check_same_data(run_dir: Path, d: dict[str, Any], now: dict[str, Any], data: str) -> None:
+    """Both files of the run's data set (CSV and meta.json: start states and site) must be the
+    ones it started with; runs older than the meta.json hash have only the CSV's checked."""
+    old = d.get("data") or {}
+    for key, what in (("sha256", "CSV"), ("meta_sha256", "meta.json")):
+        if old.get(key) and now.get(key) != old[key]:
+            raise RunError(f"--resume {run_dir}: data set {data}: its {what} changed since the run "
+                           f"started ({key} differs); resuming would train on other start states "
+                           "or another site than config.json records")
+
+
 def train(cfg: TrainConfig, out: Path | None = None, progress: bool = False) -> Path:
     """Train a new run to the end; returns its folder."""
     tr = start_run(cfg, out, progress)
     tr.run()
     return tr.out
-
-
-def _raise_keyboard_interrupt(signum: int, frame: Any) -> None:
-    raise KeyboardInterrupt
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -111,14 +125,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ValueError as e:  # RunError, setting validation, data validation
         print(f"error: {e}", file=sys.stderr)
         return 2
-    # SIGTERM (kill) and SIGINT stop cleanly with a checkpoint; SIGINT explicitly too, because a
-    # job started in the background (nohup ... &) inherits SIGINT ignored and Python keeps that.
-    prev = {s: signal.signal(s, _raise_keyboard_interrupt) for s in (signal.SIGTERM, signal.SIGINT)}
-    try:
-        reason = tr.run()
-    finally:
-        for s, h in prev.items():
-            signal.signal(s, h)
+    # SIGTERM (kill) and SIGINT stop at the loop's safe point with a checkpoint (Trainer.run).
+    reason = tr.run()
     last = tr.eval_rows[-1] if tr.eval_rows else None
     print(f"{tr.out}: stopped ({reason}) at {tr.env_steps} steps, {tr.grad_steps()} gradient steps "
           f"per agent, {tr.wall_s:.0f} s of training"

@@ -8,6 +8,7 @@ order is part of the behaviour (log, rerun, evaluate, time limits, checkpoint).
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 
 
@@ -40,7 +41,36 @@ class StopAfterMinutes:
         return None
 
 
-def first_stop(schedules: list[EveryNSteps | StopAfterMinutes], env_steps: int) -> str | None:
+class EveryMinutes:
+    """Calls ``on_fire`` once ``minutes`` of wall-clock (``clock``, s) have passed since the last
+    firing or :meth:`restart` (0 = never); never stops the loop.
+
+    Why a clock and not a step count: a hard kill (SIGKILL, power cut) loses everything
+    since the last checkpoint, and only a time interval bounds that loss whatever the
+    machine's speed or load. Not saved in the checkpoint: a resumed run counts afresh.
+    """
+
+    def __init__(self, name: str, minutes: float, on_fire: Callable[[], object],
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        self.name, self.minutes, self.on_fire, self.clock = name, float(minutes), on_fire, clock
+        self.last = clock()
+
+    def restart(self) -> None:
+        """The interval counts from now (a checkpoint was just written by another rule)."""
+        self.last = self.clock()
+
+    def __call__(self, env_steps: int) -> str | None:
+        if self.minutes <= 0 or self.clock() - self.last < 60.0 * self.minutes:
+            return None
+        self.on_fire()
+        self.restart()  # from the end of the write: the loss bound is the interval
+        return None
+
+
+Schedule = EveryNSteps | StopAfterMinutes | EveryMinutes
+
+
+def first_stop(schedules: list[Schedule], env_steps: int) -> str | None:
     """Run the schedules in order; the first stop reason ends the round (later ones do not run)."""
     for s in schedules:
         reason = s(env_steps)

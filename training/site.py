@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from data.canonical import load_set
+from data.canonical import load_set, meta_path
 from data.kde import StartStateKDE
 from pedmujoco.sim import SimConfig
 from pedmujoco.start_states import EmbeddedStartSampler, StartSampler
@@ -46,5 +46,7 @@ def training_site(cfg: TrainConfig) -> Site:
         print(f"note: data set dt {s.dt} s differs from the control step {sim_cfg.dt} s; "
               "only its start states are used", file=sys.stderr)
     digest = hashlib.sha256(path.read_bytes()).hexdigest()
-    return Site(sim_cfg, kde, {"path": str(path.resolve()), "sha256": digest, "source": s.source,
+    meta_digest = hashlib.sha256(meta_path(path).read_bytes()).hexdigest()  # the site lives there
+    return Site(sim_cfg, kde, {"path": str(path.resolve()), "sha256": digest,
+                               "meta_sha256": meta_digest, "source": s.source,
                                "pairs": len(s), "site": s.site.to_dict()})

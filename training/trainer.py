@@ -13,7 +13,9 @@ objects of :mod:`training.schedules`.
 
 from __future__ import annotations
 
+import signal
 import sys
+import threading
 import time
 from collections import deque
 from importlib.util import find_spec
@@ -38,7 +40,7 @@ from training.evaluator import evaluate_policy_batch
 from training.outputs import EVAL_FIELDS, PROGRESS_FIELDS, plot_reward_curve, write_csv
 from training.policy import SACJointPolicy
 from training.run_dir import AGENTS
-from training.schedules import EveryNSteps, StopAfterMinutes, first_stop
+from training.schedules import EveryMinutes, EveryNSteps, Schedule, first_stop, StopAfterMinutes
 from training.site import Site
 
 
@@ -86,12 +88,15 @@ class Trainer:
                       EveryNSteps("rerun", cfg.rerun_every, self._on_rerun),
                       EveryNSteps("eval", cfg.eval_every, self._on_eval),
                       EveryNSteps("checkpoint", cfg.checkpoint_every, self._on_checkpoint)]
-        self.schedules: list[EveryNSteps | StopAfterMinutes] = [
+        self.checkpoint_clock = EveryMinutes("checkpoint_wall", cfg.checkpoint_minutes,
+                                             self._on_checkpoint)
+        self.schedules: list[Schedule] = [
             *self.every[:3],
             StopAfterMinutes("wall", cfg.max_minutes, self.wall_now, "time limit"),
             StopAfterMinutes("cpu", cfg.max_cpu_minutes, self.cpu_now, "CPU-time limit"),
-            self.every[3]]
+            self.every[3], self.checkpoint_clock]
         self.stop_reason = ""
+        self.stop_signal = ""  # set by the SIGTERM/SIGINT handler of run(), read at the safe point
         self._t_start = time.perf_counter()
         self._c_start = time.process_time()
         self._eval_draws = self._make_eval_draws()
@@ -281,6 +286,7 @@ class Trainer:
         t0 = time.perf_counter()
         save_checkpoint(self)
         self.write_outputs()
+        self.checkpoint_clock.restart()
         self.timers.add("checkpoint", time.perf_counter() - t0)
 
     # --- schedules (training.schedules) -----------------------------------------------
@@ -306,40 +312,71 @@ class Trainer:
         self.save_checkpoint()
 
     # --- the loop -------------------------------------------------------------------
+    def _request_stop(self, signum: int, frame: Any) -> None:
+        """SIGTERM / SIGINT: only note it; the loop stops at its safe point (see :meth:`run`)."""
+        if not self.stop_signal:
+            self.stop_signal = signal.Signals(signum).name
+            print(f"\n{self.stop_signal}: stopping after this step, then writing a checkpoint "
+                  "(further signals are ignored until it is written; kill -9 abandons it)",
+                  file=sys.stderr)
+
+    def _install_handlers(self) -> dict[int, Any]:
+        """Defer SIGTERM and SIGINT for the loop (main thread only, where Python allows it).
+
+        SIGINT explicitly too: a job started in the background (nohup ... &) inherits it
+        ignored. Deferred because an interrupt raised inside a step or between the two
+        models' train() calls would checkpoint a torn state (issue 12, item 3)."""
+        if threading.current_thread() is not threading.main_thread():
+            return {}
+        return {s: signal.signal(s, self._request_stop) for s in (signal.SIGTERM, signal.SIGINT)}
+
     def run(self) -> str:
-        """Train until ``steps`` (or a stop rule); returns why it stopped."""
+        """Train until ``steps`` (or a stop rule, or a signal); returns why it stopped.
+
+        The safe point is the end of a loop iteration: the batched step, both models'
+        training and the schedules have all run, so the checkpoint holds a state an
+        uninterrupted run also passes through and a resumed run is bit-identical to it."""
         cfg = self.cfg
         self._t_start, self._c_start = time.perf_counter(), time.process_time()
+        self.checkpoint_clock.restart()
+        self.stop_signal = ""
         bar = None
         if self.progress:
             bar = tqdm(total=cfg.steps, initial=min(self.env_steps, cfg.steps), unit="step",
                        dynamic_ncols=True, desc=f"{cfg.variant} seed {cfg.seed}")
         self.bar = bar
         batch_step = self.env_steps // cfg.n_envs
+        prev = self._install_handlers()
         try:
-            while self.env_steps < cfg.steps:
-                self.step()
-                batch_step += 1
-                if self.env_steps > cfg.learning_starts and batch_step % cfg.train_every == 0:
-                    self.train()
+            try:
+                while self.env_steps < cfg.steps:
+                    self.step()
+                    batch_step += 1
+                    if self.env_steps > cfg.learning_starts and batch_step % cfg.train_every == 0:
+                        self.train()
+                    if bar is not None:
+                        bar.update(cfg.n_envs)
+                    reason = first_stop(self.schedules, self.env_steps)
+                    if reason:
+                        self.stop_reason = reason
+                        break
+                    if self.stop_signal:  # the safe point
+                        self.stop_reason = "interrupted"
+                        break
+                else:
+                    self.stop_reason = f"reached {cfg.steps} steps"
+            finally:
                 if bar is not None:
-                    bar.update(cfg.n_envs)
-                reason = first_stop(self.schedules, self.env_steps)
-                if reason:
-                    self.stop_reason = reason
-                    break
-            else:
-                self.stop_reason = f"reached {cfg.steps} steps"
-        except KeyboardInterrupt:
-            self.stop_reason = "interrupted"
-            print(f"\ninterrupted at {self.env_steps} steps: writing a checkpoint...", file=sys.stderr)
+                    bar.close()
+                self.bar = None
+            if self.stop_reason == "interrupted":
+                print(f"interrupted at {self.env_steps} steps: writing a checkpoint...", file=sys.stderr)
+            if self.window:  # the curve ends where training stopped
+                self.log_row()
+            self.wall_s, self._t_start = self.wall_now(), time.perf_counter()
+            self.cpu_s, self._c_start = self.cpu_now(), time.process_time()
+            self.save_checkpoint()
         finally:
-            if bar is not None:
-                bar.close()
-            self.bar = None
-        if self.window:  # the curve ends where training stopped
-            self.log_row()
-        self.wall_s, self._t_start = self.wall_now(), time.perf_counter()
-        self.cpu_s, self._c_start = self.cpu_now(), time.process_time()
-        self.save_checkpoint()
+            for s, h in prev.items():
+                signal.signal(s, h)
         return self.stop_reason

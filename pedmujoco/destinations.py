@@ -1,0 +1,56 @@
+"""Output destinations checked before any work: a folder output must be new or empty, and
+every output's place must be writable.
+
+Why one module: every command that writes (rendering, training, BC, evaluation,
+fitting, plotting) must refuse the same cases with the same words before it spends
+minutes of work, and none may delete what a folder already holds (issue 12, item 1:
+``--frames .`` once emptied the working directory). The lowest layer, so all can use it.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+
+class DestinationError(ValueError):
+    """An output path that would overwrite something, or cannot be written; names the path."""
+
+
+def nearest_existing(path: Path) -> Path:
+    """``path`` itself or its closest ancestor that exists (where a new output would be created)."""
+    p = Path(os.path.abspath(path))
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    return p
+
+
+def check_writable(path: str | os.PathLike[str], what: str) -> None:
+    """``path`` (a file or folder to write, existing or not) can be created or written there.
+
+    Checked with ``os.access`` on the folder that would hold it; as root every folder is
+    writable, which ``os.access`` reports too (tests simulate the answer)."""
+    p = Path(path)
+    place = nearest_existing(p)
+    if place == Path(os.path.abspath(p)) and not place.is_dir():
+        place = place.parent  # an existing file is replaced in its folder
+    if not os.access(place, os.W_OK | os.X_OK):
+        raise DestinationError(f"{what} {p}: folder {place} is not writable; nothing was written")
+
+
+def check_new_or_empty_dir(path: str | os.PathLike[str], what: str) -> Path:
+    """A folder output must be new or empty: a folder holding anything is refused and left
+    untouched, and so is the working folder or one of its ancestors (``--frames .``),
+    which an output would have to replace. Returns the path."""
+    p = Path(path)
+    absolute = Path(os.path.abspath(p))
+    cwd = Path(os.path.abspath(os.getcwd()))
+    if absolute == cwd or absolute in cwd.parents:
+        raise DestinationError(f"{what} {p}: is the working folder (or holds it); name a new "
+                               "folder for the output; nothing was written")
+    if p.exists() and not p.is_dir():
+        raise DestinationError(f"{what} {p}: exists and is not a folder; nothing was written")
+    if p.is_dir() and any(p.iterdir()):
+        raise DestinationError(f"{what} {p}: folder is not empty; nothing was written or removed. "
+                               "Choose a new or empty folder")
+    return p

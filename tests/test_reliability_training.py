@@ -1,0 +1,263 @@
+"""Training runs under kills, signals, damaged checkpoints and bad arguments (issue 12).
+
+The promise (docs/reliability.md): a run stopped by SIGTERM / Ctrl-C at any moment and
+resumed ends bit-identical to the uninterrupted run; a run killed with SIGKILL loses at
+most the wall-clock checkpoint interval and can always be continued with ``--resume``.
+The kills are real signals to real ``python -m training.sac`` processes.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import pickle
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from pedmujoco.env import PED, VEH
+from training.checkpoint import STATE_FILE
+from training.config import TrainConfig
+from training.sac import RunError, main, resume_run, start_run
+from training.schedules import EveryMinutes
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = dict(n_envs=8, net_arch=(16, 16), batch_size=32, buffer_size=5_000, learning_starts=96,
+            train_every=1, gradient_steps=1, eval_every=400, eval_episodes=8, log_every=200,
+            checkpoint_every=10_000, checkpoint_minutes=0.0)
+
+
+def tiny(**kw) -> TrainConfig:  # type: ignore[no-untyped-def]
+    return TrainConfig(**{**TINY, **kw})
+
+
+def cli_args(cfg: TrainConfig) -> list[str]:
+    args = []
+    for k in TINY:
+        v = getattr(cfg, k)
+        args += [f"--{k.replace('_', '-')}", *(map(str, v) if isinstance(v, tuple) else [str(v)])]
+    return [*args, "--steps", str(cfg.steps), "--seed", str(cfg.seed), "--no-progress"]
+
+
+def launch(args: list[str]) -> subprocess.Popen[str]:
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    return subprocess.Popen([sys.executable, "-m", "training.sac", *args], cwd=ROOT, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def model_tensors(models: dict) -> dict[str, torch.Tensor]:  # type: ignore[type-arg]
+    """Every tensor of both models: weights, targets, entropy coefficient and optimiser states."""
+    out: dict[str, torch.Tensor] = {}
+    for a in (PED, VEH):
+        m = models[a]
+        for k, v in m.policy.state_dict().items():
+            out[f"{a}.policy.{k}"] = v
+        out[f"{a}.log_ent_coef"] = m.log_ent_coef.detach()
+        for name in ("actor.optimizer", "critic.optimizer", "ent_coef_optimizer"):
+            opt = m.ent_coef_optimizer if name == "ent_coef_optimizer" else getattr(
+                getattr(m, name.split(".")[0]), "optimizer")
+            for pid, st in opt.state_dict()["state"].items():
+                for k, v in st.items():
+                    out[f"{a}.{name}.{pid}.{k}"] = torch.as_tensor(v)
+        out[f"{a}.n_updates"] = torch.tensor(m._n_updates)
+    return out
+
+
+def assert_same_models(a: dict, b: dict) -> None:  # type: ignore[type-arg]
+    ta, tb = model_tensors(a), model_tensors(b)
+    assert ta.keys() == tb.keys()
+    differ = [k for k in ta if not torch.equal(ta[k], tb[k])]
+    assert not differ, f"{len(differ)} of {len(ta)} tensors differ, e.g. {differ[:3]}"
+
+
+def wait_for(path: Path, proc: subprocess.Popen[str], timeout_s: float = 120.0) -> None:
+    t0 = time.monotonic()
+    while not path.exists():
+        assert proc.poll() is None or path.exists(), proc.communicate()[1][-2000:]
+        assert time.monotonic() - t0 < timeout_s, f"{path} never appeared"
+        time.sleep(0.05)
+
+
+def test_sigterm_at_random_moments_then_resume_is_bit_identical(tmp_path: Path) -> None:
+    """Three SIGTERMs at random moments (after imports, while building, inside steps, training
+    or checkpoints), a resume after each; the end equals the uninterrupted run tensor by tensor."""
+    cfg = tiny(steps=1600, seed=3)
+    full = start_run(cfg, tmp_path / "full")
+    full.run()
+    run = tmp_path / "run"
+    rng = np.random.default_rng(12)
+    stops = []
+    args = cli_args(cfg) + ["--out", str(run)]
+    for _ in range(3):
+        proc = launch(args)
+        wait_for(run / "config.json", proc)
+        time.sleep(float(rng.uniform(0.5, 6.0)))
+        proc.terminate()
+        _, err = proc.communicate(timeout=300)
+        assert proc.returncode in (0, 130, -15), err[-2000:]
+        assert "Traceback" not in err, err[-2000:]
+        stops.append(proc.returncode)
+        args = ["--resume", str(run), "--no-progress"]
+    proc = launch(args)
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 0, err[-2000:]
+    resumed = resume_run(run)  # loads the final checkpoint
+    assert resumed.env_steps == full.env_steps == cfg.steps
+    assert_same_models(full.models, resumed.models)
+    for a in (PED, VEH):
+        ba, bb = full.models[a].replay_buffer, resumed.models[a].replay_buffer
+        assert ba.pos == bb.pos and np.array_equal(ba.observations, bb.observations)
+
+
+def test_sigkill_loses_at_most_the_checkpoint_interval(tmp_path: Path) -> None:
+    """kill -9 well after the first wall-clock checkpoint: the newest checkpoint is younger
+    than the interval (plus the time one write takes); --resume continues it to the end,
+    identical to the uninterrupted run."""
+    interval_min = 0.02  # 1.2 s
+    cfg = tiny(steps=2400, seed=4, checkpoint_minutes=interval_min)
+    run = tmp_path / "run"
+    proc = launch(cli_args(cfg) + ["--out", str(run)])
+    wait_for(run / "checkpoint" / STATE_FILE, proc)
+    time.sleep(3.0)
+    assert proc.poll() is None, "the run ended before the kill: make it longer"
+    proc.kill()
+    killed_at = time.time()
+    proc.communicate(timeout=60)
+    age = killed_at - (run / "checkpoint" / STATE_FILE).stat().st_mtime
+    write_s = 2.0  # generous bound on one checkpoint write of this tiny run on a loaded machine
+    assert age <= 60 * interval_min + write_s, f"last checkpoint {age:.1f} s before the kill"
+    with open(run / "checkpoint" / STATE_FILE, "rb") as f:
+        at = pickle.load(f)["env_steps"]  # noqa: S301
+    assert 0 < at < cfg.steps
+    assert main(["--resume", str(run), "--no-progress"]) == 0
+    resumed = resume_run(run)
+    full = start_run(cfg, tmp_path / "full")
+    full.run()
+    assert resumed.env_steps == cfg.steps
+    assert_same_models(full.models, resumed.models)
+
+
+def test_wall_clock_schedule_fires_after_its_interval() -> None:
+    now = {"t": 0.0}
+    fired: list[float] = []
+    s = EveryMinutes("checkpoint_wall", 0.5, lambda: fired.append(now["t"]), clock=lambda: now["t"])
+    for t in (10.0, 29.9, 30.0, 45.0, 59.9, 60.5, 200.0):
+        now["t"] = t
+        assert s(0) is None  # never a stop reason
+    assert fired == [30.0, 60.5, 200.0]
+    never = EveryMinutes("off", 0.0, lambda: fired.append(-1.0), clock=lambda: 1e9)
+    never(0)
+    assert fired[-1] != -1.0
+
+
+def test_resume_of_a_run_killed_before_its_first_checkpoint_restarts(tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
+    cfg = tiny(steps=320, seed=5)
+    start_run(cfg, tmp_path / "run")  # config.json written, then "killed": no checkpoint
+    tr = resume_run(tmp_path / "run")
+    assert "restarting the run from step 0" in capsys.readouterr().err
+    assert tr.env_steps == 0
+    tr.run()
+    full = start_run(cfg, tmp_path / "full")
+    full.run()
+    assert_same_models(full.models, tr.models)
+
+
+def test_stale_checkpoint_temp_folders_are_removed_on_resume(tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
+    tr = start_run(tiny(steps=160), tmp_path / "run")
+    tr.run()
+    stale = tmp_path / "run" / ".checkpoint.k3j2_x"
+    stale.mkdir()
+    (stale / "pedestrian_buffer.pkl").write_bytes(b"\0" * 1000)
+    resume_run(tmp_path / "run", {"steps": 320})
+    assert not stale.exists()
+    assert "removed" in capsys.readouterr().err and (tmp_path / "run" / "checkpoint").is_dir()
+
+
+@pytest.fixture(scope="module")
+def two_checkpoints(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A run with checkpoints at 160 steps (checkpoint.old) and 240 steps (checkpoint)."""
+    out = tmp_path_factory.mktemp("ck") / "run"
+    tr = start_run(tiny(steps=240, checkpoint_every=160), out)
+    tr.run()
+    return out
+
+
+def _copy(src: Path, dst: Path) -> Path:
+    import shutil
+
+    shutil.copytree(src, dst)
+    return dst
+
+
+@pytest.mark.parametrize("damage", ["truncated", "empty", "random", "buffer_truncated"])
+def test_corrupt_checkpoint_names_the_file_and_falls_back_to_old(
+        two_checkpoints: Path, tmp_path: Path, capsys, damage: str) -> None:  # type: ignore[no-untyped-def]
+    run = _copy(two_checkpoints, tmp_path / "run")
+    target = run / "checkpoint" / ("pedestrian_buffer.pkl" if damage == "buffer_truncated" else STATE_FILE)
+    data = target.read_bytes()
+    target.write_bytes({"truncated": data[: len(data) // 2], "empty": b"",
+                        "random": np.random.default_rng(0).bytes(4096),
+                        "buffer_truncated": data[: len(data) // 3]}[damage])
+    tr = resume_run(run)
+    err = capsys.readouterr().err
+    assert f"error: {target}: unreadable" in err and "checkpoint.old" in err
+    assert tr.env_steps == 160  # the checkpoint before
+
+
+def test_both_checkpoints_corrupt_is_an_error_line(two_checkpoints: Path, tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
+    run = _copy(two_checkpoints, tmp_path / "run")
+    for name in ("checkpoint", "checkpoint.old"):
+        (run / name / STATE_FILE).write_bytes(b"\x80\x05garbage")
+    assert main(["--resume", str(run), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error:") and "Traceback" not in err
+    assert str(run / "checkpoint.old" / STATE_FILE) in err and "restart the run from step 0" in err
+
+
+def test_negative_seed_names_seed_and_leaves_no_folder(tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
+    assert main(["--seed", "-1", "--out", str(tmp_path / "run"), "--steps", "96"]) == 2
+    assert "--seed" in capsys.readouterr().err
+    assert not (tmp_path / "run").exists()
+
+
+def test_resume_refuses_a_changed_meta_json(tmp_path: Path) -> None:
+    from pedmujoco.geometry import SiteGeometry
+    from test_training import _write_data_set
+
+    path = tmp_path / "set.csv"
+    _write_data_set(path, SiteGeometry())
+    start_run(tiny(steps=96, data=str(path)), tmp_path / "run").run()
+    meta = tmp_path / "set.meta.json"
+    d = json.loads(meta.read_text())
+    d["site"]["lane_width"] = 3.0  # from 3.5 m: still a valid site
+    meta.write_text(json.dumps(d))
+    with pytest.raises(RunError, match="meta.json changed"):
+        resume_run(tmp_path / "run", {"steps": 192})
+
+
+def test_unwritable_out_is_refused_before_any_work(tmp_path: Path, capsys, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    import pedmujoco.destinations as dest
+
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    real = os.access
+    monkeypatch.setattr(dest.os, "access", lambda p, m: False if Path(p) == ro else real(p, m))
+    assert main(["--out", str(ro / "run"), "--steps", "96"]) == 2
+    assert "not writable" in capsys.readouterr().err
+    assert list(ro.iterdir()) == []
+
+
+def test_training_stderr_has_no_legend_warnings(tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
+    """A run stopped before its first progress row draws an empty curve: no matplotlib warning."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert main(["--out", str(tmp_path / "run"), "--steps", "8", "--n-envs", "8",
+                     "--eval-episodes", "4", "--net-arch", "8", "--no-progress"]) == 0
+    assert "legend" not in capsys.readouterr().err
