@@ -13,12 +13,14 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
 import matplotlib
 import numpy as np
 
 from data import dut
 from data.canonical import Pair, load_set
+from pedmujoco.destinations import check_writable
 
 matplotlib.use("Agg")  # files only; never a display
 import matplotlib.pyplot as plt  # noqa: E402
@@ -125,6 +127,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--root", default=None, help="DUT folder for the background image")
     args = ap.parse_args(argv)
     try:
+        if Path(args.out).is_dir():
+            raise ValueError(f"--out {args.out}: is a folder; name the PNG file to write")
+        check_writable(args.out, "--out")  # before any work
         p = load_set(args.csv).by_id(args.pair)
         plot_pair(p, args.out, args.root)
     except (ValueError, KeyError, FileNotFoundError) as e:

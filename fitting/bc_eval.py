@@ -40,6 +40,7 @@ from training.bc_data import (
 )
 from training.bc_io import BC_JSON, load_bc
 from training.bc_model import BCPolicy
+from training.run_dir import refuse_run_folder
 
 REPORT = "report.json"
 
@@ -191,6 +192,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--bc", required=True, help="BC output folder (python -m training.bc)")
     a = ap.parse_args(argv)
     try:
+        refuse_run_folder(a.bc, "--bc")  # the report goes into --bc: never into a SAC run
         rep = report(load_set(a.data), a.bc)
     except (ValueError, FileNotFoundError) as e:
         print(f"error: {e}", file=sys.stderr)

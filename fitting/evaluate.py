@@ -57,10 +57,12 @@ from fitting.metrics import (
 )
 from fitting.rollout import Rollouts, full_segments, replay, rollout
 from pedmujoco.atomic import atomic_write_text
+from pedmujoco.destinations import check_out_folder
 from pedmujoco.params import Population
 from pedmujoco.policy import JointPolicy
 from pedmujoco.variants import VARIANTS, get_variant
 from training.policy import load_policy as load_any_policy
+from training.run_dir import refuse_run_folder
 
 
 class EvaluationError(ValueError):
@@ -310,6 +312,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise EvaluationError("give at least one --model NAME=SPEC")
         if a.repeats < 1:
             raise EvaluationError(f"--repeats must be >= 1, got {a.repeats}")
+        refuse_run_folder(a.out, "--out")
+        check_out_folder(a.out, "--out")  # before any rollout: new or empty, writable
         data = load_set(a.data)
         fits = dict(_parse_pairs(a.fit, "fit"))
         model_pairs = _parse_pairs(a.model, "model")

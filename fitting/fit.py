@@ -40,6 +40,7 @@ from fitting.evaluate import EvaluationError
 from fitting.evaluate import load_policy as _load
 from fitting.objective import OBJECTIVES, Objective
 from pedmujoco.atomic import atomic_path, atomic_write_text
+from pedmujoco.destinations import check_out_folder
 from pedmujoco.params import PARAM_FLOORS, PARAM_RANGES, population_keys
 from pedmujoco.variants import get_variant
 
@@ -258,8 +259,9 @@ def run(a: argparse.Namespace) -> dict[str, Any]:
     if a.repeats < 1:
         raise FitError(f"--repeats must be >= 1, got {a.repeats}")
     runs = parse_runs(a.run)
-    data = load_data(a.data, a.segment)
     out = Path(a.out)
+    check_out_folder(out, "--out", resume=a.resume)  # before any work (issue 12, item 4)
+    data = load_data(a.data, a.segment)
     policies = {r.label: policy_for_fit(r, data) for r in runs}
     variants = {k: get_variant(p.variant).name for k, p in policies.items()}
     bounds = dict(zip(variants, bounds_for(list(variants.values()), a.bound), strict=True))

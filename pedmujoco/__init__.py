@@ -26,6 +26,8 @@ _EXPORTS = {
 
 __all__ = list(_EXPORTS)
 
+# The GL choice first: mujoco reads MUJOCO_GL once, at its import (pedmujoco.gl).
+import pedmujoco.gl  # noqa: E402, F401
 from pedmujoco.registration import register_all as _register_all  # noqa: E402
 
 _register_all()

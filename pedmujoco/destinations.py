@@ -10,6 +10,7 @@ minutes of work, and none may delete what a folder already holds (issue 12, item
 from __future__ import annotations
 
 import os
+import sys
 from pathlib import Path
 
 
@@ -53,4 +54,24 @@ def check_new_or_empty_dir(path: str | os.PathLike[str], what: str) -> Path:
     if p.is_dir() and any(p.iterdir()):
         raise DestinationError(f"{what} {p}: folder is not empty; nothing was written or removed. "
                                "Choose a new or empty folder")
+    return p
+
+
+def check_out_folder(path: str | os.PathLike[str], what: str, resume: bool | None = None) -> Path:
+    """An output folder checked before any work: new or empty, and writable.
+
+    ``resume`` for commands that continue in their folder: False refuses a non-empty one
+    and says ``--resume`` continues it; True accepts it, and says so when there is nothing
+    to continue (it starts from scratch). None: the command has no ``--resume``."""
+    p = Path(path)
+    if resume:
+        if not p.is_dir() or not any(p.iterdir()):
+            print(f"note: --resume: {p} holds nothing to continue; starting from scratch", file=sys.stderr)
+    else:
+        try:
+            check_new_or_empty_dir(p, what)
+        except DestinationError as e:
+            hint = "; use --resume to continue what it holds" if resume is False else ""
+            raise DestinationError(f"{e}{hint}") from None
+    check_writable(p, what)
     return p

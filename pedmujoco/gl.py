@@ -14,11 +14,19 @@ import os
 os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported, where we are first
 
 import platform  # noqa: E402
+import sys  # noqa: E402
 import warnings  # noqa: E402
 from collections.abc import Callable  # noqa: E402
 from typing import Any, TypeVar  # noqa: E402
 
-import mujoco  # noqa: E402
+try:
+    import mujoco  # noqa: E402
+except RuntimeError as _e:  # mujoco refuses an unknown MUJOCO_GL at import: a user error, one line
+    if "MUJOCO_GL" not in str(_e):
+        raise
+    print(f"error: {_e} (unset it for EGL, the default here, or use egl, osmesa or glfw)",
+          file=sys.stderr)
+    raise SystemExit(2) from None
 
 DEFAULT_WIDTH = 320  # px
 DEFAULT_HEIGHT = 240  # px

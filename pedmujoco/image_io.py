@@ -28,7 +28,10 @@ def write_video(frames: Iterable[np.ndarray], path: str | os.PathLike[str], fps:
 
 
 def write_pngs(frames: Iterable[np.ndarray], directory: str | os.PathLike[str]) -> int:
-    """Write frames as ``frame_00000.png``...; the directory appears complete or not at all."""
+    """Write frames as ``frame_00000.png``...; the directory appears complete or not at all.
+
+    ``directory`` must be new or empty: what a folder already holds is never deleted
+    (``--frames .`` once emptied the working directory, issue 12)."""
     out = Path(directory)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".tmp_{out.name}_"))
@@ -37,8 +40,11 @@ def write_pngs(frames: Iterable[np.ndarray], directory: str | os.PathLike[str]) 
         for f in frames:
             iio.imwrite(tmp / f"frame_{n:05d}.png", f)
             n += 1
+        if out.is_dir() and not any(out.iterdir()):
+            out.rmdir()  # an empty folder is replaced; one holding anything never is
         if out.exists():
-            shutil.rmtree(out)
+            raise FileExistsError(f"{out}: exists and is not an empty folder; the frames were not "
+                                  "written (nothing of it was removed)")
         os.replace(tmp, out)
     finally:
         if tmp.exists():

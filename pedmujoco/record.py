@@ -201,3 +201,8 @@ def record_rollouts(traces: Sequence[EpisodeTrace], rrd_path: str | os.PathLike[
         rec.flush()
         rec.disconnect()
     return out
+
+
+if __name__ == "__main__":  # the command line moved up a layer (issue 13): say where, do nothing
+    raise SystemExit("error: python -m pedmujoco.record moved to python -m training.views record "
+                     "(same options; it loads runs, which is training's job); nothing was done")

@@ -205,3 +205,8 @@ def render_episode(trace: EpisodeTrace, views: Sequence[str] = tuple(VIEWS),
         if out is not None:
             return write_video(r.frames(views), out, fps=1.0 / trace.dt)
         return write_pngs(r.frames(views), frames_dir)  # type: ignore[arg-type]
+
+
+if __name__ == "__main__":  # the command line moved up a layer (issue 13): say where, do nothing
+    raise SystemExit("error: python -m pedmujoco.render moved to python -m training.views render "
+                     "(same options; it loads runs, which is training's job); nothing was done")

@@ -58,12 +58,11 @@ def model_tensors(models: dict) -> dict[str, torch.Tensor]:  # type: ignore[type
         for k, v in m.policy.state_dict().items():
             out[f"{a}.policy.{k}"] = v
         out[f"{a}.log_ent_coef"] = m.log_ent_coef.detach()
-        for name in ("actor.optimizer", "critic.optimizer", "ent_coef_optimizer"):
-            opt = m.ent_coef_optimizer if name == "ent_coef_optimizer" else getattr(
-                getattr(m, name.split(".")[0]), "optimizer")
+        for name, opt in (("actor", m.actor.optimizer), ("critic", m.critic.optimizer),
+                          ("ent_coef", m.ent_coef_optimizer)):
             for pid, st in opt.state_dict()["state"].items():
                 for k, v in st.items():
-                    out[f"{a}.{name}.{pid}.{k}"] = torch.as_tensor(v)
+                    out[f"{a}.{name}_optimizer.{pid}.{k}"] = torch.as_tensor(v)
         out[f"{a}.n_updates"] = torch.tensor(m._n_updates)
     return out
 
@@ -226,8 +225,9 @@ def test_negative_seed_names_seed_and_leaves_no_folder(tmp_path: Path, capsys) -
 
 
 def test_resume_refuses_a_changed_meta_json(tmp_path: Path) -> None:
-    from pedmujoco.geometry import SiteGeometry
     from test_training import _write_data_set
+
+    from pedmujoco.geometry import SiteGeometry
 
     path = tmp_path / "set.csv"
     _write_data_set(path, SiteGeometry())

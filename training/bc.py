@@ -32,11 +32,13 @@ from data.canonical import InteractionSet, load_set
 from data.sim_config import sim_config_for
 from data.splits import kfold_pairs
 from pedmujoco.atomic import atomic_write_bytes
+from pedmujoco.destinations import check_out_folder
 from pedmujoco.settings_cli import add_fields
 from pedmujoco.sim import SimConfig
 from training.bc_data import build_samples, validate_set
 from training.bc_io import BC_JSON, FORMAT, STATE_FILE, is_bc_dir, load_bc, save_bc
 from training.bc_model import BCPolicy, TrainResult, train_net
+from training.run_dir import refuse_run_folder
 
 matplotlib.use("Agg")  # files only; never a display
 import matplotlib.pyplot as plt  # noqa: E402
@@ -152,6 +154,8 @@ def run(cfg: BCConfig) -> dict[str, Any]:
     trained policy are ``python -m fitting.bc_eval`` (fitting's job, with its rollout code)."""
     if not cfg.data or not cfg.out:
         raise ValueError("--data and --out are required")
+    refuse_run_folder(cfg.out, "--out")
+    check_out_folder(cfg.out, "--out")  # before the (long) training: new or empty, writable
     s = load_set(cfg.data)
     policy, results, split = fit_bc(s, cfg, where=cfg.data)
     out = Path(cfg.out)

@@ -82,6 +82,19 @@ def check_new_out(out: Path) -> None:
                        f"--resume {out} to continue that run, or choose a new --out")
 
 
+def refuse_run_folder(path: str | Path, what: str) -> None:
+    """A SAC run folder belongs to ``training.sac``: no other command writes into it (their
+    files would sit beside, or replace, the run's and break its --resume)."""
+    cj = Path(path) / CONFIG_JSON
+    try:
+        fmt = json.loads(cj.read_text()).get("format") if cj.is_file() else None
+    except (OSError, ValueError, AttributeError):
+        return
+    if fmt == RUN_FORMAT:
+        raise RunError(f"{what} {path}: is a SAC training run folder (python -m training.sac); "
+                       "nothing was written. Choose another folder")
+
+
 def read_run_config(run_dir: Path) -> dict[str, Any]:
     """config.json of a run folder, checked for its format tag, version and required keys."""
     cj = Path(run_dir) / CONFIG_JSON

@@ -22,6 +22,8 @@ from typing import Any
 
 from pedmujoco.atomic import atomic_write_text
 from pedmujoco.destinations import check_writable
+from training.agents import agent_spaces
+from training.checkpoint import has_checkpoint, remove_stale_temps
 from training.config import RESUMABLE, TrainConfig, build_parser, config_from_args, explicit_overrides
 from training.run_dir import (
     CONFIG_JSON,
@@ -32,8 +34,6 @@ from training.run_dir import (
     run_config_dict,
     sim_config_from_run,
 )
-from training.agents import agent_spaces
-from training.checkpoint import has_checkpoint, remove_stale_temps
 from training.site import training_site
 from training.trainer import Trainer
 

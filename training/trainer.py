@@ -40,7 +40,7 @@ from training.evaluator import evaluate_policy_batch
 from training.outputs import EVAL_FIELDS, PROGRESS_FIELDS, plot_reward_curve, write_csv
 from training.policy import SACJointPolicy
 from training.run_dir import AGENTS
-from training.schedules import EveryMinutes, EveryNSteps, Schedule, first_stop, StopAfterMinutes
+from training.schedules import EveryMinutes, EveryNSteps, Schedule, StopAfterMinutes, first_stop
 from training.site import Site
 
 

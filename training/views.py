@@ -23,12 +23,14 @@ from dataclasses import replace
 from pathlib import Path
 
 from data.canonical import load_set
+from pedmujoco.destinations import DestinationError, check_new_or_empty_dir, check_writable
 from pedmujoco.geometry import SiteGeometry
-from pedmujoco.gl import DEFAULT_HEIGHT, DEFAULT_WIDTH, GLUnavailable
+from pedmujoco.gl import DEFAULT_HEIGHT, DEFAULT_WIDTH, GLUnavailable, make_renderer
 from pedmujoco.image_io import write_png
 from pedmujoco.policy import JointPolicy
 from pedmujoco.record import record_rollouts
 from pedmujoco.render import VIEWS, EpisodeRenderer, parse_views, render_episode
+from pedmujoco.scene import CrossingScene
 from pedmujoco.sim import SimConfig
 from pedmujoco.start_states import StartState
 from pedmujoco.trace import EpisodeTrace, run_episode
@@ -113,6 +115,11 @@ def _add_record_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--rrd", type=Path, required=True, help="output .rrd file")
 
 
+def check_gl() -> None:
+    """Create and free one small offscreen renderer; :class:`GLUnavailable` when there is no GL."""
+    make_renderer(CrossingScene().model, 16, 16).close()
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m training.views", description=__doc__.split("\n")[0])
     sub = p.add_subparsers(dest="command", required=True)
@@ -128,6 +135,18 @@ def _render(p: argparse.ArgumentParser, args: argparse.Namespace) -> int:
         p.error(str(e))
     if args.still is not None and args.out is None:
         p.error("--still writes one PNG to --out")
+    try:  # before any work: an output folder must be new or empty, and its place writable
+        if args.frames is not None:
+            check_new_or_empty_dir(args.frames, "--frames")
+            check_writable(args.frames, "--frames")
+        else:
+            if args.out.is_dir():
+                raise DestinationError(f"--out {args.out}: is a folder; name the file to write "
+                                       "(or use --frames DIR for PNG frames)")
+            check_writable(args.out, "--out")
+    except DestinationError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     trace = episodes_from_args(args)[0]
     try:
         if args.still is not None:
@@ -150,6 +169,20 @@ def _render(p: argparse.ArgumentParser, args: argparse.Namespace) -> int:
 def _record(p: argparse.ArgumentParser, args: argparse.Namespace) -> int:
     if args.rollouts < 1:
         p.error("--rollouts must be >= 1")
+    try:
+        if args.rrd.is_dir():
+            raise DestinationError(f"--rrd {args.rrd}: is a folder; name the .rrd file to write")
+        check_writable(args.rrd, "--rrd")
+    except DestinationError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    if args.frames:  # asked for frames it cannot make: fail, not a recording without them
+        try:
+            check_gl()
+        except GLUnavailable as e:
+            print(f"error: --frames: {e}; nothing was written (drop --frames to record without "
+                  "the rendered views)", file=sys.stderr)
+            return 2
     traces = episodes_from_args(args, n=args.rollouts)
     out = record_rollouts(traces, args.rrd, frames=args.frames)
     print(f"wrote {len(traces)} rollout(s), {sum(t.n_steps + 1 for t in traces)} states, to {out}; "
