@@ -24,7 +24,6 @@ from pedmujoco.env import PED, VEH
 from training.checkpoint import STATE_FILE
 from training.config import TrainConfig
 from training.sac import RunError, main, resume_run, start_run
-from training.schedules import EveryMinutes
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = dict(n_envs=8, net_arch=(16, 16), batch_size=32, buffer_size=5_000, learning_starts=96,
@@ -142,6 +141,8 @@ def test_sigkill_loses_at_most_the_checkpoint_interval(tmp_path: Path) -> None:
 
 
 def test_wall_clock_schedule_fires_after_its_interval() -> None:
+    from training.schedules import EveryMinutes
+
     now = {"t": 0.0}
     fired: list[float] = []
     s = EveryMinutes("checkpoint_wall", 0.5, lambda: fired.append(now["t"]), clock=lambda: now["t"])
@@ -225,7 +226,7 @@ def test_negative_seed_names_seed_and_leaves_no_folder(tmp_path: Path, capsys) -
 
 
 def test_resume_refuses_a_changed_meta_json(tmp_path: Path) -> None:
-    from test_training import _write_data_set
+    from tests.test_training import _write_data_set
 
     from pedmujoco.geometry import SiteGeometry
 
