@@ -158,9 +158,13 @@ def test_bc_and_evaluate_refuse_a_sac_run_folder(tmp_path: Path, capsys, command
     assert sorted(p.name for p in run.iterdir()) == sorted(files)
 
 
-def test_bc_out_holding_files_is_refused(tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
+@pytest.mark.parametrize("command", ["training.bc", "fitting.evaluate"])
+def test_bc_out_holding_files_is_refused(tmp_path: Path, capsys, command: str) -> None:  # type: ignore[no-untyped-def]
     files = holding_files(tmp_path / "o")
-    assert bc.main(["--data", str(tmp_path / "x.csv"), "--out", str(tmp_path / "o")]) == 2
+    data, out = str(tmp_path / "x.csv"), str(tmp_path / "o")
+    rc = (bc.main(["--data", data, "--out", out]) if command == "training.bc" else
+          evaluate.main(["--data", data, "--model", "NC=constant:NC", "--out", out]))
+    assert rc == 2
     assert "not empty" in capsys.readouterr().err
     still_there(tmp_path / "o", files)
 

@@ -11,8 +11,10 @@ from __future__ import annotations
 import json
 import os
 import pickle
+import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -81,63 +83,113 @@ def wait_for(path: Path, proc: subprocess.Popen[str], timeout_s: float = 120.0) 
         time.sleep(0.05)
 
 
-def test_sigterm_at_random_moments_then_resume_is_bit_identical(tmp_path: Path) -> None:
-    """Three SIGTERMs at random moments (after imports, while building, inside steps, training
-    or checkpoints), a resume after each; the end equals the uninterrupted run tensor by tensor."""
-    cfg = tiny(steps=1600, seed=3)
+MOMENTS = ("inside the simulator step", "between the two models' train()", "after both train()",
+           "inside an episode reset", "inside a checkpoint write")
+
+
+def arm(monkeypatch, tr, moment: str, after: int) -> None:  # type: ignore[no-untyped-def]
+    """SIGTERM to this process at the ``after``-th call of the place named ``moment``.
+
+    Patched on the classes (never on the models, whose attributes a checkpoint saves)."""
+    from stable_baselines3 import SAC
+
+    from pedmujoco.sim import BatchSim
+    from training.trainer import Trainer
+
+    cls, name, target = {
+        MOMENTS[0]: (BatchSim, "step", tr.sim),
+        MOMENTS[1]: (SAC, "train", tr.models[PED]),
+        MOMENTS[2]: (SAC, "train", tr.models[VEH]),
+        MOMENTS[3]: (Trainer, "_reset_slot", tr),
+        MOMENTS[4]: (SAC, "save_replay_buffer", tr.models[PED]),
+    }[moment]
+    real = getattr(cls, name)
+    calls = {"n": 0}
+
+    def wrapped(self, *a, **k):  # type: ignore[no-untyped-def]
+        out = real(self, *a, **k)
+        if self is target:
+            calls["n"] += 1
+            if calls["n"] == after:
+                signal.raise_signal(signal.SIGTERM)  # the handler runs right here, mid-iteration
+        return out
+
+    monkeypatch.setattr(cls, name, wrapped)
+
+
+def test_sigterm_at_random_moments_then_resume_is_bit_identical(tmp_path: Path, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    """SIGTERMs inside the step, between and after the two models' training, in an episode
+    reset and in a checkpoint write, a resume after each; the end equals the uninterrupted
+    run tensor by tensor (the optimisers' states and the replay buffers included)."""
+    if threading.current_thread() is not threading.main_thread():
+        pytest.skip("signal handlers need the main thread")
+    cfg = tiny(steps=960, seed=3, checkpoint_every=240)
     full = start_run(cfg, tmp_path / "full")
     full.run()
-    run = tmp_path / "run"
     rng = np.random.default_rng(12)
-    stops = []
-    args = cli_args(cfg) + ["--out", str(run)]
-    for _ in range(3):
-        proc = launch(args)
-        wait_for(run / "config.json", proc)
-        time.sleep(float(rng.uniform(0.5, 6.0)))
-        proc.terminate()
-        _, err = proc.communicate(timeout=300)
-        assert proc.returncode in (0, 130, -15), err[-2000:]
-        assert "Traceback" not in err, err[-2000:]
-        stops.append(proc.returncode)
-        args = ["--resume", str(run), "--no-progress"]
-    proc = launch(args)
-    _, err = proc.communicate(timeout=300)
-    assert proc.returncode == 0, err[-2000:]
-    resumed = resume_run(run)  # loads the final checkpoint
-    assert resumed.env_steps == full.env_steps == cfg.steps
-    assert_same_models(full.models, resumed.models)
+    order = [MOMENTS[i] for i in rng.permutation(len(MOMENTS))]
+    tr = start_run(cfg, tmp_path / "run")
+    stopped_at = []
+    prev = signal.signal(signal.SIGTERM, lambda s, f: None)  # a stray signal cannot end pytest
+    try:
+        for moment in order:
+            with monkeypatch.context() as m:
+                rare = "checkpoint" in moment or "reset" in moment
+                arm(m, tr, moment, after=int(rng.integers(1, 3 if rare else 30)))
+                reason = tr.run()
+            if reason != "interrupted":  # the place was not reached before the end
+                break
+            stopped_at.append(tr.env_steps)
+            tr = resume_run(tmp_path / "run")
+            assert tr.env_steps == stopped_at[-1]
+            assert tr.models[PED]._n_updates == tr.models[VEH]._n_updates  # never a torn state
+        else:
+            assert tr.run() == f"reached {cfg.steps} steps"
+    finally:
+        signal.signal(signal.SIGTERM, prev)
+    assert len(set(stopped_at)) >= 4, stopped_at  # the moments did vary
+    assert tr.env_steps == full.env_steps == cfg.steps
+    assert_same_models(full.models, tr.models)
     for a in (PED, VEH):
-        ba, bb = full.models[a].replay_buffer, resumed.models[a].replay_buffer
+        ba, bb = full.models[a].replay_buffer, tr.models[a].replay_buffer
         assert ba.pos == bb.pos and np.array_equal(ba.observations, bb.observations)
+        assert np.array_equal(ba.actions, bb.actions) and np.array_equal(ba.rewards, bb.rewards)
 
 
-def test_sigkill_loses_at_most_the_checkpoint_interval(tmp_path: Path) -> None:
-    """kill -9 well after the first wall-clock checkpoint: the newest checkpoint is younger
-    than the interval (plus the time one write takes); --resume continues it to the end,
-    identical to the uninterrupted run."""
+def test_sigterm_then_sigkill_of_a_real_process(tmp_path: Path) -> None:
+    """A real ``python -m training.sac``: SIGTERM -> exit 130 with a checkpoint; resumed, then
+    ``kill -9``: the newest checkpoint is younger than the wall-clock interval (plus one
+    write); ``--resume`` continues to the end (bit-identity: the in-process test above)."""
     interval_min = 0.02  # 1.2 s
     cfg = tiny(steps=2400, seed=4, checkpoint_minutes=interval_min)
     run = tmp_path / "run"
+    ck = run / "checkpoint" / STATE_FILE
     proc = launch(cli_args(cfg) + ["--out", str(run)])
-    wait_for(run / "checkpoint" / STATE_FILE, proc)
-    time.sleep(3.0)
+    wait_for(ck, proc)
+    proc.terminate()
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130 and "Traceback" not in err, err[-2000:]
+    assert "continue with: python -m training.sac --resume" in err
+    first = ck.stat().st_mtime
+    proc = launch(["--resume", str(run), "--no-progress"])
+    t0 = time.monotonic()
+    while ck.stat().st_mtime == first:  # the resumed run's first wall-clock checkpoint
+        assert proc.poll() is None and time.monotonic() - t0 < 120
+        time.sleep(0.05)
+    time.sleep(2.0)
     assert proc.poll() is None, "the run ended before the kill: make it longer"
     proc.kill()
     killed_at = time.time()
     proc.communicate(timeout=60)
-    age = killed_at - (run / "checkpoint" / STATE_FILE).stat().st_mtime
+    age = killed_at - ck.stat().st_mtime
     write_s = 2.0  # generous bound on one checkpoint write of this tiny run on a loaded machine
     assert age <= 60 * interval_min + write_s, f"last checkpoint {age:.1f} s before the kill"
-    with open(run / "checkpoint" / STATE_FILE, "rb") as f:
+    with open(ck, "rb") as f:
         at = pickle.load(f)["env_steps"]  # noqa: S301
     assert 0 < at < cfg.steps
     assert main(["--resume", str(run), "--no-progress"]) == 0
-    resumed = resume_run(run)
-    full = start_run(cfg, tmp_path / "full")
-    full.run()
-    assert resumed.env_steps == cfg.steps
-    assert_same_models(full.models, resumed.models)
+    with open(ck, "rb") as f:
+        assert pickle.load(f)["env_steps"] == cfg.steps  # noqa: S301
 
 
 def test_wall_clock_schedule_fires_after_its_interval() -> None:
@@ -226,9 +278,8 @@ def test_negative_seed_names_seed_and_leaves_no_folder(tmp_path: Path, capsys) -
 
 
 def test_resume_refuses_a_changed_meta_json(tmp_path: Path) -> None:
-    from tests.test_training import _write_data_set
-
     from pedmujoco.geometry import SiteGeometry
+    from tests.test_training import _write_data_set
 
     path = tmp_path / "set.csv"
     _write_data_set(path, SiteGeometry())
