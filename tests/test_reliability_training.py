@@ -117,6 +117,10 @@ def arm(monkeypatch, tr, moment: str, after: int) -> None:  # type: ignore[no-un
     monkeypatch.setattr(cls, name, wrapped)
 
 
+def raise_keyboard_interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
+
+
 def test_sigterm_at_random_moments_then_resume_is_bit_identical(tmp_path: Path, monkeypatch) -> None:  # type: ignore[no-untyped-def]
     """SIGTERMs inside the step, between and after the two models' training, in an episode
     reset and in a checkpoint write, a resume after each; the end equals the uninterrupted
@@ -130,7 +134,9 @@ def test_sigterm_at_random_moments_then_resume_is_bit_identical(tmp_path: Path, 
     order = [MOMENTS[i] for i in rng.permutation(len(MOMENTS))]
     tr = start_run(cfg, tmp_path / "run")
     stopped_at = []
-    prev = signal.signal(signal.SIGTERM, lambda s, f: None)  # a stray signal cannot end pytest
+    # Outside run() the handler training.sac used to install (raise KeyboardInterrupt where the
+    # signal lands): run() must replace it by its deferring one, and restore it afterwards.
+    prev = signal.signal(signal.SIGTERM, raise_keyboard_interrupt)
     try:
         for moment in order:
             with monkeypatch.context() as m:
@@ -161,7 +167,7 @@ def test_sigterm_then_sigkill_of_a_real_process(tmp_path: Path) -> None:
     ``kill -9``: the newest checkpoint is younger than the wall-clock interval (plus one
     write); ``--resume`` continues to the end (bit-identity: the in-process test above)."""
     interval_min = 0.02  # 1.2 s
-    cfg = tiny(steps=2400, seed=4, checkpoint_minutes=interval_min)
+    cfg = tiny(steps=100_000, seed=4, checkpoint_minutes=interval_min)  # never ends before a kill
     run = tmp_path / "run"
     ck = run / "checkpoint" / STATE_FILE
     proc = launch(cli_args(cfg) + ["--out", str(run)])
@@ -176,8 +182,8 @@ def test_sigterm_then_sigkill_of_a_real_process(tmp_path: Path) -> None:
     while ck.stat().st_mtime == first:  # the resumed run's first wall-clock checkpoint
         assert proc.poll() is None and time.monotonic() - t0 < 120
         time.sleep(0.05)
-    time.sleep(2.0)
-    assert proc.poll() is None, "the run ended before the kill: make it longer"
+    time.sleep(1.5)
+    assert proc.poll() is None, "the run ended before the kill"
     proc.kill()
     killed_at = time.time()
     proc.communicate(timeout=60)
@@ -187,9 +193,10 @@ def test_sigterm_then_sigkill_of_a_real_process(tmp_path: Path) -> None:
     with open(ck, "rb") as f:
         at = pickle.load(f)["env_steps"]  # noqa: S301
     assert 0 < at < cfg.steps
-    assert main(["--resume", str(run), "--no-progress"]) == 0
+    end = at + 160  # a shorter --steps (a resumable setting) keeps the test short
+    assert main(["--resume", str(run), "--no-progress", "--steps", str(end)]) == 0
     with open(ck, "rb") as f:
-        assert pickle.load(f)["env_steps"] == cfg.steps  # noqa: S301
+        assert pickle.load(f)["env_steps"] == end  # noqa: S301
 
 
 def test_wall_clock_schedule_fires_after_its_interval() -> None:
