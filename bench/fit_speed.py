@@ -1,7 +1,7 @@
 """Speed of the population fit: the paper's 500 iterations (100 random) on DUT.
 
     .venv/bin/python bench/fit_speed.py --run RUN_DIR --data DUT.csv [--iters 500]
-        [--initial 100] [--repeats 5] [--out /tmp/fit_speed]
+        [--initial 100] [--repeats 5] [--out DIR (default: a new temporary folder)]
 
 Runs ``python -m fitting.fit`` in-process with the default settings and prints the
 wall time, the split between rollouts+scoring ("objective") and gp_minimize's own
@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -35,8 +36,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--iters", type=int, default=500)
     ap.add_argument("--initial", type=int, default=100)
     ap.add_argument("--repeats", type=int, default=5)
-    ap.add_argument("--out", default="/tmp/fit_speed")
+    ap.add_argument("--out", default=None, help="new or empty folder (fitting.fit refuses others)")
     a = ap.parse_args(argv)
+    if a.out is None:
+        a.out = tempfile.mkdtemp(prefix="fit_speed_")
     t0 = time.perf_counter()
     rc = fit_main(["--run", a.run, "--data", a.data, "--iters", str(a.iters), "--initial",
                    str(a.initial), "--repeats", str(a.repeats), "--out", a.out, "--no-progress",
