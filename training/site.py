@@ -2,7 +2,7 @@
 
 Why apart from the trainer: a new run and a resumed one must build the same simulation
 and start-state sampler from the settings, and a resumed run must notice when its data
-set changed (``data_info`` carries the file's sha256).
+set changed (``data_info`` carries the sha256 of its CSV and of its meta.json).
 """
 
 from __future__ import annotations
