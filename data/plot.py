@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import NamedTuple
 
 import matplotlib
@@ -20,6 +21,7 @@ import numpy as np
 
 from data import dut
 from data.canonical import Pair, load_set
+from pedmujoco.destinations import check_writable
 
 matplotlib.use("Agg")  # files only; never a display
 import matplotlib.pyplot as plt  # noqa: E402
@@ -154,6 +156,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--root", default=None, help="DUT folder for the background image")
     args = ap.parse_args(argv)
     try:
+        if Path(args.out).is_dir():
+            raise ValueError(f"--out {args.out}: is a folder; name the PNG file to write")
+        check_writable(args.out, "--out")  # before any work
         p = load_set(args.csv).by_id(args.pair)
         plot_pair(p, args.out, args.root)
     except (ValueError, KeyError, FileNotFoundError) as e:

@@ -2,10 +2,10 @@
 
 Why apart from the trainer: a new run and a resumed one must build the same simulation
 and start-state sampler from the settings, and a resumed run must notice when its data
-set changed (``data_info`` carries the file's sha256). The scenario's extent is chosen
-here too (docs/environment.md "Scenario extent"): derived from the data's start states
-unless ``--extent`` gives one, and data outside a given extent are refused, never
-truncated silently.
+set changed (``data_info`` carries the sha256 of its CSV and of its meta.json). The
+scenario's extent is chosen here too (docs/environment.md "Scenario extent"): derived
+from the data's start states unless ``--extent`` gives one, and data outside a given
+extent are refused, never truncated silently.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from data.canonical import load_set
+from data.canonical import load_set, meta_path
 from data.extent import describe, extent_from_states, outside_extent, outside_physical
 from data.kde import PhysicalBounds, StartStateKDE
 from data.sim_config import speed_belief_sds
@@ -117,7 +117,9 @@ def training_site(cfg: TrainConfig, resumed: ScenarioExtent | None = None) -> Si
         print(f"note: data set dt {s.dt} s differs from the control step {sim_cfg.dt} s; "
               "only its start states are used", file=sys.stderr)
     digest = hashlib.sha256(path.read_bytes()).hexdigest()
-    return Site(sim_cfg, kde, {"path": str(path.resolve()), "sha256": digest, "source": s.source,
+    meta_digest = hashlib.sha256(meta_path(path).read_bytes()).hexdigest()  # the site lives there
+    return Site(sim_cfg, kde, {"path": str(path.resolve()), "sha256": digest,
+                               "meta_sha256": meta_digest, "source": s.source,
                                "pairs": len(s), "site": s.site.to_dict(),
                                "extent": "given" if given is not None else "derived",
                                "fixed_features": kde.fixed})
