@@ -30,7 +30,7 @@ from pedmujoco.atomic import atomic_write_bytes, atomic_write_json
 from pedmujoco.params import Population
 from training.bc import BCConfig, fit_bc, losses_csv, plot_losses
 from training.bc_io import save_bc
-from training.checkpoint import STATE_FILE
+from training.checkpoint import has_checkpoint
 from training.config import PRESETS, TrainConfig
 from training.run_dir import CHECKPOINT
 from training.sac import resume_run, start_run
@@ -62,7 +62,7 @@ def train_task(work: Path, s: dict[str, Any]) -> dict[str, Any]:
     if "net_arch" in d:
         d["net_arch"] = tuple(d["net_arch"])
     cfg = TrainConfig(**d, variant=s["variant"], seed=int(s["seed"]), data=s["data"], torch_threads=1)
-    has_ckpt = any((work / c / STATE_FILE).is_file() for c in (CHECKPOINT, f"{CHECKPOINT}.old"))
+    has_ckpt = has_checkpoint(work)
     if has_ckpt:
         tr = resume_run(work)
     else:
