@@ -163,6 +163,17 @@ def _by_group(values: np.ndarray, group: np.ndarray, n_groups: int) -> list[np.n
     return out
 
 
+def _contiguous_groups(segment: np.ndarray, n_groups: int) -> np.ndarray | None:
+    """Row bounds (n_groups + 1,) when ``segment`` is sorted (the rollout's layout), else None.
+
+    Why: slicing a sorted group's rows picks the same values in the same order as the
+    boolean mask ``segment == g``, so the means are identical, without n_groups passes
+    over all rows (a third of the objective's scoring time on the 89 DUT pairs)."""
+    if segment.ndim != 1 or (len(segment) > 1 and np.any(np.diff(segment) < 0)):
+        return None
+    return np.searchsorted(segment, np.arange(n_groups + 1), side="left")
+
+
 def feature_nll(ref: RealReference, model_features: Mapping[str, np.ndarray], segment: np.ndarray,
                 n_segments: int, bounded: bool = False) -> dict[str, float]:
     """Per feature: mean over segments of the mean -log KDE_real(model sample), nats.
@@ -171,6 +182,7 @@ def feature_nll(ref: RealReference, model_features: Mapping[str, np.ndarray], se
     extremes (``FeatureKDE.bounded_logpdf``), so no single sample or feature can decide the
     composite. Segments with no finite value of a feature (e.g. an undefined PET) are skipped."""
     out = {}
+    rows = _contiguous_groups(np.asarray(segment), n_segments)
     for f in ref.features:
         vals = np.asarray(model_features[f], dtype=float)
         finite = np.isfinite(vals)
@@ -179,7 +191,7 @@ def feature_nll(ref: RealReference, model_features: Mapping[str, np.ndarray], se
         nll[finite] = -(kde.bounded_logpdf(vals[finite]) if bounded else kde.logpdf(vals[finite]))
         per_seg = []
         for g in range(n_segments):
-            v = nll[segment == g]
+            v = nll[segment == g] if rows is None else nll[rows[g]:rows[g + 1]]
             v = v[np.isfinite(v)]
             if len(v):
                 per_seg.append(v.mean())

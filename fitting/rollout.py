@@ -26,8 +26,8 @@ common random numbers (the same belief and observation noise for every candidate
 
 Each rollout starts from its observed state: positions, speeds, heading and the
 vehicle's acceleration from the data (``Pair.start_state``), a belief drawn around
-the truth and a fresh ballistic step (both done by ``BatchSim.reset_one``). The
-simulated site is the data set's geometry (``InteractionSet.site``).
+the truth and a fresh ballistic step (both done by ``pedmujoco.batch_reset.reset_many``,
+which equals ``BatchSim.reset_one`` per episode, in one call). The simulated site is the data set's geometry (``InteractionSet.site``).
 
 After an agent reaches its goal the simulator stops moving it; the real agent keeps
 going. So that both cover the real horizon, a finished agent is continued at its
@@ -48,6 +48,7 @@ from data.sim_config import sim_config_for
 from data.splits import Segment, whole_pairs
 from data.splits import segments as data_segments
 from fitting.features import States, states_from_pairs
+from pedmujoco.batch_reset import reset_many
 from pedmujoco.params import Population
 from pedmujoco.policy import JointPolicy
 from pedmujoco.sim import BatchSim, SimConfig, draw_episode
@@ -196,10 +197,10 @@ def rollout(
     seeds = episode_seeds(seed, m)
     sim = BatchSim(m, v, cfg)
     sampler = EmbeddedStartSampler(cfg.geometry)  # unused: every start is given
-    for i in range(m):
-        d = draw_episode(np.random.default_rng(int(seeds[i])), sampler, cfg.max_steps,
-                         population=population, start=segments[seg_idx[i]].start_state())
-        sim.reset_one(i, d)
+    draws = [draw_episode(np.random.default_rng(int(seeds[i])), sampler, cfg.max_steps,
+                          population=population, start=segments[seg_idx[i]].start_state())
+             for i in range(m)]
+    reset_many(sim, np.arange(m), draws)  # = reset_one for each, bit for bit, in one call
 
     t = horizon + 1
     rec = {k: np.empty((m, t)) for k in ("ped_x", "ped_y", "ped_speed", "ped_heading", "veh_x", "veh_y",
