@@ -68,6 +68,11 @@ class BOSettings:
     2). Each restart is a full L-BFGS of the marginal likelihood: at n = 500 points a fit
     took 13.5 s with 2 restarts and 2.6 s with none, and the fit is redone every
     iteration. With 0 the fit starts from the kernel's initial values only."""
+    gp_refit_every: int = 10
+    """Optimise the GP's kernel hyper-parameters on every k-th GP fit only; the fits in
+    between condition on all points with the last fitted ones (``fitting.gp_refit``).
+    1 = skopt's behaviour (a full L-BFGS of the marginal likelihood every iteration, 2.6 s
+    at n = 500, four fifths of a 500-iteration fit; docs/fitting.md "Speed")."""
     noise: str | float = "gaussian"
     """GP observation noise: "gaussian" learns it (the objective is a Monte-Carlo
     estimate, so it is noisy even with common random numbers)."""
@@ -85,6 +90,8 @@ class BOSettings:
             raise ValueError(f"gp_restarts must be >= 0, got {self.gp_restarts}")
         if self.n_points < 1:
             raise ValueError(f"n_points must be >= 1, got {self.n_points}")
+        if self.gp_refit_every < 1:
+            raise ValueError(f"gp_refit_every must be >= 1, got {self.gp_refit_every}")
 
 
 @dataclass(frozen=True)
@@ -235,6 +242,8 @@ def minimise(
     from skopt.utils import cook_estimator, normalize_dimensions
     from tqdm.auto import tqdm
 
+    from fitting.gp_refit import RefitSchedule, ScheduledGP  # deferred with skopt (it imports it)
+
     names = list(bounds)
     if not names:
         raise ValueError("nothing to optimise: bounds is empty")
@@ -288,6 +297,8 @@ def minimise(
     gp = cook_estimator("GP", space=normalize_dimensions(dims), random_state=settings.seed,
                         noise=settings.noise)
     gp.set_params(n_restarts_optimizer=settings.gp_restarts)
+    if settings.gp_refit_every > 1:  # the same GP, hyper-parameters optimised every k-th fit
+        gp = ScheduledGP(**gp.get_params(deep=False), schedule=RefitSchedule(settings.gp_refit_every))
     t_start = time.perf_counter()
     last["t"] = t_start
     try:

@@ -254,7 +254,7 @@ def _ranking(scores: Mapping[str, float]) -> list[str]:
 def run(a: argparse.Namespace) -> dict[str, Any]:
     settings = BOSettings(n_calls=a.iters, n_initial=a.initial, seed=a.seed,
                           acq_optimizer=a.acq_optimizer, n_points=a.n_points,
-                          gp_restarts=a.gp_restarts)
+                          gp_restarts=a.gp_restarts, gp_refit_every=a.gp_refit_every)
     if a.repeats < 1:
         raise FitError(f"--repeats must be >= 1, got {a.repeats}")
     runs = parse_runs(a.run)
@@ -373,6 +373,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="candidate points EI is evaluated at per iteration")
     ap.add_argument("--gp-restarts", type=int, default=BOSettings.gp_restarts,
                     help="extra restarts of the GP hyper-parameter fit")
+    ap.add_argument("--gp-refit-every", type=int, default=BOSettings.gp_refit_every,
+                    help="optimise the GP's kernel hyper-parameters on every k-th iteration only")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     return ap
 

@@ -143,12 +143,22 @@ def _continue_at_constant_velocity(x: np.ndarray, y: np.ndarray, speed: np.ndarr
 def seeded_policy_sampling(seed: int) -> Iterator[None]:
     """SB3 samples stochastic actions from torch's global generator. Fork it, seed the
     fork from the rollout's seed, and restore the caller's state afterwards, so that a
-    stochastic evaluation is repeatable and leaves no trace in global state."""
+    stochastic evaluation is repeatable and leaves no trace in global state.
+
+    Also one torch thread meanwhile (the caller's count restored): the actors' matrices
+    are small (episodes x 64), and on 2 loaded cores torch's 2 intra-op threads spun in
+    them; one fitting objective on the 89 DUT pairs took 4.0 s instead of 0.35 s
+    (docs/fitting.md "Speed")."""
     import torch  # deferred: ~1 s to import, and only SB3 (stochastic) policies need it
 
-    with torch.random.fork_rng(devices=[]):
-        torch.manual_seed(int(seed))
-        yield
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(int(seed))
+            yield
+    finally:
+        torch.set_num_threads(threads)
 
 
 def rollout(
