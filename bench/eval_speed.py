@@ -4,7 +4,9 @@
     .venv/bin/python bench/eval_speed.py --data /tmp/dut.csv [--run RUN_DIR] [--pairs 34]
 
 Targets (issue 5, on these 2 cores):
-- one fitting objective (5 rollouts x all pairs x three 2 s segments, scored): <= 1 s;
+- one fitting objective (5 rollouts x all pairs x three 2 s segments, scored): <= 1 s
+  (issue 16: <= 0.15 s on the 89 DUT pairs; printed beside the evaluator before issue 16,
+  which reset each episode with ``BatchSim.reset_one``);
 - a full-length evaluation (5 rollouts x all pairs, scored): <= 2 s.
 
 The policy is a trained run (``--run``) or, by default, a stand-in with the cost of one:
@@ -16,9 +18,10 @@ Prints figures; asserts nothing (timings belong in benchmarks, not tests).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import statistics
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 
 import numpy as np
 import torch
@@ -127,6 +130,13 @@ def main() -> None:
     print(f"objective: {len(obj.segments)} segments x 5 = {n_ep} episodes of "
           f"{obj.segments[0].n_steps} steps: batched {t_obj:.3f} s per call (target <= 1 s)")
     cfg = obj.config
+    with _before_issue_16():
+        obj(pop)
+        t_old = _median_time(lambda: obj(pop), a.calls)
+        old_value = obj(pop)
+    assert old_value == obj(pop), "the batched reset must not change the objective"
+    print(f"objective before issue 16 (reset_one per episode, masked groups): {t_old:.3f} s; "
+          f"now {t_obj:.3f} s ({t_old / t_obj:.1f}x faster, same value {old_value:.6f}; target <= 0.15 s)")
 
     def plain_objective() -> float:
         st = plain_loop(policy, a.variant, pop, obj.segments, 5, 0, cfg)
@@ -159,6 +169,26 @@ def main() -> None:
     t_full_plain = time.perf_counter() - t0
     print(f"full-length, plain loop: {t_full_plain:.3f} s ({t_full_plain / t_full:.1f}x slower)")
     print(f"segments per pair: {len(split_segments(data)) / len(data):.1f}; features: {len(FEATURES)}")
+
+
+@contextlib.contextmanager
+def _before_issue_16() -> Iterator[None]:
+    """The evaluator as it was: every episode reset by ``BatchSim.reset_one``, and the
+    per-segment scores by boolean masks (restored on exit)."""
+    import fitting.metrics
+    import fitting.rollout
+
+    def one_by_one(sim, idx, draws) -> None:  # type: ignore[no-untyped-def]
+        for i, d in zip(idx, draws, strict=True):
+            sim.reset_one(int(i), d)
+
+    saved = fitting.rollout.reset_many, fitting.metrics._contiguous_groups
+    fitting.rollout.reset_many = one_by_one
+    fitting.metrics._contiguous_groups = lambda segment, n: None
+    try:
+        yield
+    finally:
+        fitting.rollout.reset_many, fitting.metrics._contiguous_groups = saved
 
 
 def _score_plain(states: list[np.ndarray], obj: Objective) -> float:

@@ -27,7 +27,8 @@ common random numbers (the same belief and observation noise for every candidate
 Each rollout starts from its observed state: positions, speeds, heading and the
 vehicle's acceleration from the data (``Pair.start_state``), a belief drawn around
 the truth and a fresh ballistic step (both done by ``pedmujoco.batch_reset.reset_many``,
-which equals ``BatchSim.reset_one`` per episode, in one call). The simulated site is the data set's geometry (``InteractionSet.site``).
+which equals ``BatchSim.reset_one`` per episode, in one call). The simulated site is the
+data set's geometry (``InteractionSet.site``).
 
 After an agent reaches its goal the simulator stops moving it; the real agent keeps
 going. So that both cover the real horizon, a finished agent is continued at its

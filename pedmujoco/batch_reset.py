@@ -54,13 +54,34 @@ def reset_many(sim: BatchSim, idx: npt.ArrayLike, draws: Sequence[EpisodeDraws])
     for a in (sim.ped_done, sim.veh_done, sim.ended, sim.collided, sim.nonyield_given):
         a[rows] = False
     sim.veh_in_zone[rows] = zones.veh_in_nonyield_zone(veh_x, cfg.geometry, cfg.dims)
-    sim.episode[:, rows] = np.array([[d.value(name) for name in EPISODE_ROWS] for d in draws]).T
+    sim.episode[:, rows] = _episode_values(draws)
     sim.noise_z[rows] = np.stack([d.noise_z for d in draws])
     sim.gait.reset(rows, ped_speed)
     if sim.variant.kalman:
         _reset_beliefs(sim, rows, np.stack([d.belief_z for d in draws]))
     else:  # the percept is a function of the state (and of noise_z[i, 0] at step 0)
         sim._perceive()
+
+
+def _row_source(name: str) -> tuple[int, str]:
+    """Where ``EpisodeDraws.value(name)`` reads ``name``: 0 population mu, 1 sigma, 2 individual."""
+    for k, prefix in enumerate(("mu_", "sigma_")):
+        if name.startswith(prefix):
+            return k, name[len(prefix):]
+    return 2, name
+
+
+_ROW_SOURCES = tuple(_row_source(name) for name in EPISODE_ROWS)
+
+
+def _episode_values(draws: Sequence[EpisodeDraws]) -> np.ndarray:
+    """(len(EPISODE_ROWS), k): ``d.value(name)`` for every row and draw, the name parsed once
+    per row instead of once per row and episode (a tenth of the objective's time)."""
+    out = np.empty((len(EPISODE_ROWS), len(draws)))
+    for j, d in enumerate(draws):
+        tables = (d.population.mu, d.population.sigma, d.individual)
+        out[:, j] = [tables[k][key] for k, key in _ROW_SOURCES]
+    return out
 
 
 def _reset_beliefs(sim: BatchSim, rows: np.ndarray, bz: np.ndarray) -> None:

@@ -17,7 +17,7 @@ from pedmujoco.atomic import atomic_write_bytes
 from pedmujoco.env import PED, VEH, action_spaces
 from pedmujoco.sim import BatchSim, SimConfig
 from pedmujoco.variants import get_variant
-from training.config import TrainConfig
+from training.config import DEVICES, TrainConfig
 
 Spaces = dict[str, tuple[gym.spaces.Box, gym.spaces.Box]]
 """Per agent: (observation Box in [0, 1], physical action Box)."""
@@ -49,6 +49,21 @@ def agent_spaces(cfg: TrainConfig, sim_cfg: SimConfig) -> Spaces:
     }
 
 
+def resolve_device(device: str) -> str:
+    """``TrainConfig.device`` -> the torch device SB3 gets: 'auto' is cuda when torch sees a
+    CUDA GPU, else cpu; 'cuda' without one is an error (SB3 would fall back silently)."""
+    import torch  # already imported by stable_baselines3; named here for torch.cuda
+
+    if device not in DEVICES:
+        raise ValueError(f"device must be one of {DEVICES}, got {device!r}")
+    has_cuda = bool(torch.cuda.is_available())
+    if device == "cuda" and not has_cuda:
+        raise ValueError("--device cuda: torch sees no CUDA GPU on this machine (use cpu or auto)")
+    if device == "auto":
+        return "cuda" if has_cuda else "cpu"
+    return device
+
+
 def _ent_coef(cfg: TrainConfig) -> str | float:
     return cfg.ent_coef if cfg.ent_coef.startswith("auto") else float(cfg.ent_coef)
 
@@ -59,7 +74,8 @@ def make_model(cfg: TrainConfig, obs_space: gym.spaces.Box, act_space: gym.space
         "MlpPolicy", AgentSpaces(obs_space, act_space),
         learning_rate=cfg.learning_rate, buffer_size=cfg.buffer_size, batch_size=cfg.batch_size,
         gamma=cfg.gamma, tau=cfg.tau, ent_coef=_ent_coef(cfg), learning_starts=0,
-        policy_kwargs={"net_arch": list(cfg.net_arch)}, seed=seed, device="cpu", verbose=0,
+        policy_kwargs={"net_arch": list(cfg.net_arch)}, seed=seed,
+        device=resolve_device(cfg.device), verbose=0,
     )
 
 

@@ -22,7 +22,7 @@ import numpy as np
 import torch
 from stable_baselines3 import SAC
 
-from training.agents import AgentSpaces
+from training.agents import AgentSpaces, resolve_device
 from training.run_dir import AGENTS, CHECKPOINT, RunError
 
 
@@ -30,6 +30,7 @@ class Trainer(Protocol):
     """What a checkpoint saves and restores of ``training.trainer.Trainer`` (the loop state)."""
 
     out: Path
+    cfg: Any  # TrainConfig (its device)
     spaces: Any
     models: dict[str, SAC]
     sim: Any  # BatchSim
@@ -111,7 +112,8 @@ def load_checkpoint(tr: Trainer) -> None:
                        "to continue")
     tr.models = {}
     for a in AGENTS:
-        m = SAC.load(ck / f"{a}.zip", env=AgentSpaces(*tr.spaces[a]), device="cpu")
+        m = SAC.load(ck / f"{a}.zip", env=AgentSpaces(*tr.spaces[a]),
+                     device=resolve_device(tr.cfg.device))
         m.load_replay_buffer(ck / f"{a}_buffer.pkl")
         tr.models[a] = m
     tr.env_steps, tr.episodes, tr.wall_s = st["env_steps"], st["episodes"], st["wall_s"]

@@ -17,6 +17,9 @@ from typing import Any
 from pedmujoco.settings_cli import add_fields, field_docs
 from pedmujoco.variants import VARIANTS, get_variant
 
+DEVICES = ("cpu", "cuda", "auto")
+"""The values of ``TrainConfig.device`` (training.agents.resolve_device maps them to torch's)."""
+
 
 @dataclass(frozen=True)
 class TrainConfig:
@@ -53,6 +56,10 @@ class TrainConfig:
     ent_coef: str = "auto"
     """SAC entropy coefficient: 'auto' (learned, SB3 default) or a number."""
     torch_threads: int = 1
+    device: str = "cpu"
+    """Where SB3's SAC trains: 'cpu', 'cuda' (an error without a CUDA GPU) or 'auto' (cuda
+    when torch sees one, else cpu). cpu by default: the speed settings here were measured
+    on a 2-core CPU; the paper preset asks for 'auto' (its batch of 8192 is a GPU batch)."""
     """torch.set_num_threads: 1 measured as fast as 2 for these small nets and leaves a core free."""
     eval_every: int = 25_000
     """Joint environment steps between evaluations (deterministic actions, fixed fresh start states)."""
@@ -94,6 +101,8 @@ class TrainConfig:
                 raise ValueError(f"setting {name} must be > 0, got {getattr(self, name)!r}")
         if self.rerun_every < 0 or self.rerun_rollouts <= 0:
             raise ValueError("setting rerun_every must be >= 0 and rerun_rollouts > 0")
+        if self.device not in DEVICES:
+            raise ValueError(f"setting device must be one of {DEVICES}, got {self.device!r}")
         if self.learning_starts < 0:
             raise ValueError(f"setting learning_starts must be >= 0, got {self.learning_starts}")
         if not self.net_arch or any(int(h) <= 0 for h in self.net_arch):
@@ -131,7 +140,8 @@ class TrainConfig:
 
 PRESETS: dict[str, dict[str, Any]] = {
     # Paper, Table "Hyperparameters for the RL algorithm".
-    "paper": {"net_arch": (256, 128, 64), "learning_rate": 1e-3, "gamma": 0.995, "batch_size": 8192},
+    "paper": {"net_arch": (256, 128, 64), "learning_rate": 1e-3, "gamma": 0.995, "batch_size": 8192,
+              "device": "auto"},
     "fast": {},
 }
 
@@ -146,7 +156,8 @@ def build_parser(prog: str = "python -m training.sac") -> argparse.ArgumentParse
     p.add_argument("--rerun", "--rerun-every", dest="rerun_every", type=int, default=None, metavar="N",
                    help=f"{docs['rerun_every']} (default: 0)")
     p.add_argument("--preset", choices=sorted(PRESETS), default=None,
-                   help="'paper': the paper's table (net [256,128,64], lr 1e-3, gamma 0.995, batch 8192)")
+                   help="'paper': the paper's table (net [256,128,64], lr 1e-3, gamma 0.995, batch 8192; "
+                        "device auto)")
     p.add_argument("--out", default=None, help="run folder (default runs/<variant>-<seed>-<time>); "
                    "must be new or empty")
     p.add_argument("--resume", default=None, metavar="DIR",
