@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 from sklearn.base import clone
+from sklearn.utils import check_array
 from skopt.learning import GaussianProcessRegressor
 from skopt.learning.gaussian_process.gpr import _param_for_white_kernel_in_Sum
 
@@ -66,6 +67,24 @@ class ScheduledGP(GaussianProcessRegressor):  # type: ignore[misc]  # skopt is u
         # the kernel holds its WhiteKernel already, so skopt adds none.
         self.kernel, self.optimizer = clone(s.kernel), None
         return super().fit(X, y)  # type: ignore[no-any-return]
+
+    def predict(self, X: Any, return_std: bool = False, return_cov: bool = False,  # noqa: N803
+                return_mean_grad: bool = False, return_std_grad: bool = False) -> Any:
+        """skopt's ``predict``; the mean and sd alone (what EI by sampling asks for) with
+        the posterior variance through a matrix product instead of skopt's three-operand
+        ``einsum`` (a loop without BLAS: 0.86 s for 2000 candidates at n = 450, the
+        largest cost of an iteration without a hyper-parameter fit). Same formula,
+        diag(K**) - rowsum((K* K^-1) . K*); equal to skopt's to rounding (tests)."""
+        if return_cov or return_mean_grad or return_std_grad or not return_std \
+                or not hasattr(self, "X_train_"):
+            return super().predict(X, return_std=return_std, return_cov=return_cov,
+                                   return_mean_grad=return_mean_grad, return_std_grad=return_std_grad)
+        X = check_array(X)  # noqa: N806
+        k_trans = self.kernel_(X, self.X_train_)
+        y_mean = self.y_train_std_ * k_trans.dot(self.alpha_) + self.y_train_mean_
+        y_var = self.kernel_.diag(X) - np.einsum("ij,ij->i", k_trans @ self.K_inv_, k_trans)
+        y_var = np.maximum(y_var, 0.0)  # rounding can make it slightly negative (skopt: a warning)
+        return y_mean, np.sqrt(y_var * self.y_train_std_**2)
 
     def _kernel_with_noise(self) -> Any:
         """The fitted kernel with its learned noise level put back (skopt zeroes it in

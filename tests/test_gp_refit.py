@@ -35,9 +35,12 @@ def test_every_fit_refitted_is_skopts_gp() -> None:
     base = cook_estimator("GP", space=normalize_dimensions(DIMS), random_state=0, noise="gaussian")
     plain = clone(base).fit(x, y)
     ours = clone(_gp(RefitSchedule(1))).fit(x, y)  # cloned as skopt does before a fit
+    np.testing.assert_array_equal(plain.kernel_.theta, ours.kernel_.theta)  # same hyper-parameters
+    np.testing.assert_array_equal(plain.alpha_, ours.alpha_)
+    assert plain.noise_ == ours.noise_
     xt = _data(15, seed=1)[0]
     for a, b in zip(plain.predict(xt, return_std=True), ours.predict(xt, return_std=True), strict=True):
-        np.testing.assert_array_equal(a, b)
+        np.testing.assert_allclose(a, b, rtol=1e-7, atol=1e-10)  # the sd to rounding (predict)
 
 
 def test_fits_between_refits_keep_the_last_fitted_hyperparameters() -> None:
@@ -61,6 +64,18 @@ def test_fits_between_refits_keep_the_last_fitted_hyperparameters() -> None:
     third = clone(proto).fit(x, y)  # fit 3: optimised again
     assert schedule.optimised == 2
     assert not np.array_equal(third.kernel_.theta, theta0)
+
+
+def test_fast_predictive_sd_equals_skopts() -> None:
+    """The matrix-product posterior sd is skopt's einsum one to rounding, at the same mean."""
+    x, y = _data(80)
+    ours = clone(_gp(RefitSchedule(5))).fit(x, y)
+    xt = _data(300, seed=3)[0]
+    mean, sd = ours.predict(xt, return_std=True)
+    ref_mean, ref_sd = GaussianProcessRegressor.predict(ours, xt, return_std=True)
+    np.testing.assert_array_equal(mean, ref_mean)
+    np.testing.assert_allclose(sd, ref_sd, rtol=1e-7, atol=1e-10)
+    assert np.all(sd > 0) and sd.std() > 0  # a real posterior sd, not a constant
 
 
 def test_schedule_refuses_zero() -> None:
