@@ -66,12 +66,12 @@ class MLPStandIn:
         return self._one(PED, obs_ped), self._one(VEH, obs_veh)
 
 
-def _median_time(fn: Callable[[], object], n: int) -> float:
+def _median_time(fn: Callable[[], object], n: int, clock: Callable[[], float] = time.perf_counter) -> float:
     ts = []
     for _ in range(n):
-        t0 = time.perf_counter()
+        t0 = clock()
         fn()
-        ts.append(time.perf_counter() - t0)
+        ts.append(clock() - t0)
     return statistics.median(ts)
 
 
@@ -130,13 +130,18 @@ def main() -> None:
     print(f"objective: {len(obj.segments)} segments x 5 = {n_ep} episodes of "
           f"{obj.segments[0].n_steps} steps: batched {t_obj:.3f} s per call (target <= 1 s)")
     cfg = obj.config
+    c_obj = _median_time(lambda: obj(pop), a.calls, clock=time.process_time)
     with _before_issue_16():
         obj(pop)
         t_old = _median_time(lambda: obj(pop), a.calls)
+        c_old = _median_time(lambda: obj(pop), a.calls, clock=time.process_time)
         old_value = obj(pop)
     assert old_value == obj(pop), "the batched reset must not change the objective"
-    print(f"objective before issue 16 (reset_one per episode, masked groups): {t_old:.3f} s; "
-          f"now {t_obj:.3f} s ({t_old / t_obj:.1f}x faster, same value {old_value:.6f}; target <= 0.15 s)")
+    # CPU time: the process is single-threaded, so on a shared machine it is what the
+    # wall-clock would be on an idle one.
+    print(f"objective before issue 16 (reset_one per episode, masked groups): {t_old:.3f} s wall, "
+          f"{c_old:.3f} s CPU; now {t_obj:.3f} s wall, {c_obj:.3f} s CPU ({c_old / c_obj:.1f}x less CPU, "
+          f"same value {old_value:.6f}; target <= 0.15 s)")
 
     def plain_objective() -> float:
         st = plain_loop(policy, a.variant, pop, obj.segments, 5, 0, cfg)
