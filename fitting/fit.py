@@ -255,7 +255,7 @@ def _ranking(scores: Mapping[str, float]) -> list[str]:
 def run(a: argparse.Namespace) -> dict[str, Any]:
     settings = BOSettings(n_calls=a.iters, n_initial=a.initial, seed=a.seed,
                           acq_optimizer=a.acq_optimizer, n_points=a.n_points,
-                          gp_restarts=a.gp_restarts)
+                          gp_restarts=a.gp_restarts, gp_refit_every=a.gp_refit_every)
     if a.repeats < 1:
         raise FitError(f"--repeats must be >= 1, got {a.repeats}")
     runs = parse_runs(a.run)
@@ -358,8 +358,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--initial", type=int, default=100, help="initial random points (paper: 100)")
     ap.add_argument("--repeats", type=int, default=5, help="rollouts per segment (paper: 5)")
     ap.add_argument("--segment", type=float, default=2.0, help="segment length, s (paper: 2)")
-    ap.add_argument("--seed", type=int, default=0,
-                    help="seed of the optimiser and of the rollouts (common random numbers)")
+    ap.add_argument("--seed", type=int, default=0, help="optimiser and rollout seed (common random numbers)")
     ap.add_argument("--objective", default="nll", choices=OBJECTIVES,
                     help="nll: the paper's composite NLL (model samples under the real KDE); "
                          "reverse: real values under the model's histograms; bounded: the forward NLL "
@@ -369,12 +368,13 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--resume", action="store_true", help="continue from the checkpoints in --out")
     ap.add_argument("--bound", action="append", default=[], metavar="NAME=LOW:HIGH",
                     help="override one bound (within the physical range)")
-    ap.add_argument("--acq-optimizer", default="sampling", choices=["sampling", "lbfgs"],
-                    help="how EI is maximised")
+    ap.add_argument("--acq-optimizer", default="sampling", choices=["sampling", "lbfgs"], help="EI maximiser")
     ap.add_argument("--n-points", type=int, default=BOSettings.n_points,
                     help="candidate points EI is evaluated at per iteration")
     ap.add_argument("--gp-restarts", type=int, default=BOSettings.gp_restarts,
                     help="extra restarts of the GP hyper-parameter fit")
+    ap.add_argument("--gp-refit-every", type=int, default=BOSettings.gp_refit_every,
+                    help="optimise the GP's kernel hyper-parameters on every k-th iteration only")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     return ap
 

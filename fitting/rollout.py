@@ -29,8 +29,9 @@ common random numbers (the same belief and observation noise for every candidate
 
 Each rollout starts from its observed state: positions, speeds, heading and the
 vehicle's acceleration from the data (``Pair.start_state``), a belief drawn around
-the truth and a fresh ballistic step (both done by ``BatchSim.reset_one``). The
-simulated site is the data set's geometry (``InteractionSet.site``).
+the truth and a fresh ballistic step (both done by ``pedmujoco.batch_reset.reset_many``,
+which equals ``BatchSim.reset_one`` per episode, in one call). The simulated site is the
+data set's geometry (``InteractionSet.site``).
 
 After an agent reaches its goal the simulator stops moving it; the real agent keeps
 going. So that both cover the real horizon, a finished agent is continued at its
@@ -51,6 +52,7 @@ from data.sim_config import sim_config_for
 from data.splits import Segment, whole_pairs
 from data.splits import segments as data_segments
 from fitting.features import States, states_from_pairs
+from pedmujoco.batch_reset import reset_many
 from pedmujoco.params import Population
 from pedmujoco.policy import JointPolicy
 from pedmujoco.sim import BatchSim, SimConfig, draw_episode
@@ -145,12 +147,22 @@ def _continue_at_constant_velocity(x: np.ndarray, y: np.ndarray, speed: np.ndarr
 def seeded_policy_sampling(seed: int) -> Iterator[None]:
     """SB3 samples stochastic actions from torch's global generator. Fork it, seed the
     fork from the rollout's seed, and restore the caller's state afterwards, so that a
-    stochastic evaluation is repeatable and leaves no trace in global state."""
+    stochastic evaluation is repeatable and leaves no trace in global state.
+
+    Also one torch thread meanwhile (the caller's count restored): the actors' matrices
+    are small (episodes x 64), and on 2 loaded cores torch's 2 intra-op threads spun in
+    them; one fitting objective on the 89 DUT pairs took 4.0 s instead of 0.35 s
+    (docs/fitting.md "Speed")."""
     import torch  # deferred: ~1 s to import, and only SB3 (stochastic) policies need it
 
-    with torch.random.fork_rng(devices=[]):
-        torch.manual_seed(int(seed))
-        yield
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(int(seed))
+            yield
+    finally:
+        torch.set_num_threads(threads)
 
 
 def rollout(
@@ -203,12 +215,13 @@ def rollout(
     # Repeat r of every segment of a pair takes the individual drawn for repeat r of the
     # pair's first segment here; its own noise and belief draws are kept.
     individual: dict[tuple[str, int], dict[str, float]] = {}
+    draws = []
     for i in range(m):
         d = draw_episode(np.random.default_rng(int(seeds[i])), sampler, cfg.max_steps,
                          population=population, start=segments[seg_idx[i]].start_state())
         key = (segments[seg_idx[i]].pair_id, int(rep_idx[i]))
-        d = d._replace(individual=individual.setdefault(key, d.individual))
-        sim.reset_one(i, d)
+        draws.append(d._replace(individual=individual.setdefault(key, d.individual)))
+    reset_many(sim, np.arange(m), draws)  # = reset_one for each, bit for bit, in one call
 
     t = horizon + 1
     rec = {k: np.empty((m, t)) for k in ("ped_x", "ped_y", "ped_speed", "ped_heading", "veh_x", "veh_y",

@@ -203,16 +203,16 @@ def test_segments_of_a_pair_share_the_individual_of_each_repeat(monkeypatch: pyt
     """Paper, fitting: the three 2 s segments of a 6 s pair use shared non-policy parameter
     values. Per (pair, repeat) every segment gets the same drawn individual; other repeats
     and other pairs draw their own; each segment keeps its own observation noise."""
-    from pedmujoco.sim import BatchSim
+    import fitting.rollout as rollout_module
 
     seen: list = []
-    orig = BatchSim.reset_one
+    orig = rollout_module.reset_many
 
-    def spy(self, i, d):  # type: ignore[no-untyped-def]
-        seen.append(d)
-        return orig(self, i, d)
+    def spy(sim, idx, draws):  # type: ignore[no-untyped-def]
+        seen.extend(draws)  # the episodes' draws, in episode order (idx = 0..m-1)
+        return orig(sim, idx, draws)
 
-    monkeypatch.setattr(BatchSim, "reset_one", spy)
+    monkeypatch.setattr(rollout_module, "reset_many", spy)
     data = _set()
     segs = split_segments(data, 2.0)
     assert len(segs) == 9  # three pairs of 6 s, three segments each

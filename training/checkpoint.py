@@ -23,7 +23,7 @@ import numpy as np
 import torch
 from stable_baselines3 import SAC
 
-from training.agents import AgentSpaces
+from training.agents import AgentSpaces, resolve_device
 from training.run_dir import AGENTS, CHECKPOINT, RunError
 
 
@@ -35,6 +35,7 @@ class Trainer(Protocol):
     """What a checkpoint saves and restores of ``training.trainer.Trainer`` (the loop state)."""
 
     out: Path
+    cfg: Any  # TrainConfig (its device)
     spaces: Any
     models: dict[str, SAC]
     sim: Any  # BatchSim
@@ -138,7 +139,8 @@ def _read_models(tr: Trainer, ck: Path) -> dict[str, SAC]:
             if not (ck / name).is_file():
                 raise CheckpointUnreadable(f"{ck / name}: missing")
         try:
-            m = SAC.load(ck / f"{a}.zip", env=AgentSpaces(*tr.spaces[a]), device="cpu")
+            m = SAC.load(ck / f"{a}.zip", env=AgentSpaces(*tr.spaces[a]),
+                         device=resolve_device(tr.cfg.device))
         except Exception as e:  # noqa: BLE001 - a damaged zip fails in many ways
             raise CheckpointUnreadable(f"{ck / f'{a}.zip'}: unreadable ({type(e).__name__}: {e})") from e
         try:
