@@ -95,18 +95,10 @@ def _parse_pairs(items: Sequence[str], what: str) -> list[tuple[str, str]]:
 
 def load_population(path: str | Path) -> Population:
     """A fit result (``{"best": {"mu_nu_ped": .., ...}}``) as a Population."""
-    p = Path(path)
     try:
-        d = json.loads(p.read_text(encoding="utf-8"))
-    except (OSError, json.JSONDecodeError) as e:
-        raise EvaluationError(f"{p}: cannot read fit result: {e}") from e
-    best = d.get("best") if isinstance(d, dict) else None
-    if not isinstance(best, dict):
-        raise EvaluationError(f"{p}: fit result has no 'best' mapping of population parameters")
-    try:
-        return Population.from_flat(best)
+        return Population.from_fit_result(path)
     except ValueError as e:
-        raise EvaluationError(f"{p}: {e}") from e
+        raise EvaluationError(str(e)) from e
 
 
 def load_policy(name: str, spec: str, data: Any) -> JointPolicy | None:

@@ -7,8 +7,10 @@ evaluation fix the population; training draws it from the paper's ranges.
 
 from __future__ import annotations
 
+import json
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -98,6 +100,25 @@ class Population:
             kind, name = k.split("_", 1)
             (mu if kind == "mu" else sigma)[name] = float(v)
         return cls(mu=mu, sigma=sigma)
+
+    @classmethod
+    def from_fit_result(cls, path: str | Path) -> Population:
+        """The fitted population of a fit result file (``{"best": {"mu_nu_ped": .., ...}}``, as
+        ``python -m fitting.fit`` writes it). Every consumer (evaluation, export, the demo)
+        reads it here, so they refuse the same bad files with the same ``ValueError``,
+        which names the file."""
+        p = Path(path)
+        try:
+            d = json.loads(p.read_text(encoding="utf-8"))
+        except (OSError, json.JSONDecodeError) as e:
+            raise ValueError(f"{p}: cannot read fit result: {e}") from e
+        best = d.get("best") if isinstance(d, dict) else None
+        if not isinstance(best, dict):
+            raise ValueError(f"{p}: fit result has no 'best' mapping of population parameters")
+        try:
+            return cls.from_flat(best)
+        except ValueError as e:
+            raise ValueError(f"{p}: {e}") from e
 
     def with_sampled_extras(self, rng: np.random.Generator) -> Population:
         """This population with the opt-in parameters' (mu, sigma) drawn uniformly from

@@ -201,16 +201,9 @@ def _version(pkg: str) -> str:
 def read_population(path: Path) -> Population:
     """A fit result (``{"best": {"mu_nu_ped": .., ...}}``, as ``python -m fitting.fit`` writes)."""
     try:
-        d = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, json.JSONDecodeError) as e:
-        raise ExportError(f"--population {path}: cannot read: {e}") from e
-    best = d.get("best") if isinstance(d, dict) else None
-    if not isinstance(best, dict):
-        raise ExportError(f"--population {path}: no 'best' mapping of population parameters")
-    try:
-        return Population.from_flat(best)
+        return Population.from_fit_result(path)
     except ValueError as e:
-        raise ExportError(f"--population {path}: {e}") from e
+        raise ExportError(f"--population {e}") from e
 
 
 # ---------------------------------------------------------------------------- writing
