@@ -39,14 +39,17 @@ MIN_SPEED_BELIEF_SD = 0.05  # m/s: a floor so a near-constant column keeps the K
 
 def sim_config_for(data: Any, dt: float, horizon_steps: int, base: SimConfig | None = None,
                    policy: Any = None) -> SimConfig:
-    """``base`` (default ``SimConfig()``) at the data's site (``data.site``, if it has one) and
-    ``dt`` (s), with ``max_time`` raised if needed so that ``horizon_steps`` steps fit, and the
-    initial speed sds from the data's speed variability (:func:`speed_belief_sds`). A
-    ``policy`` with a ``sim_config`` (a trained run) brings its scenario extent: its
-    observations are scaled as in training."""
-    cfg = base or SimConfig()
+    """The simulation of ``data``'s pairs: ``base``, else the simulation a trained ``policy``
+    saved with its run (``policy.sim_config``: its rewards, bodies, noises, extent and
+    initial belief, as in training), else ``SimConfig()``; at the data's site (``data.site``,
+    if it has one) and ``dt`` (s), with ``max_time`` raised if needed so that
+    ``horizon_steps`` steps fit, and the initial speed sds from the data's speed variability
+    (:func:`speed_belief_sds`). A run's extent is kept even over a ``base``: its
+    observations must be scaled as in training."""
     run_cfg = getattr(policy, "sim_config", None)
-    if isinstance(run_cfg, SimConfig):
+    run_cfg = run_cfg if isinstance(run_cfg, SimConfig) else None
+    cfg = base or run_cfg or SimConfig()
+    if run_cfg is not None:
         cfg = dataclasses.replace(cfg, extent=run_cfg.extent)
     site = getattr(data, "site", None)
     if site is not None:

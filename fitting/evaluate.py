@@ -30,6 +30,7 @@ RL models are scored at a fixed population: ``--fit NAME=result.json`` (the fitt
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from collections.abc import Sequence
@@ -229,7 +230,6 @@ def evaluate(data: Any, specs: list[ModelSpec], out: Path, repeats: int = 5, see
     """Roll out, score and write the report; returns the table.json document.
     ``initial_belief``: ``SimConfig.initial_belief`` of the rollouts (docs/environment.md)."""
     segs: list[Segment] = full_segments(data)
-    base = SimConfig(initial_belief=initial_belief)
     real_states = states_from_pairs(segs)
     real_features = compute_features(real_states)
     ref = RealReference.fit(real_features)
@@ -246,7 +246,11 @@ def evaluate(data: Any, specs: list[ModelSpec], out: Path, repeats: int = 5, see
             variant = get_variant(m.policy.variant).name
             pop = m.population or Population.midpoint()
             try:
-                cfg = sim_config_for(data, float(m.policy.dt), max(g.n_steps for g in segs), base)
+                run_cfg = getattr(m.policy, "sim_config", None)  # a trained run's whole simulation
+                base = dataclasses.replace(run_cfg if isinstance(run_cfg, SimConfig) else SimConfig(),
+                                           initial_belief=initial_belief)
+                cfg = sim_config_for(data, float(m.policy.dt), max(g.n_steps for g in segs), base,
+                                     policy=m.policy)
                 r = rollout(m.policy, variant, pop, segs, repeats, seed, config=cfg,
                             deterministic=deterministic)
             except ValueError as e:

@@ -77,7 +77,7 @@ def episode_costs(v: Variant, value: Callable[[str], np.ndarray], veh_accel: np.
                   veh_live: np.ndarray) -> EpisodeCosts:
     """The coefficients the variant draws per episode, read by name (``BatchSim.episode_value``)."""
     if not (v.time_cost or v.veh_comfort):
-        return EpisodeCosts()
+        return _NO_COSTS  # the paper's variants: nothing drawn, nothing built each step
     comfort = comfort_cost(veh_accel, value("c_comfort_veh"), dt, veh_live) if v.veh_comfort else None
     if v.time_cost:
         return EpisodeCosts(value("c_time_ped"), value("c_time_veh"), comfort)

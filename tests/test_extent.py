@@ -220,3 +220,24 @@ def test_time_limit_leaves_a_slow_far_vehicle_time_to_arrive() -> None:
     env = CrossingEnv("NC", config=SimConfig(extent=e, max_time=e.time_limit))
     assert env.sim.ped_norm.features[env.sim.ped_norm.index("t")].high == e.time_limit
     assert env.sim.cfg.max_steps * env.sim.cfg.dt > 30.0
+
+
+def test_a_run_is_evaluated_in_its_whole_saved_simulation(data_path: Path, tmp_path: Path) -> None:
+    """Evaluation and fitting simulate a trained run as it was trained: its saved rewards and
+    initial belief (not today's defaults) and its extent, at the data's site and dt; a given
+    ``base`` (fitting.evaluate's --initial-belief) still keeps the run's extent."""
+    from dataclasses import replace
+
+    from pedmujoco.rewards import RewardConfig
+
+    class Run:  # what training.policy.load_run gives: a policy with its saved SimConfig
+        sim_config = SimConfig(reward=RewardConfig(arrive_base=55.0), initial_belief="paper",
+                               extent=ScenarioExtent(approach_length=100.0))
+
+    data = load_set(data_path)
+    cfg = sim_config_for(data, 0.1, 20, policy=Run())
+    assert cfg.reward.arrive_base == 55.0 and cfg.initial_belief == "paper"
+    assert cfg.extent.approach_length == 100.0 and cfg.geometry == data.site
+    over = sim_config_for(data, 0.1, 20, base=replace(SimConfig(), initial_belief="fixation"), policy=Run())
+    assert over.initial_belief == "fixation" and over.extent.approach_length == 100.0
+    assert sim_config_for(data, 0.1, 20).reward == RewardConfig()  # no run: today's defaults
