@@ -73,10 +73,12 @@ def model_table(tables: Sequence[Mapping[str, Any]], seeds: Sequence[int]) -> di
         e: dict[str, Any] = {}
         for k in ("NLL", "ADE", "FDE"):
             e[k], e[f"{k}_sd"] = _ms([r[k] for r in rows])
+        if all("bounded_NLL" in r for r in rows):  # fitting.evaluate's bounded forward NLL
+            e["bounded_NLL"], e["bounded_NLL_sd"] = _ms([r["bounded_NLL"] for r in rows])
         e["agreement"], e["agreement_sd"] = _ms([r["outcomes"]["agreement"] for r in rows])
         e["outcomes"] = {o: _ms([r["outcomes"][o] for r in rows])[0] for o in rows[0]["outcomes"]}
-        e["features"] = {f: {"NLL": _ms([r["features"][f]["NLL"] for r in rows])[0],
-                             "KS": _ms([r["features"][f]["KS"] for r in rows])[0]}
+        e["features"] = {f: {k: _ms([r["features"][f][k] for r in rows])[0]
+                             for k in ("NLL", "bounded_NLL", "KS") if k in rows[0]["features"][f]}
                          for f in rows[0]["features"]}
         e["reverse"] = {"NLL": _ms([r["reverse"]["NLL"] for r in rows])[0],
                         "features": {f: _ms([r["reverse"]["features"][f] for r in rows])[0]
@@ -163,6 +165,11 @@ def report_markdown(st: StudySettings, res: Mapping[str, Any], state: Mapping[st
     L += ["## Table 2: NLL, ADE, FDE (mean ± sd over seeds)", "", head]
     for k, lab in (("NLL", "NLL"), ("ADE", "ADE (m)"), ("FDE", "FDE (m)")):
         L.append(f"| {lab} | " + " | ".join(_pm(models[n], k) for n in names) + " |")
+    if all("bounded_NLL" in models[n] for n in names):
+        L.append("| bounded NLL | " + " | ".join(_pm(models[n], "bounded_NLL") for n in names) + " |")
+        L += ["", "NLL is the paper's forward KDE NLL (the table's and the findings' measure); the bounded "
+              "NLL floors each feature's density 3 bandwidths past the real data's extremes "
+              "(docs/fitting.md), so no single far sample decides it."]
     L += ["", "The paper's values, **Leeds data set (another site and data set; not comparable in "
           "absolute terms, only in ranking)**:", "", "| | " + " | ".join(PAPER_LEEDS["NLL"]) + " |",
           "|---|" + "---|" * len(PAPER_LEEDS["NLL"])]
@@ -172,10 +179,11 @@ def report_markdown(st: StudySettings, res: Mapping[str, Any], state: Mapping[st
     for fnd in res["findings"]:
         L.append(f"- **{'holds' if fnd['holds'] else 'does not hold'}**: {fnd['finding']} ({fnd['detail']})")
     feats = list(next(iter(models.values()))["features"]) if models else []
-    L += ["", "## Per-feature NLL / KS (mean over seeds)", "", head]
+    L += ["", "## Per-feature NLL / bounded NLL / KS (mean over seeds)", "", head]
     for f in feats:
-        L.append(f"| {f} | " + " | ".join(f"{_f(models[n]['features'][f]['NLL'])} / "
-                                          f"{_f(models[n]['features'][f]['KS'])}" for n in names) + " |")
+        L.append(f"| {f} | " + " | ".join(" / ".join(_f(models[n]["features"][f].get(k))
+                                                     for k in ("NLL", "bounded_NLL", "KS"))
+                                          for n in names) + " |")
     L += ["", "## Outcomes (share of rollouts) and agreement with the real outcome", "",
           "| | real | " + " | ".join(names) + " |", "|---|---|" + "---|" * len(names)]
     for o in res["real_outcomes"]:

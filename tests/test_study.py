@@ -116,7 +116,9 @@ def test_smoke_results_have_every_key(local_run: Path) -> None:
     for m in res["models"].values():
         assert MODEL_KEYS <= set(m)
         assert m["NLL_sd"] is None  # one seed: no sd (null, not a made-up 0)
-        assert set(next(iter(m["features"].values()))) == {"NLL", "KS"}
+        assert set(next(iter(m["features"].values()))) == {"NLL", "bounded_NLL", "KS"}
+        # the bounded NLL floors the density, so it never exceeds the paper's forward NLL
+        assert m["bounded_NLL"] <= m["NLL"] + 1e-9
     assert len(res["models"]["VMC"]["population"]["seed0"]) == 8  # VMC's fitted (mu, sigma) pairs
     assert res["models"]["NC"]["population"] == {"seed0": {}}  # NC has no non-policy parameter
     assert res["models"]["replay"]["ADE"] == 0.0
@@ -297,3 +299,47 @@ def test_bc_fold_never_trains_on_a_validation_pair(tmp_path: Path) -> None:
     same = lambda a, b: all(torch.equal(a[k][n], b[k][n]) for k in a for n in a[k])  # noqa: E731
     assert same(w0, w_val)
     assert not same(w0, w_train)
+
+
+def test_published_models_reproduce_the_study_evaluation(data, local_run: Path, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    """fitting.study_publish copies the models the report was made from; loading them with
+    ``fitting.evaluate --model VMC=... --fit VMC=.../result.json`` gives the study's numbers
+    (same seed and repeats), and no replay buffer is published."""
+    from fitting.evaluate import main as evaluate_main
+    from fitting.study_publish import main as publish_main
+
+    rep, mod = tmp_path / "docs" / "results" / "x", tmp_path / "models" / "x"
+    assert publish_main([str(local_run), "--report", str(rep), "--models", str(mod)]) == 0
+    assert json.loads((rep / "results.json").read_text()) == _results(local_run)
+    assert (rep / "figures" / "reward_curves.png").is_file()
+    assert sorted(p.name for p in mod.iterdir()) == ["BC", "NC", "README.md", "VMC"]
+    assert not list(mod.rglob("*replay_buffer*")) and not list(mod.rglob("checkpoint"))
+    ev = tmp_path / "ev"
+    assert evaluate_main(["--data", str(data[0]), "--model", f"VMC={mod / 'VMC'}",
+                          "--fit", f"VMC={mod / 'VMC' / 'result.json'}", "--model", f"BC={mod / 'BC'}",
+                          "--repeats", "1", "--seed", "0", "--no-figures", "--out", str(ev)]) == 0
+    got = json.loads((ev / "table.json").read_text())["models"]
+    study = json.loads((local_run / "tasks" / "evaluate-data-s0" / "table.json").read_text())["models"]
+    for m in ("VMC", "BC"):
+        assert got[m]["NLL"] == pytest.approx(study[m]["NLL"], rel=1e-9)
+        assert got[m]["ADE"] == pytest.approx(study[m]["ADE"], rel=1e-9)
+    # a second publish into the same place is refused without --replace, nothing touched
+    before = (mod / "VMC" / "result.json").read_bytes()
+    assert publish_main([str(local_run), "--models", str(mod)]) == 2
+    assert (mod / "VMC" / "result.json").read_bytes() == before
+    assert publish_main([str(local_run), "--models", str(mod), "--replace"]) == 0
+    assert not (mod.parent / "x.old").exists() and not (mod.parent / "x.partial").exists()
+
+
+def test_publishing_an_unfinished_study_names_the_task(local_run: Path, tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
+    import shutil as _sh
+
+    from fitting.study_publish import main as publish_main
+    broken = tmp_path / "study"
+    _sh.copytree(local_run, broken)
+    st = json.loads((broken / "study.json").read_text())
+    st["tasks"]["fit-VMC-s0"]["status"] = "failed"
+    (broken / "study.json").write_text(json.dumps(st))
+    assert publish_main([str(broken), "--models", str(tmp_path / "m")]) == 2
+    assert "fit-VMC-s0 is failed" in capsys.readouterr().err
+    assert not (tmp_path / "m").exists() and not (tmp_path / "m.partial").exists()
