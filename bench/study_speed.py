@@ -27,7 +27,32 @@ def run(data: str, profile: str, out: Path, cpus: int, extra: list[str]) -> dict
     return dict(json.loads((out / "study.json").read_text()))
 
 
+def show(label: str, st: dict) -> float:
+    s = st["summary"]
+    print(f"{label}: wall {st['wall_s']:.1f} s, {len(st['tasks'])} tasks, "
+          f"task wall {s['task_wall_s']:.1f} s, task CPU {s['task_cpu_s']:.1f} s "
+          f"(Ray CPUs {st.get('ray', {}).get('cpus')})")
+    kinds: dict[str, list[float]] = {}
+    for t in st["tasks"].values():
+        k = kinds.setdefault(t.get("kind", "?"), [0, 0.0, 0.0])
+        k[0] += 1
+        k[1] += float(t.get("wall_s") or 0.0)
+        k[2] += float(t.get("cpu_s") or 0.0)
+    print("    " + "; ".join(f"{k} {n:.0f} tasks wall {w:.0f} s CPU {c:.0f} s"
+                          for k, (n, w, c) in kinds.items()))
+    return float(st["wall_s"])
+
+
 def main() -> int:
+    if len(sys.argv) > 1 and sys.argv[1] == "--from":
+        if len(sys.argv) != 4:
+            raise SystemExit("usage: bench/study_speed.py --from DIR_1CPU DIR_2CPU")
+        d1, d2 = Path(sys.argv[2]), Path(sys.argv[3])
+        w1 = show(f"{d1} (1 CPU)", json.loads((d1 / "study.json").read_text()))
+        w2 = show(f"{d2} (2 CPUs)", json.loads((d2 / "study.json").read_text()))
+        same = json.loads((d1 / "results.json").read_text()) == json.loads((d2 / "results.json").read_text())
+        print(f"speed-up 2 CPUs / 1 CPU: {w1 / w2:.2f}x; results.json equal: {same}")
+        return 0
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--data", required=True)
     ap.add_argument("--profile", default="smoke")
@@ -37,10 +62,7 @@ def main() -> int:
     res = {}
     for cpus in (1, 2):
         st = run(a.data, a.profile, Path(a.out) / f"cpus{cpus}", cpus, a.extra)
-        s = st["summary"]
-        res[cpus] = st["wall_s"]
-        print(f"{a.profile} profile, {cpus} CPU(s): wall {st['wall_s']:.1f} s, {len(st['tasks'])} tasks, "
-              f"task wall {s['task_wall_s']:.1f} s, task CPU {s['task_cpu_s']:.1f} s")
+        res[cpus] = show(f"{a.profile} profile, {cpus} CPU(s)", st)
     print(f"speed-up 2 CPUs / 1 CPU: {res[1] / res[2]:.2f}x")
     return 0
 
