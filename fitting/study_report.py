@@ -265,10 +265,12 @@ def write_report(out: Path, st: StudySettings, tasks: Sequence[Task], state: Map
         figs.append("reward_curves.png")
     first = next((s for s in st.seeds if f"evaluate-{MAIN}-s{s}" in ok), None)
     if first is not None:
-        for name in EVAL_FIGURES:
-            src = tdir / f"evaluate-{MAIN}-s{first}" / name
-            if src.is_file():
-                atomic_write_bytes(figdir / name, src.read_bytes())
+        edir = tdir / f"evaluate-{MAIN}-s{first}"
+        # the main figures first, then every other one fitting.evaluate drew (per model)
+        rest = sorted(p.name for p in edir.glob("*.png") if p.name not in EVAL_FIGURES)
+        for name in (*EVAL_FIGURES, *rest):
+            if (edir / name).is_file():
+                atomic_write_bytes(figdir / name, (edir / name).read_bytes())
                 figs.append(name)
     atomic_write_json(out / "results.json", res)
     atomic_write_text(out / "REPORT.md", report_markdown(st, res, state, figs))

@@ -311,7 +311,9 @@ def test_published_models_reproduce_the_study_evaluation(data, local_run: Path, 
     rep, mod = tmp_path / "docs" / "results" / "x", tmp_path / "models" / "x"
     assert publish_main([str(local_run), "--report", str(rep), "--models", str(mod)]) == 0
     assert json.loads((rep / "results.json").read_text()) == _results(local_run)
-    assert (rep / "figures" / "reward_curves.png").is_file()
+    # every figure fitting.evaluate drew is in the report, the per-model ones included
+    assert {"reward_curves.png", "trajectories_VMC.png", "trajectories_BC.png"} <= {
+        p.name for p in (rep / "figures").iterdir()}
     assert sorted(p.name for p in mod.iterdir()) == ["BC", "NC", "README.md", "VMC"]
     assert not list(mod.rglob("*replay_buffer*")) and not list(mod.rglob("checkpoint"))
     ev = tmp_path / "ev"
