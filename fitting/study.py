@@ -267,6 +267,12 @@ def run_study(a: argparse.Namespace) -> int:
         print(f"{len(tasks)} tasks (" + ", ".join(f"{k} {v}" for k, v in counts.items())
               + f"), {todo} still to run; nothing was started")
         return 0
+    if a.report_only:
+        if old is None:
+            raise StudyError(f"--report-only: {out / STUDY_JSON} does not exist (no study to report on)")
+        write_report(out, st, tasks, old)  # study.json (statuses, timings) stays as it is
+        print(f"{out}: report rewritten from the finished tasks: {out / 'REPORT.md'}")
+        return 0
     state: dict[str, Any] = {"format": FORMAT, "version": 1, "settings": st.to_dict(),
                              "invocations": int((old or {}).get("invocations", 0)) + 1,
                              "planned": count_by_stage(tasks), "tasks": {}}
@@ -330,6 +336,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--ray-address", default=None, help="HOST:PORT of a running Ray head node")
     ap.add_argument("--cpus", type=int, default=None, help="CPUs of the local Ray runtime (default: all)")
     ap.add_argument("--plan", action="store_true", help="print the task counts and exit (writes nothing)")
+    ap.add_argument("--report-only", action="store_true",
+                    help="rewrite REPORT.md, results.json and figures/ from the finished tasks of this "
+                         "study (same settings), starting no task and leaving study.json as it is")
     return ap
 
 

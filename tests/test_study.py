@@ -345,3 +345,21 @@ def test_publishing_an_unfinished_study_names_the_task(local_run: Path, tmp_path
     assert publish_main([str(broken), "--models", str(tmp_path / "m")]) == 2
     assert "fit-VMC-s0 is failed" in capsys.readouterr().err
     assert not (tmp_path / "m").exists() and not (tmp_path / "m.partial").exists()
+
+
+def test_report_only_rewrites_the_report_and_leaves_study_json(data, local_run: Path, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    """``--report-only`` rebuilds results.json and REPORT.md from the finished tasks (as a
+    newer report writer would), runs no task and keeps study.json's statuses and timings."""
+    import shutil as _sh
+
+    out = tmp_path / "copy"
+    _sh.copytree(local_run, out)
+    study_before = (out / "study.json").read_bytes()
+    (out / "results.json").unlink()
+    (out / "REPORT.md").unlink()
+    argv = _args(data, out, "--report-only")[3:]  # without "python -m fitting.study"
+    assert main(argv) == 0
+    assert _results(out) == _results(local_run)
+    assert (out / "REPORT.md").read_text() == (local_run / "REPORT.md").read_text()
+    assert (out / "study.json").read_bytes() == study_before
+    assert main(_args(data, tmp_path / "none", "--report-only")[3:]) == 2  # no study there
