@@ -12,7 +12,7 @@ from the study's finished tasks.
 Layout written:
 
 - ``REPORT`` folder: ``REPORT.md``, ``results.json``, ``study.json`` (settings and every
-  task's wall/CPU time), ``figures/*.png``.
+  task's wall/CPU time), ``figures/*.png`` (re-encoded smaller above ``--max-png-kb``).
 - ``MODELS`` folder: per variant ``V`` the run of the study's first seed in ``V/`` and of
   seed ``s`` in ``V-s<s>/`` (``pedestrian.zip`` and ``vehicle.zip``, SB3 policies without
   replay buffers; ``config.json``; ``progress.csv``, ``eval.csv``; the all-pairs fit's
@@ -61,6 +61,25 @@ def _task_dir(study: Path, task_id: str, state: dict[str, Any]) -> Path:
         raise PublishError(f"{study / 'study.json'}: task {task_id} is {st or 'absent'}, not finished; "
                            "publish a complete study")
     return d
+
+
+def shrink_png(src: Path, dest: Path, max_bytes: int) -> int:
+    """Copy a PNG, re-encoded smaller when it is over ``max_bytes``: first as a 256-colour
+    palette image (plots use few colours), then at half size until it fits or is 600 px
+    wide. Returns the bytes written. Why: dense trajectory plots are 1-2 MB as matplotlib
+    writes them, and the repository keeps every published figure."""
+    from PIL import Image  # matplotlib's own image dependency; only when publishing
+
+    if src.stat().st_size <= max_bytes:
+        shutil.copy2(src, dest)
+        return dest.stat().st_size
+    with Image.open(src) as im:
+        img = im.convert("RGB")
+    while True:
+        img.quantize(256).save(dest, format="PNG", optimize=True)
+        if dest.stat().st_size <= max_bytes or img.width <= 600:
+            return dest.stat().st_size
+        img = img.resize((img.width // 2, img.height // 2), Image.Resampling.LANCZOS)
 
 
 def _copy(src_dir: Path, names: Sequence[str], dest: Path) -> list[str]:
@@ -126,7 +145,8 @@ def _models_readme(name: str, study: dict[str, Any], entries: list[tuple[str, st
     return "\n".join(lines)
 
 
-def publish(study: Path, report: Path | None, models: Path | None, replace: bool = False) -> dict[str, Any]:
+def publish(study: Path, report: Path | None, models: Path | None, replace: bool = False,
+            max_png_kb: int = 400) -> dict[str, Any]:
     """Copy ``study``'s report into ``report`` and its all-pairs models into ``models``."""
     state = _read_json(study / "study.json")
     _read_json(study / "results.json")
@@ -144,7 +164,7 @@ def publish(study: Path, report: Path | None, models: Path | None, replace: bool
         figs = sorted((study / "figures").glob("*.png"))
         (part / "figures").mkdir()
         for f in figs:
-            shutil.copy2(f, part / "figures" / f.name)
+            shrink_png(f, part / "figures" / f.name, max_png_kb * 1024)
         _swap_into_place(part, report)
         written["report"] = {"files": list(REPORT_FILES), "figures": [f.name for f in figs]}
     if models is not None:
@@ -175,13 +195,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--report", help="folder for REPORT.md, results.json, study.json, figures/")
     ap.add_argument("--models", help="folder for the all-pairs models (runs, fits, BC)")
     ap.add_argument("--replace", action="store_true", help="replace non-empty destinations")
+    ap.add_argument("--max-png-kb", type=int, default=400,
+                    help="figures larger than this are re-encoded (256 colours, then half size)")
     a = ap.parse_args(argv)
     if not a.report and not a.models:
         print("error: give --report and/or --models", file=sys.stderr)
         return 2
     try:
         w = publish(Path(a.study), Path(a.report) if a.report else None,
-                    Path(a.models) if a.models else None, a.replace)
+                    Path(a.models) if a.models else None, a.replace, a.max_png_kb)
     except PublishError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
