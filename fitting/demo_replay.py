@@ -79,6 +79,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"error: {a.models}/config.json names no data set; pass --data", file=sys.stderr)
             return 2
         data = Path(info["path"])
+        if not data.is_file():
+            print(f"error: {a.models} was trained on {data}, which is not here; extract it with "
+                  f"`python -m data.extract --source {info.get('source', 'dut')} --per-vehicle 0 --out "
+                  "dut_all.csv` and pass --data dut_all.csv", file=sys.stderr)
+            return 2
     try:
         summary = replay_pair(a.models, data, a.pair, a.out)
     except GLUnavailable as e:

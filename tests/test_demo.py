@@ -89,3 +89,19 @@ def test_dut_replay_renders_a_real_pair_against_the_fitted_vmc(tmp_path: Path,
     (models / "result.json").write_text(json.dumps({"nll": 1.0}))
     assert demo_replay.main(["--models", str(models), "--out", str(tmp_path / "y.mp4")]) == 2
     assert "result.json" in capsys.readouterr().err
+
+
+def test_dut_replay_names_the_extraction_when_the_run_s_data_is_not_here(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """The committed models record the path they were trained on, which a fresh clone does
+    not have: the replay says how to extract it instead of failing on a missing file."""
+    data = tmp_path / "dut.csv"
+    _synthetic_dut_like(data)
+    models = tmp_path / "models" / "dut" / "VMC"
+    train(TrainConfig(**TINY, variant="VMC", steps=64, data=str(data)), models)
+    (models / "result.json").write_text(json.dumps({"best": Population.midpoint().to_flat()}))
+    data.unlink()
+    assert demo_replay.main(["--models", str(models), "--out", str(tmp_path / "z.mp4")]) == 2
+    err = capsys.readouterr().err
+    assert "is not here" in err and "python -m data.extract --source" in err
+    assert not (tmp_path / "z.mp4").exists()
