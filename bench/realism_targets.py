@@ -27,13 +27,17 @@ def _v(m: dict[str, Any], key: str) -> tuple[float | None, float | None]:
     return m.get(key), m.get(f"{key}_sd")
 
 
+def _meets(v: float | None, key: str) -> bool:
+    op, t = TARGETS[key]
+    return v is not None and (v <= t if op == "<=" else v >= t)
+
+
 def _cell(v: float | None, sd: float | None, key: str | None) -> str:
     if v is None:
         return "n/a"
     s = f"{v:.2f}" + ("" if sd is None else f" ± {sd:.2f}")
     if key in TARGETS:
-        op, t = TARGETS[key]
-        s += " ✓" if (v <= t if op == "<=" else v >= t) else " ✗"
+        s += " ✓" if _meets(v, key) else " ✗"
     return s
 
 
@@ -52,17 +56,11 @@ def table(res: dict[str, Any], name: str) -> str:
         cand = {n: m for n, m in res["models"].items() if n not in skip}
         if cand:
             best = min(cand, key=lambda n: (cand[n]["NLL"], n))
-            met = [k for k in TARGETS if _met(cand[best], k)]
+            met = [k for k in TARGETS if _meets(_v(cand[best], k)[0], k)]
             lines.append(f"- best {label} by NLL: **{best}**; targets met: {len(met)} of {len(TARGETS)}"
                          f" ({', '.join(met) or 'none'})")
     lines.append("- ✓/✗: target met / missed (replay unmarked)")
     return "\n".join(lines) + "\n"
-
-
-def _met(m: dict[str, Any], key: str) -> bool:
-    v, _ = _v(m, key)
-    op, t = TARGETS[key]
-    return v is not None and (v <= t if op == "<=" else v >= t)
 
 
 def main(argv: list[str]) -> int:

@@ -81,8 +81,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         data = Path(info["path"])
         if not data.is_file():
             print(f"error: {a.models} was trained on {data}, which is not here; extract it with "
-                  f"`python -m data.extract --source {info.get('source', 'dut')} --per-vehicle 0 --out "
-                  "dut_all.csv` and pass --data dut_all.csv", file=sys.stderr)
+                  "`python -m data.extract --source dut --per-vehicle 0 --out dut_all.csv` and pass "
+                  "--data dut_all.csv", file=sys.stderr)
             return 2
     try:
         summary = replay_pair(a.models, data, a.pair, a.out)

@@ -35,6 +35,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from pedmujoco.destinations import DestinationError, check_new_or_empty_dir, check_writable
+
 RUN_FILES = ("pedestrian.zip", "vehicle.zip", "config.json", "progress.csv", "eval.csv")
 FIT_FILES = ("result.json", "fit.json")
 BC_FILES = ("bc.json", "bc_state.pt", "losses.csv")
@@ -63,35 +65,31 @@ def _task_dir(study: Path, task_id: str, state: dict[str, Any]) -> Path:
     return d
 
 
-def shrink_png(src: Path, dest: Path, max_bytes: int) -> int:
+def shrink_png(src: Path, dest: Path, max_bytes: int) -> None:
     """Copy a PNG, re-encoded smaller when it is over ``max_bytes``: first as a 256-colour
     palette image (plots use few colours), then at half size until it fits or is 600 px
-    wide. Returns the bytes written. Why: dense trajectory plots are 1-2 MB as matplotlib
+    wide. Why: dense trajectory plots are 1-2 MB as matplotlib
     writes them, and the repository keeps every published figure."""
     from PIL import Image  # matplotlib's own image dependency; only when publishing
 
     if src.stat().st_size <= max_bytes:
         shutil.copy2(src, dest)
-        return dest.stat().st_size
+        return
     with Image.open(src) as im:
         img = im.convert("RGB")
     while True:
         img.quantize(256).save(dest, format="PNG", optimize=True)
         if dest.stat().st_size <= max_bytes or img.width <= 600:
-            return dest.stat().st_size
+            return
         img = img.resize((img.width // 2, img.height // 2), Image.Resampling.LANCZOS)
 
 
-def _copy(src_dir: Path, names: Sequence[str], dest: Path) -> list[str]:
+def _copy(src_dir: Path, names: Sequence[str], dest: Path) -> None:
     dest.mkdir(parents=True, exist_ok=True)
-    out = []
     for n in names:
-        src = src_dir / n
-        if not src.is_file():
-            raise PublishError(f"{src}: missing")
-        shutil.copy2(src, dest / n)
-        out.append(n)
-    return out
+        if not (src_dir / n).is_file():
+            raise PublishError(f"{src_dir / n}: missing")
+        shutil.copy2(src_dir / n, dest / n)
 
 
 def _model_name(base: str, seed: int, first: int) -> str:
@@ -109,12 +107,14 @@ def _swap_into_place(partial: Path, dest: Path) -> None:
 
 
 def _prepare(dest: Path, replace: bool, flag: str) -> Path:
-    if dest.exists() and not dest.is_dir():
-        raise PublishError(f"{flag} {dest}: exists and is not a folder")
-    if dest.is_dir() and any(dest.iterdir()) and not replace:
-        raise PublishError(f"{flag} {dest}: not empty; give --replace to replace what is there")
-    if not os.access(dest.parent if dest.parent.exists() else Path("."), os.W_OK):
-        raise PublishError(f"{flag} {dest}: its folder is not writable")
+    """``DEST.partial``, fresh; ``dest`` checked first (pedmujoco.destinations: new or empty
+    unless ``replace``, writable)."""
+    try:
+        check_writable(dest, flag)
+        if not (replace and dest.is_dir()):  # with --replace a folder is swapped out whole
+            check_new_or_empty_dir(dest, flag)
+    except DestinationError as e:
+        raise PublishError(f"{e} (--replace replaces a published folder)") from None
     partial = dest.with_name(dest.name + ".partial")
     shutil.rmtree(partial, ignore_errors=True)
     partial.mkdir(parents=True)
@@ -136,8 +136,8 @@ def _models_readme(name: str, study: dict[str, Any], entries: list[tuple[str, st
               "`result.json` (its best population) and `fit.json` (every BO evaluation). Load one:", "",
               "```", f"python -m fitting.evaluate --data {data} --model human=replay \\"]
     if first_v:
-        lines += [f"    --model {first_v}={'{'}this folder{'}'}/{first_v} "
-                  f"--fit {first_v}={'{'}this folder{'}'}/{first_v}/result.json \\"]
+        lines += [f"    --model {first_v}={{this folder}}/{first_v} "
+                  f"--fit {first_v}={{this folder}}/{first_v}/result.json \\"]
     lines += ["    --model BC={this folder}/BC --out OUT", "```", "",
               f"Settings of the study (from study.json): seeds {st.get('seeds')}, folds {st.get('folds')}, "
               f"BO {st.get('iters')} evaluations ({st.get('initial')} random), {st.get('repeats')} rollouts "
@@ -157,10 +157,7 @@ def publish(study: Path, report: Path | None, models: Path | None, replace: bool
     written: dict[str, Any] = {}
     if report is not None:
         part = _prepare(report, replace, "--report")
-        for n in REPORT_FILES:
-            if not (study / n).is_file():
-                raise PublishError(f"{study / n}: missing")
-            shutil.copy2(study / n, part / n)
+        _copy(study, REPORT_FILES, part)
         figs = sorted((study / "figures").glob("*.png"))
         (part / "figures").mkdir()
         for f in figs:
