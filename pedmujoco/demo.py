@@ -47,10 +47,10 @@ def episode_summary(variant: str, seed: int) -> str:
     return f"{variant:<4} {outcome:<13} {any_info['t']:5.1f} s  {first}"
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seed", type=int, default=0)
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     print("One episode per variant, random actions:")
     for v in PAPER_VARIANTS:
         print("  " + episode_summary(v, args.seed))

@@ -17,14 +17,16 @@ from typing import Any
 
 
 def field_docs(cls: type) -> dict[str, str]:
-    """The attribute docstrings of a dataclass (the string right under each field)."""
+    """The attribute docstrings of a dataclass (the string right under each field), ready to be
+    argparse help: a literal ``%`` is doubled, because argparse formats help with ``%``
+    (a docstring saying "10% margins" made ``--help`` crash)."""
     tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
     body = tree.body[0].body  # type: ignore[attr-defined]
     docs: dict[str, str] = {}
     for a, b in zip(body, body[1:], strict=False):
         if (isinstance(a, ast.AnnAssign) and isinstance(a.target, ast.Name)
                 and isinstance(b, ast.Expr) and isinstance(b.value, ast.Constant)):
-            docs[a.target.id] = " ".join(str(b.value.value).split())
+            docs[a.target.id] = " ".join(str(b.value.value).split()).replace("%", "%%")
     return docs
 
 
