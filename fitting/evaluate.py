@@ -226,9 +226,10 @@ def representative_rows(real_classes: list[str]) -> tuple[list[int], list[str]]:
 
 def evaluate(data: Any, specs: list[ModelSpec], out: Path, repeats: int = 5, seed: int = 0,
              deterministic: bool = False, make_figures: bool = True, data_path: str = "",
-             initial_belief: str = "fixation") -> dict:
+             initial_belief: str | None = None) -> dict:
     """Roll out, score and write the report; returns the table.json document.
-    ``initial_belief``: ``SimConfig.initial_belief`` of the rollouts (docs/environment.md)."""
+    ``initial_belief``: ``SimConfig.initial_belief`` of the rollouts (docs/environment.md);
+    None = each run's own, the one it was trained with (a model is scored as it learnt)."""
     segs: list[Segment] = full_segments(data)
     real_states = states_from_pairs(segs)
     real_features = compute_features(real_states)
@@ -238,6 +239,7 @@ def evaluate(data: Any, specs: list[ModelSpec], out: Path, repeats: int = 5, see
     models: dict[str, dict[str, Any]] = {}
     rolls: dict[str, Rollouts] = {}
     feats_by_model: dict[str, dict[str, np.ndarray]] = {}
+    beliefs: dict[str, str] = {}  # model -> the initial belief its rollouts started from
     for m in specs:
         if m.policy is None:
             r = replay(segs, repeats)
@@ -247,8 +249,9 @@ def evaluate(data: Any, specs: list[ModelSpec], out: Path, repeats: int = 5, see
             pop = m.population or Population.midpoint()
             try:
                 run_cfg = getattr(m.policy, "sim_config", None)  # a trained run's whole simulation
-                base = dataclasses.replace(run_cfg if isinstance(run_cfg, SimConfig) else SimConfig(),
-                                           initial_belief=initial_belief)
+                base = run_cfg if isinstance(run_cfg, SimConfig) else SimConfig()
+                if initial_belief is not None:
+                    base = dataclasses.replace(base, initial_belief=initial_belief)
                 cfg = sim_config_for(data, float(m.policy.dt), max(g.n_steps for g in segs), base,
                                      policy=m.policy)
                 r = rollout(m.policy, variant, pop, segs, repeats, seed, config=cfg,
@@ -261,10 +264,12 @@ def evaluate(data: Any, specs: list[ModelSpec], out: Path, repeats: int = 5, see
         s["population"] = m.population.to_flat() if m.population is not None else None
         s["population_source"] = m.population_source
         s["warnings"] = m.warnings
+        if m.policy is not None:
+            beliefs[m.name] = cfg.initial_belief
         models[m.name] = s
         rolls[m.name] = r
     meta = {"data": data_path, "n_pairs": len(segs), "repeats": repeats, "seed": seed,
-            "deterministic": deterministic, "features": list(FEATURES), "initial_belief": initial_belief}
+            "deterministic": deterministic, "features": list(FEATURES), "initial_belief": beliefs}
     doc = {"models": models, "real_outcomes": real_outcomes, "meta": meta}
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / "table.json", json.dumps(doc, indent=2, sort_keys=False, default=float) + "\n")
@@ -326,9 +331,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0, help="seed of the rollouts' episode seeds")
     ap.add_argument("--deterministic", action="store_true", help="deterministic policy actions")
     ap.add_argument("--no-figures", action="store_true", help="tables only")
-    ap.add_argument("--initial-belief", default="fixation", choices=INITIAL_BELIEFS,
+    ap.add_argument("--initial-belief", default=None, choices=INITIAL_BELIEFS,
                     help="the pedestrian's belief at a rollout's start: a look at the vehicle, or the "
-                         "paper's literal gaze 0 (docs/environment.md \"Initial belief\")")
+                         "paper's literal gaze 0 (docs/environment.md \"Initial belief\"); default: "
+                         "each run's own, the one it was trained with")
     a = ap.parse_args(argv)
     try:
         if not a.model:

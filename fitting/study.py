@@ -32,6 +32,7 @@ from fitting.study_plan import STAGES, Task, count_by_stage, plan
 from fitting.study_profiles import StudySettings, profile_defaults, setting_differences
 from fitting.study_report import write_report
 from pedmujoco.atomic import atomic_write_json
+from pedmujoco.sim_config import INITIAL_BELIEFS
 from pedmujoco.variants import VARIANTS
 
 FORMAT = "pedmujoco-study"
@@ -92,6 +93,8 @@ def settings_from_args(a: argparse.Namespace) -> StudySettings:
         if a.train_steps < 1:
             raise StudyError(f"--train-steps must be >= 1, got {a.train_steps}")
         d["train"]["steps"] = a.train_steps
+    if a.initial_belief is not None:  # only when given: a study without it keeps its settings
+        d["train"]["initial_belief"] = a.initial_belief
     if d["repeats"] < 1:
         raise StudyError(f"--repeats must be >= 1, got {d['repeats']}")
     if not 1 <= d["initial"] <= d["iters"]:
@@ -328,6 +331,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--seeds", default=None, help="comma-separated seeds (default: the profile's)")
     ap.add_argument("--folds", type=int, default=None, help="K of the K-fold check (default: profile)")
     ap.add_argument("--train-steps", type=int, default=None, help="joint env steps per training run")
+    ap.add_argument("--initial-belief", default=None, choices=INITIAL_BELIEFS,
+                    help="the pedestrian's belief at an episode's start in training, hence in the "
+                         "fits and evaluations of those runs (training.config.TrainConfig."
+                         "initial_belief; default: its default, 'fixation')")
     ap.add_argument("--iters", type=int, default=None, help="BO evaluations per fit")
     ap.add_argument("--initial", type=int, default=None, help="initial random BO points per fit")
     ap.add_argument("--repeats", type=int, default=None, help="rollouts per 2 s segment in the fits")

@@ -59,7 +59,7 @@ def test_replay_is_at_its_best_and_the_report_is_complete(tmp_path: Path) -> Non
     # the density); the replay's samples are the data, where the floor never acts.
     assert mc["bounded_NLL"] <= mc["NLL"] and human["bounded_NLL"] == pytest.approx(human["NLL"])
     assert all(mc["features"][f]["bounded_NLL"] <= mc["features"][f]["NLL"] for f in FEATURES)
-    assert doc["meta"]["initial_belief"] == "fixation"
+    assert doc["meta"]["initial_belief"] == {"MC": "fixation"}  # not a run: the default
     md = (out / "table.md").read_text()
     assert "| ADE (m) | **0.00** |" in md and "| bounded NLL |" in md
     for fig in ("distributions.png", "trajectories.png", "speed_profiles.png", "target_accel.png"):

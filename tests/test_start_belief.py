@@ -97,3 +97,33 @@ def test_the_initial_speed_sd_is_the_datas_speed_variability() -> None:
     assert sim_config_for(None, 0.1, 20).veh_speed_belief_sd == SimConfig().veh_speed_belief_sd
     # A speed column without variability says nothing: the constant stays.
     assert set(speed_belief_sds(_data(ped, [np.full(40, 5.0)] * 5))) == {"ped_speed_belief_sd"}
+
+
+def test_training_takes_the_initial_belief_and_saves_it_with_the_runs_simulation() -> None:
+    from training.config import TrainConfig, build_parser, config_from_args
+    from training.site import training_site
+
+    cfg = config_from_args(build_parser().parse_args(["--initial-belief", "paper"]))
+    assert cfg.initial_belief == "paper"
+    assert training_site(cfg).sim_cfg.initial_belief == "paper"
+    assert training_site(TrainConfig()).sim_cfg.initial_belief == "fixation"
+    with pytest.raises(ValueError, match="--initial-belief"):
+        TrainConfig(initial_belief="glance")
+
+
+@pytest.mark.parametrize("trained", ["paper", "fixation"])
+def test_evaluation_starts_a_run_from_its_own_initial_belief_unless_told(tmp_path, trained: str) -> None:
+    from data.canonical import load_set
+    from fitting.evaluate import ModelSpec, evaluate
+    from pedmujoco.policy import ConstantPolicy
+    from tests.test_evaluate import _write
+
+    data = load_set(_write(tmp_path))
+    pol = ConstantPolicy("VMC")
+    pol.sim_config = SimConfig(initial_belief=trained)  # type: ignore[attr-defined]
+    spec = ModelSpec("VMC", "run", pol, None, "n/a")
+    own = evaluate(data, [spec], tmp_path / "own", repeats=1, make_figures=False)
+    assert own["meta"]["initial_belief"] == {"VMC": trained}
+    other = "fixation" if trained == "paper" else "paper"
+    told = evaluate(data, [spec], tmp_path / "told", repeats=1, make_figures=False, initial_belief=other)
+    assert told["meta"]["initial_belief"] == {"VMC": other}

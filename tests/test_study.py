@@ -253,7 +253,23 @@ def test_a_changed_setting_is_refused_by_name(data, tmp_path: Path, capsys) -> N
     atomic_write_json(out / "study.json", {"format": FORMAT, "settings": st.to_dict(), "tasks": {}})
     _refused([*argv, "--iters", "5"], capsys, out, "iters: 4 in")
     _refused([*argv, "--seeds", "0,1"], capsys, out, "seeds: [0] in")
+    _refused([*argv, "--initial-belief", "paper"], capsys, out, "train:")
     assert main([*argv, "--plan"]) == 0  # the same settings are this study: accepted
+
+
+def test_the_initial_belief_reaches_every_training_run_of_the_study(data) -> None:  # type: ignore[no-untyped-def]
+    from fitting.study import build_parser, settings_from_args
+    from fitting.study_plan import plan
+    from training.config import TrainConfig
+
+    argv = [*_args(data, Path("unused"))[3:], "--initial-belief", "paper"]
+    trains = [t for t in plan(settings_from_args(build_parser().parse_args(argv)), Path("tasks"))
+              if t.kind == "train"]
+    assert trains and all(t.settings["train"]["initial_belief"] == "paper" for t in trains)
+    over = {k: v for k, v in trains[0].settings["train"].items() if k != "preset"}
+    assert TrainConfig(**over).initial_belief == "paper"  # what train_task builds from it
+    default = settings_from_args(build_parser().parse_args(_args(data, Path("unused"))[3:]))
+    assert "initial_belief" not in default.train  # older studies keep their settings
 
 
 # --------------------------------------------------------------------------- BC folds

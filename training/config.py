@@ -16,6 +16,7 @@ from dataclasses import dataclass, fields
 from typing import Any
 
 from pedmujoco.settings_cli import add_fields, field_docs
+from pedmujoco.sim_config import INITIAL_BELIEFS
 from pedmujoco.variants import VARIANTS, get_variant
 
 DEVICES = ("cpu", "cuda", "auto")
@@ -57,11 +58,11 @@ class TrainConfig:
     ent_coef: str = "auto"
     """SAC entropy coefficient: 'auto' (learned, SB3 default) or a number."""
     torch_threads: int = 1
+    """torch.set_num_threads: 1 measured as fast as 2 for these small nets and leaves a core free."""
     device: str = "cpu"
     """Where SB3's SAC trains: 'cpu', 'cuda' (an error without a CUDA GPU) or 'auto' (cuda
     when torch sees one, else cpu). cpu by default: the speed settings here were measured
     on a 2-core CPU; the paper preset asks for 'auto' (its batch of 8192 is a GPU batch)."""
-    """torch.set_num_threads: 1 measured as fast as 2 for these small nets and leaves a core free."""
     eval_every: int = 25_000
     """Joint environment steps between evaluations (deterministic actions, fixed fresh start states)."""
     eval_episodes: int = 200
@@ -92,12 +93,20 @@ class TrainConfig:
     with 10% margins (the default extent without --data); 'default' = the paper's extent; or a
     JSON object or JSON file of extent fields, e.g. '{"approach_length": 100}' (missing fields:
     the default). Data start states outside an explicit extent are an error."""
+    initial_belief: str = "fixation"
+    """The pedestrian's belief of the vehicle at an episode's start (SimConfig.initial_belief):
+    'fixation' = from a look at the vehicle (the default), 'paper' = the paper's literal gaze 0
+    (docs/environment.md "Initial belief"). Saved with the run's simulation, so fitting and
+    evaluation of the run start their rollouts the same way."""
     tensorboard: bool = True
     """Write SB3's and the trainer's scalars for both agents to RUN/tensorboard/<agent>
     (training.tb_log); --no-tensorboard turns it off."""
 
     def __post_init__(self) -> None:
         get_variant(self.variant)  # raises with the known names
+        if self.initial_belief not in INITIAL_BELIEFS:
+            raise ValueError(f"setting initial_belief (--initial-belief) must be one of "
+                             f"{', '.join(INITIAL_BELIEFS)}, got {self.initial_belief!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, numbers.Integral) or self.seed < 0:
             raise ValueError(f"setting seed (--seed) must be an integer >= 0, got {self.seed!r}")
         if not self.checkpoint_minutes >= 0:

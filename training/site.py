@@ -75,7 +75,7 @@ def training_site(cfg: TrainConfig, resumed: ScenarioExtent | None = None) -> Si
     used as it is; data outside it are warned about, not refused (the run is under way)."""
     given = resumed or parse_extent(cfg.extent)
     if not cfg.data:
-        sim_cfg = _sim_config(given or ScenarioExtent())
+        sim_cfg = _sim_config(given or ScenarioExtent(), initial_belief=cfg.initial_belief)
         return Site(sim_cfg, EmbeddedStartSampler(sim_cfg.geometry, extent=sim_cfg.extent))
     path = Path(cfg.data)
     if not path.is_file():
@@ -112,7 +112,7 @@ def training_site(cfg: TrainConfig, resumed: ScenarioExtent | None = None) -> Si
         fixed = ", ".join(f"{k} = {v:g}" for k, v in kde.fixed.items())
         print(f"note: --data {path}: constant in the data, held fixed (not in the KDE): {fixed}",
               file=sys.stderr)
-    sim_cfg = _sim_config(extent, geometry=s.site, **speed_belief_sds(s))
+    sim_cfg = _sim_config(extent, geometry=s.site, initial_belief=cfg.initial_belief, **speed_belief_sds(s))
     if abs(s.dt - sim_cfg.dt) > 1e-9:
         print(f"note: data set dt {s.dt} s differs from the control step {sim_cfg.dt} s; "
               "only its start states are used", file=sys.stderr)
