@@ -127,7 +127,9 @@ def test_sigterm_at_random_moments_then_resume_is_bit_identical(tmp_path: Path, 
     run tensor by tensor (the optimisers' states and the replay buffers included)."""
     if threading.current_thread() is not threading.main_thread():
         pytest.skip("signal handlers need the main thread")
-    cfg = tiny(steps=960, seed=3, checkpoint_every=240)
+    # One process: the moments inside a model's train() are patched in this process
+    # (tests/test_learners.py interrupts a run with the vehicle's learner in its own process).
+    cfg = tiny(steps=960, seed=3, checkpoint_every=240, learner_processes=1)
     full = start_run(cfg, tmp_path / "full")
     full.run()
     rng = np.random.default_rng(12)

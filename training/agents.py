@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import io
 from pathlib import Path
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -68,13 +69,21 @@ def _ent_coef(cfg: TrainConfig) -> str | float:
     return cfg.ent_coef if cfg.ent_coef.startswith("auto") else float(cfg.ent_coef)
 
 
+def _optimizer_kwargs(cfg: TrainConfig) -> dict[str, Any]:
+    """SB3's ``optimizer_kwargs`` for actor and critics; 'loop' passes none (SB3's default
+    Adam, as runs before the setting: bit-identical to them)."""
+    if cfg.adam == "loop":
+        return {}
+    return {"optimizer_kwargs": {cfg.adam: True}}
+
+
 def make_model(cfg: TrainConfig, obs_space: gym.spaces.Box, act_space: gym.spaces.Box,
                seed: int) -> SAC:
     return SAC(
         "MlpPolicy", AgentSpaces(obs_space, act_space),
         learning_rate=cfg.learning_rate, buffer_size=cfg.buffer_size, batch_size=cfg.batch_size,
         gamma=cfg.gamma, tau=cfg.tau, ent_coef=_ent_coef(cfg), learning_starts=0,
-        policy_kwargs={"net_arch": list(cfg.net_arch)}, seed=seed,
+        policy_kwargs={"net_arch": list(cfg.net_arch), **_optimizer_kwargs(cfg)}, seed=seed,
         device=resolve_device(cfg.device), verbose=0,
     )
 

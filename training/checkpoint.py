@@ -38,6 +38,8 @@ class Trainer(Protocol):
     cfg: Any  # TrainConfig (its device)
     spaces: Any
     models: dict[str, SAC]
+    learners: dict[str, Any]  # training.learners: where each model trains, and its stream
+    learner_rng: dict[str, Any]
     sim: Any  # BatchSim
     env_steps: int
     episodes: int
@@ -76,6 +78,7 @@ def trainer_state(tr: Trainer) -> dict[str, Any]:
         "progress_rows": tr.progress_rows, "eval_rows": tr.eval_rows,
         "schedules": {s.name: s.next_at for s in tr.every},
         "torch_rng": torch.get_rng_state(), "np_global_rng": np.random.get_state(),  # noqa: NPY002 (SB3 state)
+        "learner_rng": {a: tr.learners[a].rng_state() for a in AGENTS},  # None: the global ones
         "timers": tr.timers.t,
     }
 
@@ -88,9 +91,8 @@ def save_checkpoint(tr: Trainer) -> None:
     back to it instead of losing the run."""
     tmp = Path(tempfile.mkdtemp(prefix=f"{TEMP_PREFIX}", dir=tr.out))
     try:
-        for a in AGENTS:
-            tr.models[a].save(tmp / f"{a}.zip")
-            tr.models[a].save_replay_buffer(tmp / f"{a}_buffer.pkl")
+        for a in AGENTS:  # a learner in a process of its own writes its files itself
+            tr.learners[a].save(tmp / f"{a}.zip", tmp / f"{a}_buffer.pkl")
         with open(tmp / STATE_FILE, "wb") as f:
             pickle.dump(trainer_state(tr), f, protocol=pickle.HIGHEST_PROTOCOL)
             f.flush()
@@ -202,4 +204,8 @@ def _restore(tr: Trainer, models: dict[str, SAC], st: dict[str, Any]) -> None:
         s.next_at = st["schedules"][s.name]
     torch.set_rng_state(st["torch_rng"])
     np.random.set_state(st["np_global_rng"])  # noqa: NPY002 - SB3 samples its buffer from it
+    tr.learner_rng = dict(st.get("learner_rng") or dict.fromkeys(AGENTS))  # older: shared streams
+    if (tr.cfg.learner_rng == "own") != all(v is not None for v in tr.learner_rng.values()):
+        raise RunError(f"--resume {tr.out}: the checkpoint's learner streams do not match the run's "
+                       f"learner_rng {tr.cfg.learner_rng!r}")
     tr.timers.t = dict(st["timers"])

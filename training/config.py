@@ -19,6 +19,13 @@ from pedmujoco.settings_cli import add_fields, field_docs
 from pedmujoco.sim_config import INITIAL_BELIEFS
 from pedmujoco.variants import VARIANTS, get_variant
 
+ADAMS = ("fused", "foreach", "loop")
+"""The values of ``TrainConfig.adam``."""
+LEARNER_RNGS = ("own", "shared")
+"""The values of ``TrainConfig.learner_rng`` (training.learners)."""
+LEGACY: dict[str, Any] = {"learner_processes": 1, "learner_rng": "shared", "adam": "loop"}
+"""How runs saved without these settings trained (so they resume as they ran); also the
+defaults before issue 16, which ``bench/train_speed.py compare`` measures against."""
 DEVICES = ("cpu", "cuda", "auto")
 """The values of ``TrainConfig.device`` (training.agents.resolve_device maps them to torch's)."""
 
@@ -63,6 +70,19 @@ class TrainConfig:
     """Where SB3's SAC trains: 'cpu', 'cuda' (an error without a CUDA GPU) or 'auto' (cuda
     when torch sees one, else cpu). cpu by default: the speed settings here were measured
     on a 2-core CPU; the paper preset asks for 'auto' (its batch of 8192 is a GPU batch)."""
+    learner_processes: int = 2
+    """1 = both agents' SAC learn in the training process, one after the other; 2 = the
+    vehicle's learns in a child process at the same time (training.learners; about 1.9x on two
+    cores, no policy lag). With learner_rng 'own' the two give the same run bit for bit, so it
+    may change on --resume. 1 where cores are shared out otherwise (the study's tasks)."""
+    learner_rng: str = "own"
+    """'own' = each learner draws its minibatches and its actions from its own random stream
+    (needed by learner_processes 2); 'shared' = both use the process's global generators, as
+    runs made before this setting did (training.learners)."""
+    adam: str = "fused"
+    """torch's Adam implementation for actor and critics: 'fused' (one kernel per step, about
+    10% faster per gradient step here), 'foreach' or 'loop' (torch's CPU default, the runs
+    made before this setting). Same algorithm, other rounding."""
     eval_every: int = 25_000
     """Joint environment steps between evaluations (deterministic actions, fixed fresh start states)."""
     eval_episodes: int = 200
@@ -119,6 +139,17 @@ class TrainConfig:
                 raise ValueError(f"setting {name} must be > 0, got {getattr(self, name)!r}")
         if self.rerun_every < 0 or self.rerun_rollouts <= 0:
             raise ValueError("setting rerun_every must be >= 0 and rerun_rollouts > 0")
+        if self.learner_processes not in (1, 2):
+            raise ValueError(f"setting learner_processes (--learner-processes) must be 1 or 2, got "
+                             f"{self.learner_processes!r}")
+        if self.learner_rng not in LEARNER_RNGS:
+            raise ValueError(f"setting learner_rng (--learner-rng) must be one of {', '.join(LEARNER_RNGS)}, "
+                             f"got {self.learner_rng!r}")
+        if self.learner_processes == 2 and self.learner_rng != "own":
+            raise ValueError("setting learner_processes 2 needs learner_rng 'own' (two processes cannot "
+                             "share one random stream)")
+        if self.adam not in ADAMS:
+            raise ValueError(f"setting adam (--adam) must be one of {', '.join(ADAMS)}, got {self.adam!r}")
         if self.device not in DEVICES:
             raise ValueError(f"setting device must be one of {DEVICES}, got {self.device!r}")
         if self.learning_starts < 0:
@@ -150,7 +181,7 @@ class TrainConfig:
         unknown = set(d) - names
         if unknown:
             raise ValueError(f"{where}: unknown setting(s) {sorted(unknown)}")
-        d = dict(d)
+        d = {**LEGACY, **d}  # a run saved before a setting existed ran as LEGACY says
         if "net_arch" in d:
             d["net_arch"] = tuple(int(h) for h in d["net_arch"])
         return cls(**d)
@@ -187,9 +218,11 @@ def build_parser(prog: str = "python -m training.sac") -> argparse.ArgumentParse
     return p
 
 
-#: Settings that may differ on --resume (they change when to stop, not what is learned).
-RESUMABLE = ("steps", "stop_success", "max_minutes", "max_cpu_minutes", "eval_every", "log_every",
-             "checkpoint_every", "checkpoint_minutes", "rerun_every", "rerun_rollouts", "tensorboard")
+#: Settings that may differ on --resume (they change when to stop or how fast, not what is
+#: learned: learner_processes gives the same run bit for bit, training.learners).
+RESUMABLE = ("learner_processes", "steps", "stop_success", "max_minutes", "max_cpu_minutes", "eval_every",
+             "log_every", "checkpoint_every", "checkpoint_minutes", "rerun_every", "rerun_rollouts",
+             "tensorboard")
 
 
 def explicit_overrides(ns: argparse.Namespace) -> dict[str, Any]:

@@ -31,10 +31,11 @@ from pedmujoco.scene import CrossingScene
 from pedmujoco.sim import BatchSim, EpisodeDraws, draw_episode
 from pedmujoco.trace import run_episode
 from pedmujoco.variants import get_variant
-from training.agents import agent_spaces, make_model, save_model_atomic
+from training.agents import agent_spaces, make_model
 from training.checkpoint import RECENT, load_checkpoint, save_checkpoint
 from training.config import TrainConfig
 from training.evaluator import evaluate_policy_batch
+from training.learners import Learner, LocalLearner, learner_stream, start_processes, stop_processes
 from training.outputs import EVAL_FIELDS, PROGRESS_FIELDS, plot_reward_curve, write_csv
 from training.policy import SACJointPolicy
 from training.run_dir import AGENTS
@@ -100,13 +101,18 @@ class Trainer:
         self._c_start = time.process_time()
         self._eval_draws = self._make_eval_draws()
         self.eval_sim = BatchSim(cfg.eval_episodes, self.variant, sc, self.scene)
+        self.learner_rng: dict[str, Any] = {a: None for a in AGENTS}  # set by load_checkpoint
         if resume:
             load_checkpoint(self)
         else:
             self.models = {a: make_model(cfg, *self.spaces[a], seed=cfg.seed + k)
                            for k, a in enumerate(AGENTS)}
+            if cfg.learner_rng == "own":
+                self.learner_rng = {a: learner_stream(cfg.seed, k) for k, a in enumerate(AGENTS)}
             for i in range(n):
                 self._reset_slot(i)
+        self.learners: dict[str, Learner] = {a: LocalLearner(self.models[a], self.learner_rng[a])
+                                             for a in AGENTS}  # a process of its own during run()
         self.tb = TensorBoardLog(self.out, n, enabled=cfg.tensorboard)  # SB3's loggers, per agent
         self.tb.attach(self.models)
         self.obs = dict(zip(AGENTS, self.sim.observe(), strict=True))
@@ -165,11 +171,8 @@ class Trainer:
             # Terminal (no bootstrap) when the agent left for a goal or a collision; a time-limit
             # truncation keeps bootstrapping, as SB3's TimeLimit handling does.
             terminal = dones[a] & ~info.truncated
-            buf = self.models[a].replay_buffer
-            assert buf is not None  # SB3 builds it in _setup_model
             for i in np.flatnonzero(was_live[a]):
-                buf.add(self.obs[a][i], nxt[a][i], scaled[a][i], np.array([rewards[a][i]]),
-                        np.array([terminal[i]]), [{}])
+                self.learners[a].add(self.obs[a][i], nxt[a][i], scaled[a][i], rewards[a][i], terminal[i])
             self.ret[a] += np.where(was_live[a], rewards[a], 0.0)
         self.tb.add_step(info, was_live)
         t3 = time.perf_counter()
@@ -207,12 +210,15 @@ class Trainer:
         self.episodes += 1
 
     def train(self) -> None:
+        """Both models' ``SAC.train()``: a learner in a process of its own starts first, so it
+        trains while this process trains the other (training.learners)."""
         t0 = time.perf_counter()
-        for a in AGENTS:
-            m = self.models[a]
-            m.num_timesteps = self.env_steps
-            m._update_current_progress_remaining(self.env_steps, self.cfg.steps)
-            m.train(gradient_steps=self.cfg.gradient_steps, batch_size=self.cfg.batch_size)
+        order = sorted(AGENTS, key=lambda a: not self.learners[a].remote)
+        for a in order:
+            self.learners[a].start_train(self.env_steps, self.cfg.steps, self.cfg.gradient_steps,
+                                         self.cfg.batch_size)
+        for a in order:
+            self.learners[a].finish_train()
         self.timers.add("gradient", time.perf_counter() - t0)
 
     # --- evaluation -----------------------------------------------------------------
@@ -270,7 +276,7 @@ class Trainer:
         plot_reward_curve(self.out / "reward_curve.png", self.progress_rows, self.eval_rows,
                           title=f"{self.cfg.variant}, seed {self.cfg.seed}")
         for a in AGENTS:
-            save_model_atomic(self.models[a], self.out / f"{a}.zip")
+            self.learners[a].save_model(self.out / f"{a}.zip")
 
     # --- checkpoints ----------------------------------------------------------------
     def save_checkpoint(self) -> None:
@@ -339,7 +345,9 @@ class Trainer:
         self.bar = bar
         batch_step = self.env_steps // cfg.n_envs
         prev = self._install_handlers()
+        finished = False
         try:
+            self.learners = start_processes(self.learners, cfg, self.spaces)
             try:
                 while self.env_steps < cfg.steps:
                     self.step()
@@ -368,7 +376,9 @@ class Trainer:
             self.wall_s, self._t_start = self.wall_now(), time.perf_counter()
             self.cpu_s, self._c_start = self.cpu_now(), time.process_time()
             self.save_checkpoint()
+            finished = True
         finally:
+            self.learners = stop_processes(self.learners, keep=finished)
             for s, h in prev.items():
                 signal.signal(s, h)
         return self.stop_reason
