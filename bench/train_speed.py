@@ -10,9 +10,14 @@ Two measurements:
                 report the wall-clock until at least 95% of the evaluation episodes end
                 with both agents at their goals and no collision. Prints the success
                 curve and the per-phase profile (what limits the speed).
+``compare``     ``quality`` twice in one run, one after the other on the same machine: the
+                defaults before issue 16 (``training.config.LEGACY``: one process, shared
+                random streams, SB3's default Adam) and today's; prints both times and
+                their ratio.
 
     python bench/train_speed.py throughput
     python bench/train_speed.py quality --out runs/bench-ttq [--minutes 40] [--seed 0]
+    python bench/train_speed.py compare --out runs/bench-cmp [--minutes 40] [--seed 0]
 """
 
 from __future__ import annotations
@@ -24,8 +29,9 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
-from training.config import TrainConfig
+from training.config import LEGACY, TrainConfig
 from training.sac import Trainer, resume_run, start_run
 
 
@@ -77,12 +83,15 @@ def throughput(seed: int) -> None:
         print(profile_table(tr2))
 
 
-def quality(out: Path, minutes: float, seed: int, threshold: float) -> None:
+def quality(out: Path, minutes: float, seed: int, threshold: float,
+            settings: dict[str, Any] | None = None) -> float | None:
+    """Train to ``threshold`` success (or ``minutes`` of wall-clock); returns the wall-clock
+    minutes to it, None if not reached. ``settings``: TrainConfig fields over the defaults."""
     if (out / "checkpoint").exists():
-        tr = resume_run(out, {"stop_success": threshold, "max_cpu_minutes": minutes}, progress=False)
+        tr = resume_run(out, {"stop_success": threshold, "max_minutes": minutes}, progress=False)
     else:
         cfg = TrainConfig(variant="VMC", seed=seed, steps=10**8, stop_success=threshold,
-                          max_cpu_minutes=minutes)
+                          max_minutes=minutes, **(settings or {}))
         tr = start_run(cfg, out, progress=False)
     print(f"run folder {out}; settings: {tr.cfg}", flush=True)
     reason = tr.run()
@@ -98,9 +107,10 @@ def quality(out: Path, minutes: float, seed: int, threshold: float) -> None:
         if hit is None and r["success_rate"] >= threshold:
             hit = r
     if hit:
-        print(f"time to quality ({threshold:.0%} success): {hit['cpu_s'] / 60:.1f} CPU min "
-              f"({hit['wall_s'] / 60:.1f} min wall-clock on this shared machine), "
-              f"{hit['env_steps']} env steps, {hit['grad_steps']} gradient steps per model")
+        print(f"time to quality ({threshold:.0%} success): {hit['wall_s'] / 60:.1f} min wall-clock "
+              f"({hit['cpu_s'] / 60:.1f} CPU min of the training process; a learner process of its "
+              f"own is not counted), {hit['env_steps']} env steps, {hit['grad_steps']} gradient "
+              "steps per model")
     else:
         best = max(tr.eval_rows, key=lambda r: r["success_rate"]) if tr.eval_rows else None
         print(f"{threshold:.0%} success not reached in {tr.cpu_s / 60:.1f} CPU min "
@@ -109,19 +119,37 @@ def quality(out: Path, minutes: float, seed: int, threshold: float) -> None:
     print(f"{tr.env_steps / max(tr.wall_s, 1e-9):,.0f} env steps/s overall, load average "
           f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores at the end")
     print(profile_table(tr))
+    return hit["wall_s"] / 60 if hit else None
+
+
+def compare(out: Path, minutes: float, seed: int, threshold: float) -> None:
+    """The defaults before issue 16 and today's, one after the other, on the same machine."""
+    times = {}
+    for name, folder, settings in (("before (LEGACY)", "before", dict(LEGACY)),
+                                   ("today's defaults", "today", {})):
+        print(f"\n=== {name}: {settings or 'TrainConfig()'} ===", flush=True)
+        times[name] = quality(out / folder, minutes, seed, threshold, settings)
+    print(f"\nload average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores at the end")
+    for name, t in times.items():
+        print(f"{name:<18} time to {threshold:.0%}: " + (f"{t:.1f} min" if t else f"not in {minutes} min"))
+    old, new = times["before (LEGACY)"], times["today's defaults"]
+    if old and new:
+        print(f"speed-up: {old / new:.2f}x")
 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("what", choices=("throughput", "quality"))
+    p.add_argument("what", choices=("throughput", "quality", "compare"))
     p.add_argument("--out", default="runs/bench-ttq")
     p.add_argument("--minutes", type=float, default=40.0,
-                   help="budget in process CPU minutes (= wall-clock on an otherwise idle machine)")
+                   help="budget of each run, wall-clock minutes")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threshold", type=float, default=0.95)
     a = p.parse_args(argv)
     if a.what == "throughput":
         throughput(a.seed)
+    elif a.what == "compare":
+        compare(Path(a.out), a.minutes, a.seed, a.threshold)
     else:
         quality(Path(a.out), a.minutes, a.seed, a.threshold)
     return 0

@@ -61,6 +61,9 @@ def train_task(work: Path, s: dict[str, Any]) -> dict[str, Any]:
     d.update(over)
     if "net_arch" in d:
         d["net_arch"] = tuple(d["net_arch"])
+    # One process and one thread per task: the study already keeps every CPU busy with its
+    # tasks (a learner process of its own would only compete; the run is the same either way).
+    d.setdefault("learner_processes", 1)
     cfg = TrainConfig(**d, variant=s["variant"], seed=int(s["seed"]), data=s["data"], torch_threads=1)
     has_ckpt = has_checkpoint(work)
     if has_ckpt:
