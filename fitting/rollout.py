@@ -41,6 +41,7 @@ last velocity (``continue_after_goal``); a collision freezes both. The flags
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -53,10 +54,10 @@ from data.splits import Segment, whole_pairs
 from data.splits import segments as data_segments
 from fitting.features import States, states_from_pairs
 from pedmujoco.batch_reset import reset_many
+from pedmujoco.draw_streams import EpisodeStreams
 from pedmujoco.params import Population
 from pedmujoco.policy import JointPolicy
-from pedmujoco.sim import BatchSim, SimConfig, draw_episode
-from pedmujoco.start_states import EmbeddedStartSampler
+from pedmujoco.sim import BatchSim, SimConfig
 from pedmujoco.variants import Variant, get_variant
 
 _DT_TOL = 1e-9  # s
@@ -103,6 +104,22 @@ class Rollouts:
     def real_states(self) -> States:
         """The real trajectories, one row per segment."""
         return states_from_pairs(self.segments)
+
+
+_STREAMS: OrderedDict[tuple[bytes, int], EpisodeStreams] = OrderedDict()
+_STREAMS_KEPT = 4  # objectives in use at once (a fit's, a fold's validation, ...): ~1 MB each
+
+
+def _streams(seeds: np.ndarray, n_steps: int) -> EpisodeStreams:
+    """The episode streams of these seeds, drawn once and kept for the next calls."""
+    key = (seeds.tobytes(), int(n_steps))
+    if key in _STREAMS:
+        _STREAMS.move_to_end(key)
+        return _STREAMS[key]
+    st = _STREAMS[key] = EpisodeStreams(seeds, n_steps)
+    while len(_STREAMS) > _STREAMS_KEPT:
+        _STREAMS.popitem(last=False)
+    return st
 
 
 def episode_seeds(seed: int, n: int) -> np.ndarray:
@@ -210,15 +227,16 @@ def rollout(
     rep_idx = np.tile(np.arange(repeats), len(segments))
     seeds = episode_seeds(seed, m)
     sim = BatchSim(m, v, cfg)
-    sampler = EmbeddedStartSampler(cfg.geometry)  # unused: every start is given
+    # = draw_episode(default_rng(seed_i), ..., population, start_i) for each, bit for bit; the
+    # streams of a (seed, episodes, steps) are drawn once (a fit's every point reuses them).
+    starts = [segments[k].start_state() for k in seg_idx.tolist()]
+    episodes = _streams(seeds, cfg.max_steps).draws(population, starts)
     # The paper: the 2 s segments of a pair share the drawn non-policy parameter values.
     # Repeat r of every segment of a pair takes the individual drawn for repeat r of the
     # pair's first segment here; its own noise and belief draws are kept.
     individual: dict[tuple[str, int], dict[str, float]] = {}
     draws = []
-    for i in range(m):
-        d = draw_episode(np.random.default_rng(int(seeds[i])), sampler, cfg.max_steps,
-                         population=population, start=segments[seg_idx[i]].start_state())
+    for i, d in enumerate(episodes):
         key = (segments[seg_idx[i]].pair_id, int(rep_idx[i]))
         draws.append(d._replace(individual=individual.setdefault(key, d.individual)))
     reset_many(sim, np.arange(m), draws)  # = reset_one for each, bit for bit, in one call
