@@ -36,6 +36,7 @@ _GRID_STEP_BW = 0.02  # grid spacing in bandwidths: log-density interpolation er
 _GRID_POINTS = (256, 20000)  # bounds on the number of grid points
 _GRID_PAD_BW = 8.0  # bandwidths beyond the data's extremes covered by the grid
 _TAIL_BW = 6.0  # data within this many bandwidths of an extreme carry the tail beyond the grid
+_TAIL_EXP = 40.0  # beyond the grid, kernels smaller than the extreme's by exp(-this) are left out
 MIN_BANDWIDTH = 1e-3  # in the feature's unit; used only when the real data is constant
 BOUNDED_FLOOR_BW = 3.0  # bounded NLL: the density is floored at its value this many bandwidths
 # past the real data's extremes (the lower of the two sides), docs/fitting.md "Bounded NLL"
@@ -65,8 +66,10 @@ class FeatureKDE:
         if np.ptp(x) > 0:
             self._kde = gaussian_kde(x, bw_method="scott")
             self.bandwidth = float(np.sqrt(self._kde.covariance[0, 0]))
-            self._low = x[x <= x.min() + _TAIL_BW * self.bandwidth]
-            self._high = x[x >= x.max() - _TAIL_BW * self.bandwidth]
+            low = x[x <= x.min() + _TAIL_BW * self.bandwidth]
+            high = x[x >= x.max() - _TAIL_BW * self.bandwidth]
+            self._low = (float(x.min()), np.sort(low - x.min()))
+            self._high = (float(x.max()), np.sort(x.max() - high))
         else:  # constant data: a single Gaussian of a small fixed width (documented)
             self.bandwidth = MIN_BANDWIDTH
             self._const = float(x[0])
@@ -89,15 +92,26 @@ class FeatureKDE:
             return -0.5 * z**2 - np.log(self.bandwidth * np.sqrt(2 * np.pi))
         return self._kde.logpdf(x.ravel()).reshape(x.shape)
 
-    def _tail_logpdf(self, x: np.ndarray, near: np.ndarray) -> np.ndarray:
-        """Exact log density beyond the grid, summing only the kernels of the data within
-        ``_TAIL_BW`` bandwidths of the nearer extreme: for a point >= 8 bandwidths
-        outside, a kernel d bandwidths further inside is smaller by exp(-8 d), so the
-        dropped terms are below double precision (relative < exp(-8 * _TAIL_BW))."""
-        h = self.bandwidth
-        z = -0.5 * ((x[:, None] - near[None, :]) / h) ** 2
-        zmax = z.max(axis=1)
-        lse = zmax + np.log(np.exp(z - zmax[:, None]).sum(axis=1))
+    def _tail_logpdf(self, x: np.ndarray, c: float, delta: np.ndarray) -> np.ndarray:
+        """Exact log density beyond the grid (to double precision), summing only the kernels
+        that count. For a point D >= 8 bandwidths outside, a kernel delta further inside
+        than the extreme's is smaller than the extreme's by exp(-D delta / h^2) or more;
+        kernels with D delta / h^2 > ``_TAIL_EXP`` (ratio < 4e-18, at most a few thousand
+        of them: a relative error below 1e-14) are left out. The points are taken in
+        groups needing the same number of kernels (a power of two), so a point far
+        outside (the RL agents' 9 m/s against DUT's crawl) costs a few kernels, not all
+        the data within ``_TAIL_BW`` bandwidths of the extreme."""
+        h = self.bandwidth  # c: the nearer extreme; delta: the data's distances inward from it, sorted
+        dist = np.abs(x - c)
+        need = np.searchsorted(delta, _TAIL_EXP * h * h / np.maximum(dist, h), side="right")
+        need = np.minimum(2 ** np.ceil(np.log2(np.maximum(need, 1))).astype(int), len(delta))
+        lse = np.empty(len(x))
+        for k in np.unique(need).tolist():
+            sel = need == k
+            d = dist[sel, None] + delta[None, :k]  # every kernel is on the far side of c from x
+            z = -0.5 * (d / h) ** 2
+            z0 = z[:, :1]  # the extreme's kernel: the largest
+            lse[sel] = z0[:, 0] + np.log(np.exp(z - z0).sum(axis=1))
         return lse - np.log(self.n * h * np.sqrt(2 * np.pi))
 
     @property
@@ -121,9 +135,9 @@ class FeatureKDE:
             outside = (x < self._grid[0]) | (x > self._grid[-1])
             out[outside] = self.logpdf_exact(x[outside])
             return out
-        for mask, near in ((x < self._grid[0], self._low), (x > self._grid[-1], self._high)):
+        for mask, (c, delta) in ((x < self._grid[0], self._low), (x > self._grid[-1], self._high)):
             if mask.any():
-                out[mask] = self._tail_logpdf(x[mask], near)
+                out[mask] = self._tail_logpdf(x[mask], c, delta)
         return out
 
 

@@ -91,6 +91,21 @@ def test_kde_grid_cache_matches_the_exact_kde() -> None:
     assert np.all(np.isfinite(k.logpdf(far)))
 
 
+def test_the_tails_keep_double_precision_with_a_crowded_extreme() -> None:
+    """Many data near both extremes (a crawl at a speed cap, as DUT's vehicles): beyond the
+    grid the tail sums only the kernels that count, and agrees with the full KDE to 1e-13
+    relative from just past the grid to hundreds of bandwidths out (there scipy's own
+    logpdf still resolves it)."""
+    g = np.random.default_rng(4)
+    x = np.concatenate([g.uniform(0.0, 2.0, 4000), np.full(300, 2.0) - g.exponential(0.01, 300),
+                        g.exponential(0.01, 300)])
+    k = FeatureKDE(x)
+    h = k.bandwidth
+    for side, edge in ((1.0, x.max()), (-1.0, x.min())):
+        q = edge + side * h * np.concatenate([np.linspace(8.01, 30.0, 300), g.uniform(30.0, 300.0, 300)])
+        np.testing.assert_allclose(k.logpdf(q), k.logpdf_exact(q), rtol=1e-13)
+
+
 def test_constant_real_feature_still_scores() -> None:
     k = FeatureKDE(np.zeros(50))
     assert k.logpdf(np.array([0.0]))[0] > k.logpdf(np.array([0.01]))[0]
