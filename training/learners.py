@@ -24,6 +24,7 @@ from __future__ import annotations
 import io
 import multiprocessing as mp
 import signal
+import time
 import traceback
 from pathlib import Path
 from typing import Any, Protocol
@@ -181,6 +182,7 @@ class ProcessLearner:
         child.close()
         self.pending: list[tuple[np.ndarray, np.ndarray, np.ndarray, float, bool]] = []
         self._busy = False
+        self.cpu_s = 0.0  # the child's CPU seconds so far (the trainer's CPU clock adds them)
         zip_bytes, buffer_bytes = _model_bytes(model)
         self._call(("init", zip_bytes, buffer_bytes, spaces, str(model.device), rng, torch_threads))
 
@@ -193,7 +195,7 @@ class ProcessLearner:
 
     def _recv(self) -> Any:
         try:
-            kind, value = self.conn.recv()
+            kind, value, self.cpu_s = self.conn.recv()
         except (EOFError, ConnectionResetError, OSError) as e:
             raise self._died() from e
         if kind == "error":
@@ -275,6 +277,7 @@ def serve(conn: Any) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the trainer decides when to stop
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     model: SAC | None = None
+    c0 = time.process_time()
     while True:
         try:
             msg = conn.recv()
@@ -312,10 +315,10 @@ def serve(conn: Any) -> None:
                     reply = (*_model_bytes(model), global_rng())
                 else:
                     raise ValueError(f"unknown request {kind!r}")
-            conn.send(("ok", reply))
+            conn.send(("ok", reply, time.process_time() - c0))
         except Exception:  # noqa: BLE001 - reported to the trainer, which raises it
             try:
-                conn.send(("error", traceback.format_exc()))
+                conn.send(("error", traceback.format_exc(), time.process_time() - c0))
             except OSError:
                 return
 

@@ -35,7 +35,14 @@ from training.agents import agent_spaces, make_model
 from training.checkpoint import RECENT, load_checkpoint, save_checkpoint
 from training.config import TrainConfig
 from training.evaluator import evaluate_policy_batch
-from training.learners import Learner, LocalLearner, learner_stream, start_processes, stop_processes
+from training.learners import (
+    Learner,
+    LocalLearner,
+    ProcessLearner,
+    learner_stream,
+    start_processes,
+    stop_processes,
+)
 from training.outputs import EVAL_FIELDS, PROGRESS_FIELDS, plot_reward_curve, write_csv
 from training.policy import SACJointPolicy
 from training.run_dir import AGENTS
@@ -254,7 +261,9 @@ class Trainer:
         return self.wall_s + (time.perf_counter() - self._t_start)
 
     def cpu_now(self) -> float:
-        return self.cpu_s + (time.process_time() - self._c_start)
+        """CPU seconds of the run: this process's and, during run(), its learner processes'."""
+        remote = sum(lr.cpu_s for lr in self.learners.values() if isinstance(lr, ProcessLearner))
+        return self.cpu_s + (time.process_time() - self._c_start) + remote
 
     def log_row(self) -> None:
         w = self.window or list(self.recent)
