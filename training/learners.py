@@ -214,7 +214,9 @@ class ProcessLearner:
     # --- the learner --------------------------------------------------------------------
     def add(self, obs: np.ndarray, next_obs: np.ndarray, action: np.ndarray, reward: float,
             terminal: bool) -> None:
-        self.pending.append((obs, next_obs, action, float(reward), bool(terminal)))
+        # Copies: the trainer's arrays may be reused before the next training call sends these.
+        self.pending.append((np.array(obs), np.array(next_obs), np.array(action), float(reward),
+                             bool(terminal)))
 
     def _flush(self) -> dict[str, np.ndarray]:
         p, self.pending = self.pending, []
