@@ -119,7 +119,11 @@ def quality(out: Path, minutes: float, seed: int, threshold: float,
     print(f"{tr.env_steps / max(tr.wall_s, 1e-9):,.0f} env steps/s overall, load average "
           f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores at the end")
     print(profile_table(tr))
+    RATES[str(out)] = tr.env_steps / max(tr.wall_s, 1e-9)
     return hit["wall_s"] / 60 if hit else None
+
+
+RATES: dict[str, float] = {}  # run folder -> joint env steps per wall-clock second over the run
 
 
 def compare(out: Path, minutes: float, seed: int, threshold: float) -> None:
@@ -134,7 +138,11 @@ def compare(out: Path, minutes: float, seed: int, threshold: float) -> None:
         print(f"{name:<18} time to {threshold:.0%}: " + (f"{t:.1f} min" if t else f"not in {minutes} min"))
     old, new = times["before (LEGACY)"], times["today's defaults"]
     if old and new:
-        print(f"speed-up: {old / new:.2f}x")
+        print(f"speed-up in time to {threshold:.0%}: {old / new:.2f}x")
+    r_old, r_new = RATES[str(out / "before")], RATES[str(out / "today")]
+    print(f"speed-up at equal work: {r_new:,.0f} against {r_old:,.0f} env steps/s over each run "
+          f"({r_new / r_old:.2f}x; the two runs draw different random numbers, so their learning "
+          "curves differ)")
 
 
 def main(argv: list[str] | None = None) -> int:
