@@ -108,9 +108,8 @@ def quality(out: Path, minutes: float, seed: int, threshold: float,
             hit = r
     if hit:
         print(f"time to quality ({threshold:.0%} success): {hit['wall_s'] / 60:.1f} min wall-clock "
-              f"({hit['cpu_s'] / 60:.1f} CPU min of the training process; a learner process of its "
-              f"own is not counted), {hit['env_steps']} env steps, {hit['grad_steps']} gradient "
-              "steps per model")
+              f"({hit['cpu_s'] / 60:.1f} CPU min, a learner process of its own included), "
+              f"{hit['env_steps']} env steps, {hit['grad_steps']} gradient steps per model")
     else:
         best = max(tr.eval_rows, key=lambda r: r["success_rate"]) if tr.eval_rows else None
         print(f"{threshold:.0%} success not reached in {tr.cpu_s / 60:.1f} CPU min "
