@@ -147,17 +147,24 @@ def _continue_at_constant_velocity(x: np.ndarray, y: np.ndarray, speed: np.ndarr
     m, t = x.shape
     done = ~live & ~frozen
     rows = np.nonzero(done.any(axis=1))[0]
-    for r in rows:
-        k0 = max(int(np.argmax(~live[r])) - 1, 0)  # last live sample
-        ks = np.nonzero(done[r])[0]
-        tau = (ks - k0) * dt
-        if heading is None:
-            x[r, ks] = x[r, k0] - speed[r, k0] * tau
-        else:
-            x[r, ks] = x[r, k0] + speed[r, k0] * np.sin(heading[r, k0]) * tau
-            y[r, ks] = y[r, k0] + speed[r, k0] * np.cos(heading[r, k0]) * tau
-            heading[r, ks] = heading[r, k0]
-        speed[r, ks] = speed[r, k0]
+    if not len(rows):
+        return
+    # All rows at once, each element's arithmetic as a row-by-row loop would do it (the
+    # trigonometry per row, as scalars: numpy's vector sin may round differently).
+    k0 = np.maximum(np.argmax(~live[rows], axis=1) - 1, 0)  # last live sample of each row
+    d = done[rows]
+    tau = (np.arange(t)[None, :] - k0[:, None]) * dt
+    s0 = speed[rows, k0]
+    if heading is None:
+        x[rows] = np.where(d, x[rows, k0][:, None] - s0[:, None] * tau, x[rows])
+    else:
+        h0 = heading[rows, k0]
+        sin = np.array([np.sin(h) for h in h0.tolist()])
+        cos = np.array([np.cos(h) for h in h0.tolist()])
+        x[rows] = np.where(d, x[rows, k0][:, None] + (s0 * sin)[:, None] * tau, x[rows])
+        y[rows] = np.where(d, y[rows, k0][:, None] + (s0 * cos)[:, None] * tau, y[rows])
+        heading[rows] = np.where(d, h0[:, None], heading[rows])
+    speed[rows] = np.where(d, s0[:, None], speed[rows])
 
 
 @contextmanager

@@ -230,3 +230,35 @@ def test_segments_of_a_pair_share_the_individual_of_each_repeat(monkeypatch: pyt
         assert not np.array_equal(draws[0].noise_z, draws[1].noise_z)
     firsts = [v[0].individual["w_ped"] for v in by_key.values()]
     assert len(set(firsts)) == len(firsts)  # every (pair, repeat) has its own individual
+
+
+def test_after_its_last_live_sample_an_agent_moves_on_at_its_last_velocity() -> None:
+    """``_continue_at_constant_velocity``: the samples after an agent left (and not frozen)
+    continue along its last heading at its last speed; live and frozen samples are kept."""
+    from fitting.rollout import _continue_at_constant_velocity
+
+    g = np.random.default_rng(0)
+    m, t, dt = 40, 21, 0.1
+    x, y, sp, hd = (g.normal(0, 5, (m, t)) for _ in range(4))
+    end = g.integers(1, t + 3, m)
+    live = np.arange(t)[None, :] < end[:, None]
+    frozen = g.random((m, t)) < 0.1
+    before = [v.copy() for v in (x, y, sp, hd)]
+    _continue_at_constant_velocity(x, y, sp, hd, live, frozen, dt)
+    done = ~live & ~frozen
+    for v, v0 in zip((x, y, sp, hd), before, strict=True):
+        assert np.array_equal(v[~done], v0[~done])
+    for r in np.nonzero(done.any(axis=1))[0]:
+        k0 = max(int(end[r]) - 1, 0)
+        ks = np.nonzero(done[r])[0]
+        tau = (ks - k0) * dt
+        s0, h0 = before[2][r, k0], before[3][r, k0]
+        np.testing.assert_allclose(x[r, ks], before[0][r, k0] + s0 * np.sin(h0) * tau, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(y[r, ks], before[1][r, k0] + s0 * np.cos(h0) * tau, rtol=0, atol=1e-12)
+        assert np.all(sp[r, ks] == s0) and np.all(hd[r, ks] == h0)
+    vx = g.normal(0, 5, (m, t))  # the vehicle (no heading): along -x
+    v0 = vx.copy()
+    _continue_at_constant_velocity(vx, None, sp, None, live, frozen, dt)  # type: ignore[arg-type]
+    r = int(np.nonzero(done.any(axis=1))[0][0])
+    k0, ks = max(int(end[r]) - 1, 0), np.nonzero(done[r])[0]
+    np.testing.assert_allclose(vx[r, ks], v0[r, k0] - sp[r, k0] * (ks - k0) * dt, atol=1e-12)
