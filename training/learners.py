@@ -39,7 +39,7 @@ from stable_baselines3.common.save_util import load_from_zip_file, recursive_set
 from training.agents import AgentSpaces, save_model_atomic
 from training.run_dir import RunError
 
-RngState = tuple[torch.Tensor, tuple[Any, ...]]
+RngState = tuple[torch.Tensor, Any]
 """(torch.get_rng_state(), np.random.get_state()): one learner's random stream."""
 
 
@@ -98,6 +98,7 @@ def load_into(model: SAC, zip_bytes: bytes, buffer_bytes: bytes) -> None:
     model.set_parameters(params, exact_match=True, device=model.device)
     for name, value in (variables or {}).items():
         recursive_setattr(model, f"{name}.data", value.data)
+    assert data is not None  # load_data=True (the default) always returns it
     model._n_updates = int(data["_n_updates"])
     model.num_timesteps = int(data["num_timesteps"])
     model.load_replay_buffer(io.BytesIO(buffer_bytes))
@@ -105,6 +106,7 @@ def load_into(model: SAC, zip_bytes: bytes, buffer_bytes: bytes) -> None:
 
 class Learner(Protocol):
     model: SAC  # the acting model: its actor is always the learner's current one
+    remote: bool  # trains in a process of its own
 
     def add(self, obs: np.ndarray, next_obs: np.ndarray, action: np.ndarray, reward: float,
             terminal: bool) -> None: ...
