@@ -112,8 +112,8 @@ def test_a_dead_child_is_an_error_naming_it(tmp_path: Path, monkeypatch) -> None
     monkeypatch.setattr(ProcessLearner, "finish_train", kill_child_then_finish)
     with pytest.raises(RunError, match=r"vehicle's learner process \(pid \d+\) ended unexpectedly"):
         tr.run()
-    # The checkpoint on disk is whole: the run resumes from it.
-    assert resume_run(tmp_path / "run").env_steps >= 0
+    # Nothing was checkpointed from the torn state: the run (no checkpoint yet) restarts at 0.
+    assert resume_run(tmp_path / "run").env_steps == 0
 
 
 def _children(pid: int) -> list[int]:

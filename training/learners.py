@@ -36,6 +36,7 @@ from stable_baselines3 import SAC
 from stable_baselines3.common.logger import configure
 from stable_baselines3.common.save_util import load_from_zip_file, recursive_setattr
 
+from pedmujoco.env import VEH
 from training.agents import AgentSpaces, save_model_atomic
 from training.run_dir import RunError
 
@@ -330,8 +331,6 @@ def serve(conn: Any) -> None:
 def start_processes(learners: dict[str, Learner], cfg: Any, spaces: dict[str, Any]) -> dict[str, Learner]:
     """``cfg.learner_processes`` 2: the vehicle's learner moves to a child process (its state
     goes with it); otherwise the learners as they are."""
-    from pedmujoco.env import VEH
-
     out = dict(learners)
     lv = out[VEH]
     if cfg.learner_processes == 2 and not getattr(lv, "remote", False):
