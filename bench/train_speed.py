@@ -1,6 +1,6 @@
 """Training speed of ``training.sac`` on this machine (a benchmark, not a test).
 
-Two measurements:
+Three measurements:
 
 ``throughput``  joint environment steps/s with no learning (uniform warm-up actions:
                 simulation + replay-buffer writes only), gradient steps/s per model,
@@ -16,7 +16,7 @@ Two measurements:
                 their ratio.
 
     python bench/train_speed.py throughput
-    python bench/train_speed.py quality --out runs/bench-ttq [--minutes 40] [--seed 0]
+    python bench/train_speed.py quality --out runs/bench-ttq [--minutes 40] [--seed 0] [--batch-size 512 ...]
     python bench/train_speed.py compare --out runs/bench-cmp [--minutes 40] [--seed 0]
 """
 
@@ -31,6 +31,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from pedmujoco.settings_cli import add_fields
 from training.config import LEGACY, TrainConfig
 from training.sac import Trainer, resume_run, start_run
 
@@ -128,20 +129,34 @@ RATES: dict[str, float] = {}  # run folder -> joint env steps per wall-clock sec
 def compare(out: Path, minutes: float, seed: int, threshold: float) -> None:
     """The defaults before issue 16 and today's, one after the other, on the same machine."""
     times = {}
-    for name, folder, settings in (("before (LEGACY)", "before", dict(LEGACY)),
+    for name, folder, settings in (("before issue 16", "before", dict(LEGACY)),
                                    ("today's defaults", "today", {})):
         print(f"\n=== {name}: {settings or 'TrainConfig()'} ===", flush=True)
         times[name] = quality(out / folder, minutes, seed, threshold, settings)
     print(f"\nload average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores at the end")
     for name, t in times.items():
         print(f"{name:<18} time to {threshold:.0%}: " + (f"{t:.1f} min" if t else f"not in {minutes} min"))
-    old, new = times["before (LEGACY)"], times["today's defaults"]
+    old, new = times["before issue 16"], times["today's defaults"]
     if old and new:
         print(f"speed-up in time to {threshold:.0%}: {old / new:.2f}x")
     r_old, r_new = RATES[str(out / "before")], RATES[str(out / "today")]
     print(f"speed-up at equal work: {r_new:,.0f} against {r_old:,.0f} env steps/s over each run "
           f"({r_new / r_old:.2f}x; the two runs draw different random numbers, so their learning "
           "curves differ)")
+
+
+#: TrainConfig fields the bench fixes itself (the rest may be given as in training.sac).
+FIXED = ("variant", "seed", "steps", "stop_success", "max_minutes", "tensorboard", "rerun_every")
+
+
+def given_settings(ns: argparse.Namespace) -> dict[str, Any]:
+    """The TrainConfig options given on the command line (quality only), as overrides."""
+    out: dict[str, Any] = {}
+    for f in dataclasses.fields(TrainConfig):
+        v = getattr(ns, f.name, None)
+        if f.name not in FIXED and v is not None:
+            out[f.name] = tuple(v) if isinstance(v, list) else v
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -152,13 +167,15 @@ def main(argv: list[str] | None = None) -> int:
                    help="budget of each run, wall-clock minutes")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threshold", type=float, default=0.95)
+    add_fields(p.add_argument_group("quality: training settings over the defaults (as training.sac)"),
+               TrainConfig, given_only=True, skip=FIXED)
     a = p.parse_args(argv)
     if a.what == "throughput":
         throughput(a.seed)
     elif a.what == "compare":
         compare(Path(a.out), a.minutes, a.seed, a.threshold)
     else:
-        quality(Path(a.out), a.minutes, a.seed, a.threshold)
+        quality(Path(a.out), a.minutes, a.seed, a.threshold, given_settings(a))
     return 0
 
 
