@@ -18,6 +18,11 @@ Three measurements:
     python bench/train_speed.py throughput
     python bench/train_speed.py quality --out runs/bench-ttq [--minutes 40] [--seed 0] [--batch-size 512 ...]
     python bench/train_speed.py compare --out runs/bench-cmp [--minutes 40] [--seed 0]
+    python bench/train_speed.py processes [--repeats 3] [--batch-size 512 ...]
+
+``processes``   the same short run (45k steps, 40k of them learning, no evaluation) with
+                one and with two learner processes, ``--repeats`` times each, alternating:
+                wall and CPU of each, to see what the second process gives on this machine.
 """
 
 from __future__ import annotations
@@ -149,6 +154,28 @@ def compare(out: Path, minutes: float, seed: int, threshold: float) -> None:
 FIXED = ("variant", "seed", "steps", "stop_success", "max_minutes", "tensorboard", "rerun_every")
 
 
+def processes(seed: int, repeats: int, settings: dict[str, Any]) -> None:
+    """One and two learner processes on the same work, alternating (docs/training.md)."""
+    rows = []
+    with tempfile.TemporaryDirectory() as d:
+        for r in range(repeats):
+            for lp in (1, 2):
+                cfg = TrainConfig(**{**settings, "variant": "VMC", "seed": seed, "steps": 45_000,
+                                     "learning_starts": 5_000, "eval_every": 10**9,
+                                     "checkpoint_every": 10**9, "checkpoint_minutes": 0.0,
+                                     "tensorboard": False, "learner_processes": lp})
+                tr = start_run(cfg, Path(d) / f"r{r}-{lp}", progress=False)
+                tr.run()
+                rows.append((lp, tr.wall_s, tr.cpu_s, tr.timers.t.get("act", 0.0),
+                             tr.timers.t.get("simulate", 0.0)))
+                print(f"learner processes {lp}: wall {tr.wall_s:.1f} s, CPU {tr.cpu_s:.1f} s (both "
+                      f"processes), actor calls {rows[-1][3]:.1f} s, simulation {rows[-1][4]:.1f} s",
+                      flush=True)
+    for lp in (1, 2):
+        walls = [r[1] for r in rows if r[0] == lp]
+        print(f"{lp} process(es): wall {min(walls):.1f}-{max(walls):.1f} s over {len(walls)} runs")
+
+
 def given_settings(ns: argparse.Namespace) -> dict[str, Any]:
     """The TrainConfig options given on the command line (quality only), as overrides."""
     out: dict[str, Any] = {}
@@ -161,17 +188,20 @@ def given_settings(ns: argparse.Namespace) -> dict[str, Any]:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("what", choices=("throughput", "quality", "compare"))
+    p.add_argument("what", choices=("throughput", "quality", "compare", "processes"))
     p.add_argument("--out", default="runs/bench-ttq")
     p.add_argument("--minutes", type=float, default=40.0,
                    help="budget of each run, wall-clock minutes")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threshold", type=float, default=0.95)
+    p.add_argument("--repeats", type=int, default=3, help="processes: runs of each count")
     add_fields(p.add_argument_group("quality: training settings over the defaults (as training.sac)"),
                TrainConfig, given_only=True, skip=FIXED)
     a = p.parse_args(argv)
     if a.what == "throughput":
         throughput(a.seed)
+    elif a.what == "processes":
+        processes(a.seed, a.repeats, given_settings(a))
     elif a.what == "compare":
         compare(Path(a.out), a.minutes, a.seed, a.threshold)
     else:
