@@ -37,7 +37,7 @@ from pathlib import Path
 from typing import Any
 
 from pedmujoco.settings_cli import add_fields
-from training.config import LEGACY, TrainConfig
+from training.config import LEGACY, TrainConfig, explicit_overrides
 from training.sac import Trainer, resume_run, start_run
 
 
@@ -156,7 +156,7 @@ FIXED = ("variant", "seed", "steps", "stop_success", "max_minutes", "tensorboard
 
 def processes(seed: int, repeats: int, settings: dict[str, Any]) -> None:
     """One and two learner processes on the same work, alternating (docs/training.md)."""
-    rows = []
+    walls: dict[int, list[float]] = {1: [], 2: []}
     with tempfile.TemporaryDirectory() as d:
         for r in range(repeats):
             for lp in (1, 2):
@@ -166,24 +166,13 @@ def processes(seed: int, repeats: int, settings: dict[str, Any]) -> None:
                                      "tensorboard": False, "learner_processes": lp})
                 tr = start_run(cfg, Path(d) / f"r{r}-{lp}", progress=False)
                 tr.run()
-                rows.append((lp, tr.wall_s, tr.cpu_s, tr.timers.t.get("act", 0.0),
-                             tr.timers.t.get("simulate", 0.0)))
+                walls[lp].append(tr.wall_s)
+                t = tr.timers.t
                 print(f"learner processes {lp}: wall {tr.wall_s:.1f} s, CPU {tr.cpu_s:.1f} s (both "
-                      f"processes), actor calls {rows[-1][3]:.1f} s, simulation {rows[-1][4]:.1f} s",
-                      flush=True)
-    for lp in (1, 2):
-        walls = [r[1] for r in rows if r[0] == lp]
-        print(f"{lp} process(es): wall {min(walls):.1f}-{max(walls):.1f} s over {len(walls)} runs")
-
-
-def given_settings(ns: argparse.Namespace) -> dict[str, Any]:
-    """The TrainConfig options given on the command line (quality only), as overrides."""
-    out: dict[str, Any] = {}
-    for f in dataclasses.fields(TrainConfig):
-        v = getattr(ns, f.name, None)
-        if f.name not in FIXED and v is not None:
-            out[f.name] = tuple(v) if isinstance(v, list) else v
-    return out
+                      f"processes), actor calls {t.get('act', 0.0):.1f} s, simulation "
+                      f"{t.get('simulate', 0.0):.1f} s", flush=True)
+    for lp, w in walls.items():
+        print(f"{lp} process(es): wall {min(w):.1f}-{max(w):.1f} s over {len(w)} runs")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -195,17 +184,18 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threshold", type=float, default=0.95)
     p.add_argument("--repeats", type=int, default=3, help="processes: runs of each count")
-    add_fields(p.add_argument_group("quality: training settings over the defaults (as training.sac)"),
-               TrainConfig, given_only=True, skip=FIXED)
+    add_fields(p.add_argument_group("quality, processes: training settings over the defaults "
+                                    "(as training.sac)"), TrainConfig, given_only=True, skip=FIXED)
     a = p.parse_args(argv)
+    given = {k: v for k, v in explicit_overrides(a).items() if k not in FIXED}  # --seed is the bench's
     if a.what == "throughput":
         throughput(a.seed)
     elif a.what == "processes":
-        processes(a.seed, a.repeats, given_settings(a))
+        processes(a.seed, a.repeats, given)
     elif a.what == "compare":
         compare(Path(a.out), a.minutes, a.seed, a.threshold)
     else:
-        quality(Path(a.out), a.minutes, a.seed, a.threshold, given_settings(a))
+        quality(Path(a.out), a.minutes, a.seed, a.threshold, given)
     return 0
 
 

@@ -226,10 +226,11 @@ RESUMABLE = ("learner_processes", "steps", "stop_success", "max_minutes", "max_c
 
 
 def explicit_overrides(ns: argparse.Namespace) -> dict[str, Any]:
-    """The settings given on the command line (None = not given)."""
+    """The settings given on the command line (None or absent = not given: a command may
+    leave some fields out of its options, as bench/train_speed.py does)."""
     out: dict[str, Any] = {}
     for f in fields(TrainConfig):
-        v = getattr(ns, f.name)
+        v = getattr(ns, f.name, None)
         if v is not None:
             out[f.name] = tuple(v) if f.name == "net_arch" else v
     return out
