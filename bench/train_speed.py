@@ -11,9 +11,9 @@ Three measurements:
                 with both agents at their goals and no collision. Prints the success
                 curve and the per-phase profile (what limits the speed).
 ``compare``     ``quality`` twice in one run, one after the other on the same machine: the
-                defaults before issue 16 (``training.config.LEGACY``: one process, shared
-                random streams, SB3's default Adam) and today's; prints both times and
-                their ratio.
+                defaults before issue 16 (``training.config.BEFORE_ISSUE_16``: one process,
+                shared random streams, SB3's default Adam, 4 gradient steps of 256 per
+                training call) and today's; prints both times and their ratio.
 
     python bench/train_speed.py throughput
     python bench/train_speed.py quality --out runs/bench-ttq [--minutes 40] [--seed 0] [--batch-size 512 ...]
@@ -37,7 +37,7 @@ from pathlib import Path
 from typing import Any
 
 from pedmujoco.settings_cli import add_fields
-from training.config import LEGACY, TrainConfig, explicit_overrides
+from training.config import BEFORE_ISSUE_16, TrainConfig, explicit_overrides
 from training.sac import Trainer, resume_run, start_run
 
 
@@ -134,7 +134,7 @@ RATES: dict[str, float] = {}  # run folder -> joint env steps per wall-clock sec
 def compare(out: Path, minutes: float, seed: int, threshold: float) -> None:
     """The defaults before issue 16 and today's, one after the other, on the same machine."""
     times = {}
-    for name, folder, settings in (("before issue 16", "before", dict(LEGACY)),
+    for name, folder, settings in (("before issue 16", "before", dict(BEFORE_ISSUE_16)),
                                    ("today's defaults", "today", {})):
         print(f"\n=== {name}: {settings or 'TrainConfig()'} ===", flush=True)
         times[name] = quality(out / folder, minutes, seed, threshold, settings)

@@ -2,6 +2,7 @@
 
     python -m fitting.study --data PATH [--variants NC,MC,VC,VMC] [--seeds 0,1,2]
         [--folds 3] [--profile paper|quick|smoke] [--train-steps N] [--iters 500]
+        [--train-batch-size N] [--train-gradient-steps N]
         [--initial 100] [--repeats 5] [--eval-data NAME=PATH ...]
         [--ray-address ADDR] [--cpus N] --out DIR
 
@@ -93,6 +94,12 @@ def settings_from_args(a: argparse.Namespace) -> StudySettings:
         if a.train_steps < 1:
             raise StudyError(f"--train-steps must be >= 1, got {a.train_steps}")
         d["train"]["steps"] = a.train_steps
+    for opt, key in (("train_batch_size", "batch_size"), ("train_gradient_steps", "gradient_steps")):
+        v = getattr(a, opt, None)
+        if v is not None:
+            if v < 1:
+                raise StudyError(f"--{opt.replace('_', '-')} must be >= 1, got {v}")
+            d["train"][key] = v
     if a.initial_belief is not None:  # only when given: a study without it keeps its settings
         d["train"]["initial_belief"] = a.initial_belief
     if d["repeats"] < 1:
@@ -331,6 +338,12 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--seeds", default=None, help="comma-separated seeds (default: the profile's)")
     ap.add_argument("--folds", type=int, default=None, help="K of the K-fold check (default: profile)")
     ap.add_argument("--train-steps", type=int, default=None, help="joint env steps per training run")
+    ap.add_argument("--train-batch-size", type=int, default=None,
+                    help="SAC minibatch of every training run (default: the profile's)")
+    ap.add_argument("--train-gradient-steps", type=int, default=None,
+                    help="SAC gradient steps per training call (default: the profile's; the DUT study "
+                         "published before 2026-12-18's schedule change: --train-batch-size 256 "
+                         "--train-gradient-steps 4)")
     ap.add_argument("--initial-belief", default=None, choices=INITIAL_BELIEFS,
                     help="the pedestrian's belief at an episode's start in training, hence in the "
                          "fits and evaluations of those runs (training.config.TrainConfig."

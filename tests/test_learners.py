@@ -17,7 +17,7 @@ import torch
 
 from pedmujoco.env import PED, VEH
 from tests.test_reliability_training import assert_same_models, cli_args, launch, tiny, wait_for
-from training.config import LEGACY, TrainConfig
+from training.config import BEFORE_ISSUE_16, LEGACY, TrainConfig
 from training.learners import ProcessLearner, global_rng, learner_stream
 from training.sac import RunError, resume_run, start_run
 
@@ -170,6 +170,18 @@ def test_runs_saved_before_the_settings_keep_how_they_trained() -> None:
         TrainConfig(learner_processes=2, learner_rng="shared")
     with pytest.raises(ValueError, match="--adam"):
         TrainConfig(adam="sgd")
+
+
+def test_the_compare_baseline_is_how_runs_trained_before_issue_16() -> None:
+    """bench/train_speed.py compare measures against BEFORE_ISSUE_16: a config.json written
+    then (the schedule saved, the learner settings not yet there) loads as exactly that, and
+    every setting in it is one that issue 16 changed (so the baseline is not today's run)."""
+    d = TrainConfig(batch_size=256, gradient_steps=4).to_dict()
+    for k in LEGACY:
+        d.pop(k)
+    assert TrainConfig.from_dict(d) == TrainConfig(**BEFORE_ISSUE_16)
+    today = TrainConfig()
+    assert {k for k, v in BEFORE_ISSUE_16.items() if getattr(today, k) != v} == set(BEFORE_ISSUE_16)
 
 
 def test_a_legacy_run_resumes_bit_identically(tmp_path: Path) -> None:

@@ -272,6 +272,34 @@ def test_the_initial_belief_reaches_every_training_run_of_the_study(data) -> Non
     assert "initial_belief" not in default.train  # older studies keep their settings
 
 
+def test_the_training_schedule_is_a_setting_of_the_study(data, tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
+    """The quick profile spells its schedule out, so a study folder made with the schedule
+    before issue 16's change is refused by name instead of mixing runs of both; with
+    --train-batch-size 256 --train-gradient-steps 4 a study builds the runs it made."""
+    from fitting.study import FORMAT, build_parser, settings_from_args
+    from fitting.study_plan import plan
+    from pedmujoco.atomic import atomic_write_json
+    from training.config import PRESETS, TrainConfig
+
+    def run_cfg(argv: list[str]) -> TrainConfig:
+        t = next(t for t in plan(settings_from_args(build_parser().parse_args(argv)), Path("tasks"))
+                 if t.kind == "train")
+        over = dict(t.settings["train"])
+        return TrainConfig(**{**PRESETS[over.pop("preset")], **over})
+
+    out = tmp_path / "o"
+    quick = ["--data", str(data[0]), "--variants", "NC", "--profile", "quick", "--out", str(out)]
+    old = ["--train-batch-size", "256", "--train-gradient-steps", "4"]
+    assert (run_cfg(quick).batch_size, run_cfg(quick).gradient_steps) == (512, 2)
+    assert (run_cfg([*quick, *old]).batch_size, run_cfg([*quick, *old]).gradient_steps) == (256, 4)
+    st = settings_from_args(build_parser().parse_args(quick)).to_dict()
+    for k in ("batch_size", "gradient_steps"):  # how study.json looked before the change
+        st["train"].pop(k)
+    atomic_write_json(out / "study.json", {"format": FORMAT, "settings": st, "tasks": {}})
+    _refused(quick, capsys, out, "train:")
+    _refused([*quick, "--train-gradient-steps", "0"], capsys, out, "--train-gradient-steps")
+
+
 # --------------------------------------------------------------------------- BC folds
 
 

@@ -25,7 +25,11 @@ LEARNER_RNGS = ("own", "shared")
 """The values of ``TrainConfig.learner_rng`` (training.learners)."""
 LEGACY: dict[str, Any] = {"learner_processes": 1, "learner_rng": "shared", "adam": "loop"}
 """How runs saved without these settings trained (so they resume as they ran); also the
-defaults before issue 16, which ``bench/train_speed.py compare`` measures against."""
+defaults before issue 16 with ``BEFORE_ISSUE_16``'s schedule."""
+BEFORE_ISSUE_16: dict[str, Any] = {**LEGACY, "batch_size": 256, "gradient_steps": 4}
+"""The defaults when issue 16 was filed, which ``bench/train_speed.py compare`` measures
+against: ``LEGACY`` and four gradient steps of 256 per training call (the schedule is
+always saved in config.json, so old runs need no default for it)."""
 DEVICES = ("cpu", "cuda", "auto")
 """The values of ``TrainConfig.device`` (training.agents.resolve_device maps them to torch's)."""
 
@@ -49,17 +53,20 @@ class TrainConfig:
     """Adam learning rate of actor, critics and entropy coefficient (the paper's 1e-3)."""
     gamma: float = 0.99
     """Discount factor per 0.1 s control step (horizon about 10 s)."""
-    batch_size: int = 256
-    """Minibatch size of one gradient step."""
+    batch_size: int = 512
+    """Minibatch size of one gradient step. 512 with ``gradient_steps`` 2: SB3's gradient step
+    is mostly a fixed cost (4.75 ms at 256, 5.7 ms at 512 here), so two steps of 512 draw as
+    many transitions as four of 256 did for 60 % of the CPU, and reach 95 % success in as
+    many env steps (docs/training.md "Batch against gradient steps")."""
     buffer_size: int = 300_000
     """Replay-buffer capacity per agent, transitions."""
     learning_starts: int = 5_000
     """Joint environment steps of uniform random actions before the first gradient step."""
     train_every: int = 1
     """Batched simulator steps between two training calls (train every n_envs*train_every env steps)."""
-    gradient_steps: int = 4
-    """Gradient steps per model per training call; with the defaults one gradient step per
-    4 agent transitions (gradient steps, not simulation, are what training time is made of)."""
+    gradient_steps: int = 2
+    """Gradient steps per model per training call; with the defaults one gradient step of 512
+    per 8 agent transitions (gradient steps, not simulation, are what training time is made of)."""
     tau: float = 0.005
     """Polyak coefficient of the target critics."""
     ent_coef: str = "auto"
@@ -72,9 +79,10 @@ class TrainConfig:
     on a 2-core CPU; the paper preset asks for 'auto' (its batch of 8192 is a GPU batch)."""
     learner_processes: int = 2
     """1 = both agents' SAC learn in the training process, one after the other; 2 = the
-    vehicle's learns in a child process at the same time (training.learners; about 1.9x on two
-    cores, no policy lag). With learner_rng 'own' the two give the same run bit for bit, so it
-    may change on --resume. 1 where cores are shared out otherwise (the study's tasks)."""
+    vehicle's learns in a child process at the same time (training.learners; 1.4-1.8x on
+    this 2-core VM, varying from run to run; no policy lag). With learner_rng 'own' the two
+    give the same run bit for bit, so it may change on --resume. 1 where cores are shared
+    out otherwise (the study's tasks)."""
     learner_rng: str = "own"
     """'own' = each learner draws its minibatches and its actions from its own random stream
     (needed by learner_processes 2); 'shared' = both use the process's global generators, as
@@ -190,7 +198,7 @@ class TrainConfig:
 PRESETS: dict[str, dict[str, Any]] = {
     # Paper, Table "Hyperparameters for the RL algorithm".
     "paper": {"net_arch": (256, 128, 64), "learning_rate": 1e-3, "gamma": 0.995, "batch_size": 8192,
-              "device": "auto"},
+              "gradient_steps": 4, "device": "auto"},  # 4: the schedule it had before issue 16
     "fast": {},
 }
 
