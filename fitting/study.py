@@ -90,12 +90,9 @@ def settings_from_args(a: argparse.Namespace) -> StudySettings:
     for k in ("folds", "iters", "initial", "repeats"):
         if getattr(a, k) is not None:
             d[k] = getattr(a, k)
-    if a.train_steps is not None:
-        if a.train_steps < 1:
-            raise StudyError(f"--train-steps must be >= 1, got {a.train_steps}")
-        d["train"]["steps"] = a.train_steps
-    for opt, key in (("train_batch_size", "batch_size"), ("train_gradient_steps", "gradient_steps")):
-        v = getattr(a, opt, None)
+    for opt, key in (("train_steps", "steps"), ("train_batch_size", "batch_size"),
+                     ("train_gradient_steps", "gradient_steps")):
+        v = getattr(a, opt)
         if v is not None:
             if v < 1:
                 raise StudyError(f"--{opt.replace('_', '-')} must be >= 1, got {v}")

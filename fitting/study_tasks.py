@@ -51,11 +51,9 @@ def _data(path: str, fold: int | None = None, folds: int = 0, fold_seed: int = 0
 # --------------------------------------------------------------------------- train
 
 
-def train_task(work: Path, s: dict[str, Any]) -> dict[str, Any]:
-    """SAC training of one (variant, seed) on the data's start states and site.
-
-    Resumes from ``work/checkpoint`` when an earlier attempt left one; otherwise starts
-    afresh (a folder without a checkpoint holds nothing worth keeping)."""
+def train_config(s: dict[str, Any]) -> TrainConfig:
+    """The training run a train task's settings ``s`` make: the preset, then the study's
+    ``train`` overrides, then the task's variant, seed and data."""
     over = dict(s["train"])
     d: dict[str, Any] = dict(PRESETS[over.pop("preset", "fast")])
     d.update(over)
@@ -64,7 +62,15 @@ def train_task(work: Path, s: dict[str, Any]) -> dict[str, Any]:
     # One process and one thread per task: the study already keeps every CPU busy with its
     # tasks (a learner process of its own would only compete; the run is the same either way).
     d.setdefault("learner_processes", 1)
-    cfg = TrainConfig(**d, variant=s["variant"], seed=int(s["seed"]), data=s["data"], torch_threads=1)
+    return TrainConfig(**d, variant=s["variant"], seed=int(s["seed"]), data=s["data"], torch_threads=1)
+
+
+def train_task(work: Path, s: dict[str, Any]) -> dict[str, Any]:
+    """SAC training of one (variant, seed) on the data's start states and site.
+
+    Resumes from ``work/checkpoint`` when an earlier attempt left one; otherwise starts
+    afresh (a folder without a checkpoint holds nothing worth keeping)."""
+    cfg = train_config(s)
     has_ckpt = has_checkpoint(work)
     if has_ckpt:
         tr = resume_run(work)

@@ -260,14 +260,13 @@ def test_a_changed_setting_is_refused_by_name(data, tmp_path: Path, capsys) -> N
 def test_the_initial_belief_reaches_every_training_run_of_the_study(data) -> None:  # type: ignore[no-untyped-def]
     from fitting.study import build_parser, settings_from_args
     from fitting.study_plan import plan
-    from training.config import TrainConfig
+    from fitting.study_tasks import train_config
 
     argv = [*_args(data, Path("unused"))[3:], "--initial-belief", "paper"]
     trains = [t for t in plan(settings_from_args(build_parser().parse_args(argv)), Path("tasks"))
               if t.kind == "train"]
     assert trains and all(t.settings["train"]["initial_belief"] == "paper" for t in trains)
-    over = {k: v for k, v in trains[0].settings["train"].items() if k != "preset"}
-    assert TrainConfig(**over).initial_belief == "paper"  # what train_task builds from it
+    assert train_config(trains[0].settings).initial_belief == "paper"  # what train_task builds
     default = settings_from_args(build_parser().parse_args(_args(data, Path("unused"))[3:]))
     assert "initial_belief" not in default.train  # older studies keep their settings
 
@@ -278,14 +277,14 @@ def test_the_training_schedule_is_a_setting_of_the_study(data, tmp_path: Path, c
     --train-batch-size 256 --train-gradient-steps 4 a study builds the runs it made."""
     from fitting.study import FORMAT, build_parser, settings_from_args
     from fitting.study_plan import plan
+    from fitting.study_tasks import train_config
     from pedmujoco.atomic import atomic_write_json
-    from training.config import PRESETS, TrainConfig
+    from training.config import TrainConfig
 
     def run_cfg(argv: list[str]) -> TrainConfig:
         t = next(t for t in plan(settings_from_args(build_parser().parse_args(argv)), Path("tasks"))
                  if t.kind == "train")
-        over = dict(t.settings["train"])
-        return TrainConfig(**{**PRESETS[over.pop("preset")], **over})
+        return train_config(t.settings)
 
     out = tmp_path / "o"
     quick = ["--data", str(data[0]), "--variants", "NC", "--profile", "quick", "--out", str(out)]
