@@ -2,7 +2,7 @@
 
     python -m fitting.study --data PATH [--variants NC,MC,VC,VMC] [--seeds 0,1,2]
         [--folds 3] [--profile paper|quick|smoke] [--train-steps N] [--iters 500]
-        [--train-batch-size N] [--train-gradient-steps N]
+        [--train-batch-size N] [--train-gradient-steps N] [--train-tau X]
         [--initial 100] [--repeats 5] [--eval-data NAME=PATH ...]
         [--ray-address ADDR] [--cpus N] --out DIR
 
@@ -97,6 +97,10 @@ def settings_from_args(a: argparse.Namespace) -> StudySettings:
             if v < 1:
                 raise StudyError(f"--{opt.replace('_', '-')} must be >= 1, got {v}")
             d["train"][key] = v
+    if a.train_tau is not None:
+        if not 0.0 < a.train_tau <= 1.0:
+            raise StudyError(f"--train-tau must be in (0, 1], got {a.train_tau}")
+        d["train"]["tau"] = a.train_tau
     if a.initial_belief is not None:  # only when given: a study without it keeps its settings
         d["train"]["initial_belief"] = a.initial_belief
     if d["repeats"] < 1:
@@ -340,7 +344,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--train-gradient-steps", type=int, default=None,
                     help="SAC gradient steps per training call (default: the profile's; the DUT study "
                          "published before 2026-12-18's schedule change: --train-batch-size 256 "
-                         "--train-gradient-steps 4)")
+                         "--train-gradient-steps 4 --train-tau 0.005)")
+    ap.add_argument("--train-tau", type=float, default=None,
+                    help="Polyak coefficient of the target critics in every training run "
+                         "(default: the profile's)")
     ap.add_argument("--initial-belief", default=None, choices=INITIAL_BELIEFS,
                     help="the pedestrian's belief at an episode's start in training, hence in the "
                          "fits and evaluations of those runs (training.config.TrainConfig."

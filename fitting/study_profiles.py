@@ -19,11 +19,12 @@ _TRAIN: dict[str, dict[str, Any]] = {
     # default length (600k joint steps; the paper's "20,000 RLlib iterations" has no
     # env-step count).
     "paper": {"preset": "paper", "steps": 600_000},
-    # The fast preset ([64, 64]) and a quarter of the length. The schedule is spelled out
-    # (two gradient steps of 512 per training call, the default since issue 16) so that a
-    # study folder made with another one (four of 256 before) is refused by name, not mixed.
+    # The fast preset ([64, 64]) and a quarter of the length. The schedule and the target
+    # critics' rate are spelled out (two gradient steps of 512 per training call and tau
+    # 0.02, the defaults since issue 16) so that a study folder made with others (four of
+    # 256 and tau 0.005 before) is refused by name, not mixed.
     "quick": {"preset": "fast", "steps": 150_000, "eval_episodes": 100, "checkpoint_every": 25_000,
-              "batch_size": 512, "gradient_steps": 2},
+              "batch_size": 512, "gradient_steps": 2, "tau": 0.02},
     # Seconds: tiny nets, a few hundred steps, a checkpoint half-way so restarts resume.
     "smoke": {"preset": "fast", "steps": 600, "n_envs": 8, "net_arch": [16, 16], "batch_size": 32,
               "buffer_size": 2_000, "learning_starts": 200, "gradient_steps": 1, "eval_every": 600,

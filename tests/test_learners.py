@@ -176,7 +176,7 @@ def test_the_compare_baseline_is_how_runs_trained_before_issue_16() -> None:
     """bench/train_speed.py compare measures against BEFORE_ISSUE_16: a config.json written
     then (the schedule saved, the learner settings not yet there) loads as exactly that, and
     every setting in it is one that issue 16 changed (so the baseline is not today's run)."""
-    d = TrainConfig(batch_size=256, gradient_steps=4).to_dict()
+    d = TrainConfig(batch_size=256, gradient_steps=4, tau=0.005).to_dict()
     for k in LEGACY:
         d.pop(k)
     assert TrainConfig.from_dict(d) == TrainConfig(**BEFORE_ISSUE_16)

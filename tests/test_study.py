@@ -272,9 +272,10 @@ def test_the_initial_belief_reaches_every_training_run_of_the_study(data) -> Non
 
 
 def test_the_training_schedule_is_a_setting_of_the_study(data, tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
-    """The quick profile spells its schedule out, so a study folder made with the schedule
-    before issue 16's change is refused by name instead of mixing runs of both; with
-    --train-batch-size 256 --train-gradient-steps 4 a study builds the runs it made."""
+    """The quick profile spells its schedule and tau out, so a study folder made with those
+    of before issue 16 is refused by name instead of mixing runs of both; with
+    --train-batch-size 256 --train-gradient-steps 4 --train-tau 0.005 a study builds the
+    runs it made."""
     from fitting.study import FORMAT, build_parser, settings_from_args
     from fitting.study_plan import plan
     from fitting.study_tasks import train_config
@@ -286,17 +287,22 @@ def test_the_training_schedule_is_a_setting_of_the_study(data, tmp_path: Path, c
                  if t.kind == "train")
         return train_config(t.settings)
 
+    def schedule(c: TrainConfig) -> tuple[int, int, float]:
+        return c.batch_size, c.gradient_steps, c.tau
+
     out = tmp_path / "o"
     quick = ["--data", str(data[0]), "--variants", "NC", "--profile", "quick", "--out", str(out)]
-    old = ["--train-batch-size", "256", "--train-gradient-steps", "4"]
-    assert (run_cfg(quick).batch_size, run_cfg(quick).gradient_steps) == (512, 2)
-    assert (run_cfg([*quick, *old]).batch_size, run_cfg([*quick, *old]).gradient_steps) == (256, 4)
-    st = settings_from_args(build_parser().parse_args(quick)).to_dict()
-    for k in ("batch_size", "gradient_steps"):  # how study.json looked before the change
-        st["train"].pop(k)
-    atomic_write_json(out / "study.json", {"format": FORMAT, "settings": st, "tasks": {}})
-    _refused(quick, capsys, out, "train:")
+    old = ["--train-batch-size", "256", "--train-gradient-steps", "4", "--train-tau", "0.005"]
+    assert schedule(run_cfg(quick)) == (512, 2, 0.02)
+    assert schedule(run_cfg([*quick, *old])) == (256, 4, 0.005)
+    for keys in (("batch_size", "gradient_steps", "tau"), ("tau",)):  # study.json before each change
+        st = settings_from_args(build_parser().parse_args(quick)).to_dict()
+        for k in keys:
+            st["train"].pop(k)
+        atomic_write_json(out / "study.json", {"format": FORMAT, "settings": st, "tasks": {}})
+        _refused(quick, capsys, out, "train:")
     _refused([*quick, "--train-gradient-steps", "0"], capsys, out, "--train-gradient-steps")
+    _refused([*quick, "--train-tau", "0"], capsys, out, "--train-tau")
 
 
 # --------------------------------------------------------------------------- BC folds

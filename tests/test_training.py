@@ -177,6 +177,7 @@ def test_paper_preset_and_cli_settings() -> None:
     cfg, _ = parse(["--preset", "paper", "--seed", "3", "--steps", "1000"])
     assert cfg.net_arch == (256, 128, 64) and cfg.batch_size == 8192
     assert cfg.gradient_steps == 4  # the preset's schedule did not move with the default's
+    assert cfg.tau == 0.005 < TrainConfig().tau  # nor its tau (RLlib's default, the paper's library)
     assert cfg.learning_rate == 1e-3 and cfg.gamma == 0.995
     assert cfg.seed == 3 and cfg.steps == 1000
     with pytest.raises(ValueError, match="steps must be > 0"):

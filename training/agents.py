@@ -13,6 +13,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 from stable_baselines3 import SAC
+from stable_baselines3.common.logger import configure
 
 from pedmujoco.atomic import atomic_write_bytes
 from pedmujoco.env import PED, VEH, action_spaces
@@ -79,13 +80,17 @@ def _optimizer_kwargs(cfg: TrainConfig) -> dict[str, Any]:
 
 def make_model(cfg: TrainConfig, obs_space: gym.spaces.Box, act_space: gym.spaces.Box,
                seed: int) -> SAC:
-    return SAC(
+    """The agent's SAC, with an in-memory logger so it can ``train()`` as built (SB3 sets
+    one only in ``learn()``, which the trainer never calls; training.tb_log replaces it)."""
+    model = SAC(
         "MlpPolicy", AgentSpaces(obs_space, act_space),
         learning_rate=cfg.learning_rate, buffer_size=cfg.buffer_size, batch_size=cfg.batch_size,
         gamma=cfg.gamma, tau=cfg.tau, ent_coef=_ent_coef(cfg), learning_starts=0,
         policy_kwargs={"net_arch": list(cfg.net_arch), **_optimizer_kwargs(cfg)}, seed=seed,
         device=resolve_device(cfg.device), verbose=0,
     )
+    model.set_logger(configure(None, []))
+    return model
 
 
 def save_model_atomic(model: SAC, path: Path) -> None:

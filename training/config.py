@@ -26,10 +26,11 @@ LEARNER_RNGS = ("own", "shared")
 LEGACY: dict[str, Any] = {"learner_processes": 1, "learner_rng": "shared", "adam": "loop"}
 """How runs saved without these settings trained (so they resume as they ran); also the
 defaults before issue 16 with ``BEFORE_ISSUE_16``'s schedule."""
-BEFORE_ISSUE_16: dict[str, Any] = {**LEGACY, "batch_size": 256, "gradient_steps": 4}
+BEFORE_ISSUE_16: dict[str, Any] = {**LEGACY, "batch_size": 256, "gradient_steps": 4, "tau": 0.005}
 """The defaults when issue 16 was filed, which ``bench/train_speed.py compare`` measures
-against: ``LEGACY`` and four gradient steps of 256 per training call (the schedule is
-always saved in config.json, so old runs need no default for it)."""
+against: ``LEGACY``, four gradient steps of 256 per training call and the target critics'
+Polyak coefficient of then (schedule and tau are always saved in config.json, so old runs
+need no default for them)."""
 DEVICES = ("cpu", "cuda", "auto")
 """The values of ``TrainConfig.device`` (training.agents.resolve_device maps them to torch's)."""
 
@@ -67,8 +68,11 @@ class TrainConfig:
     gradient_steps: int = 2
     """Gradient steps per model per training call; with the defaults one gradient step of 512
     per 8 agent transitions (gradient steps, not simulation, are what training time is made of)."""
-    tau: float = 0.005
-    """Polyak coefficient of the target critics."""
+    tau: float = 0.02
+    """Polyak coefficient of the target critics per gradient step. 0.02, not SB3's 0.005: with
+    two gradient steps per 16 env steps the target critics trail by about 1/(2 tau) = 25
+    training calls instead of 100, and VMC reached 95 % success in 300k-325k env steps at
+    seeds 0-1 instead of 375k-500k (docs/training.md "The target critics' rate")."""
     ent_coef: str = "auto"
     """SAC entropy coefficient: 'auto' (learned, SB3 default) or a number."""
     torch_threads: int = 1
@@ -198,7 +202,8 @@ class TrainConfig:
 PRESETS: dict[str, dict[str, Any]] = {
     # Paper, Table "Hyperparameters for the RL algorithm".
     "paper": {"net_arch": (256, 128, 64), "learning_rate": 1e-3, "gamma": 0.995, "batch_size": 8192,
-              "gradient_steps": 4, "device": "auto"},  # 4: the schedule it had before issue 16
+              "gradient_steps": 4, "device": "auto",  # 4: the schedule it had before issue 16
+              "tau": 0.005},  # not in the paper's table: RLlib's SAC default, which the paper used
     "fast": {},
 }
 
