@@ -71,8 +71,9 @@ class TrainConfig:
     tau: float = 0.02
     """Polyak coefficient of the target critics per gradient step. 0.02, not SB3's 0.005: with
     two gradient steps per 16 env steps the target critics trail by about 1/(2 tau) = 25
-    training calls instead of 100, and VMC reached 95 % success in 300k-325k env steps at
-    seeds 0-1 instead of 375k-500k (docs/training.md "The target critics' rate")."""
+    training calls instead of 100, and VMC reached 95 % success in 300k-350k env steps at
+    seeds 0-2 (150k at seed 3) instead of 375k-500k (more than 400k at seed 3), at no cost
+    per step (docs/training.md "The target critics' rate made 0.02")."""
     ent_coef: str = "auto"
     """SAC entropy coefficient: 'auto' (learned, SB3 default) or a number."""
     torch_threads: int = 1
