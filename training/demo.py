@@ -1,7 +1,8 @@
 """``make demo`` part 2: a short VMC training run, its success rate on fresh start states, a video.
 
-A few minutes of wall-clock are far from a trained model (see docs/training.md for
-the time to 95% success); the point is to show the whole path: training writes a run
+Four minutes of wall-clock stop short of a trained model (VMC reaches 95 % success in
+about 5-6 min on 2 idle cores, docs/training.md, and later on a loaded or slower machine);
+the point is to show the whole path: training writes a run
 folder, ``training.policy.load_run`` loads it, and the batched evaluator scores it on
 start states that neither training nor its periodic evaluations used. It ends by
 rendering one episode of the trained pair (top and pedestrian-gaze views) to
