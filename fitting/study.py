@@ -35,6 +35,7 @@ from fitting.study_report import write_report
 from pedmujoco.atomic import atomic_write_json
 from pedmujoco.sim_config import INITIAL_BELIEFS
 from pedmujoco.variants import VARIANTS
+from training.config import TrainConfig
 
 FORMAT = "pedmujoco-study"
 STUDY_JSON = "study.json"
@@ -98,8 +99,10 @@ def settings_from_args(a: argparse.Namespace) -> StudySettings:
                 raise StudyError(f"--{opt.replace('_', '-')} must be >= 1, got {v}")
             d["train"][key] = v
     if a.train_tau is not None:
-        if not 0.0 < a.train_tau <= 1.0:
-            raise StudyError(f"--train-tau must be in (0, 1], got {a.train_tau}")
+        try:
+            TrainConfig(tau=a.train_tau)  # its own range check, not a copy of it
+        except ValueError as e:
+            raise StudyError(f"--train-tau: {e}") from e
         d["train"]["tau"] = a.train_tau
     if a.initial_belief is not None:  # only when given: a study without it keeps its settings
         d["train"]["initial_belief"] = a.initial_belief

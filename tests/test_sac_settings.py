@@ -12,7 +12,7 @@ from training.agents import agent_spaces, make_model
 from training.config import TrainConfig
 
 
-@pytest.mark.parametrize("tau", [TrainConfig().tau, 0.005])
+@pytest.mark.parametrize("tau", [TrainConfig().tau, 0.3])  # 0.3: not SB3's default either
 def test_target_critics_move_tau_of_the_way_per_gradient_step(tau: float) -> None:
     """One gradient step: target' = (1 - tau) target + tau critic' for every weight (SB3's
     Polyak update, with tau from TrainConfig)."""
