@@ -18,12 +18,14 @@ from typing import Any
 from pedmujoco.settings_cli import add_fields, field_docs
 from pedmujoco.sim_config import INITIAL_BELIEFS
 from pedmujoco.variants import VARIANTS, get_variant
+from training.time_preference import check_time_preference
 
 ADAMS = ("fused", "foreach", "loop")
 """The values of ``TrainConfig.adam``."""
 LEARNER_RNGS = ("own", "shared")
 """The values of ``TrainConfig.learner_rng`` (training.learners)."""
-LEGACY: dict[str, Any] = {"learner_processes": 1, "learner_rng": "shared", "adam": "loop"}
+LEGACY: dict[str, Any] = {"learner_processes": 1, "learner_rng": "shared", "adam": "loop",
+                          "time_preference": "discounted"}
 """How runs saved without these settings trained (so they resume as they ran); also the
 defaults before issue 16 with ``BEFORE_ISSUE_16``'s schedule."""
 BEFORE_ISSUE_16: dict[str, Any] = {**LEGACY, "batch_size": 256, "gradient_steps": 4, "tau": 0.005}
@@ -54,6 +56,11 @@ class TrainConfig:
     """Adam learning rate of actor, critics and entropy coefficient (the paper's 1e-3)."""
     gamma: float = 0.99
     """Discount factor per 0.1 s control step (horizon about 10 s)."""
+    time_preference: str = "discounted"
+    """How the learners' rewards carry the time preference (training.time_preference):
+    'discounted' = the env's rewards (the paper; runs before issue 27), 'neutral_arrival' =
+    the arrival reward undone of the discount, 'undiscounted' = every term undone of it and
+    the time limit terminal, so the named time cost is the only one."""
     batch_size: int = 512
     """Minibatch size of one gradient step. 512 with ``gradient_steps`` 2: SB3's gradient step
     is mostly a fixed cost (4.75 ms at 256, 5.7 ms at 512 here), so two steps of 512 draw as
@@ -161,6 +168,7 @@ class TrainConfig:
         if self.learner_processes == 2 and self.learner_rng != "own":
             raise ValueError("setting learner_processes 2 needs learner_rng 'own' (two processes cannot "
                              "share one random stream)")
+        check_time_preference(self.time_preference)
         if self.adam not in ADAMS:
             raise ValueError(f"setting adam (--adam) must be one of {', '.join(ADAMS)}, got {self.adam!r}")
         if self.device not in DEVICES:
@@ -204,7 +212,8 @@ PRESETS: dict[str, dict[str, Any]] = {
     # Paper, Table "Hyperparameters for the RL algorithm".
     "paper": {"net_arch": (256, 128, 64), "learning_rate": 1e-3, "gamma": 0.995, "batch_size": 8192,
               "gradient_steps": 4, "device": "auto",  # 4: the schedule it had before issue 16
-              "tau": 0.005},  # not in the paper's table: RLlib's SAC default, which the paper used
+              "tau": 0.005,  # not in the paper's table: RLlib's SAC default, which the paper used
+              "time_preference": "discounted"},  # the paper's discounted return
     "fast": {},
 }
 

@@ -49,6 +49,7 @@ from training.run_dir import AGENTS
 from training.schedules import EveryMinutes, EveryNSteps, Schedule, StopAfterMinutes, first_stop
 from training.site import Site
 from training.tb_log import TensorBoardLog
+from training.time_preference import step_rewards, truncation_is_terminal
 
 
 class Timers:
@@ -172,15 +173,17 @@ class Trainer:
         info = sim.step(self._physical(PED, scaled[PED]), self._physical(VEH, scaled[VEH]))
         nxt = dict(zip(AGENTS, sim.observe(), strict=True))
         t2 = time.perf_counter()
-        rewards = {PED: info.ped_reward, VEH: info.veh_reward}
+        rewards = step_rewards(cfg.time_preference, cfg.gamma, sim.steps, info)  # the logged stay the env's
         dones = {PED: info.ped_done, VEH: info.veh_done}
+        cut_ends = truncation_is_terminal(cfg.time_preference)
         for a in AGENTS:
             # Terminal (no bootstrap) when the agent left for a goal or a collision; a time-limit
-            # truncation keeps bootstrapping, as SB3's TimeLimit handling does.
-            terminal = dones[a] & ~info.truncated
+            # truncation keeps bootstrapping, as SB3's TimeLimit handling does, unless the
+            # objective makes the time limit part of the task (training.time_preference).
+            terminal = dones[a] if cut_ends else dones[a] & ~info.truncated
             for i in np.flatnonzero(was_live[a]):
                 self.learners[a].add(self.obs[a][i], nxt[a][i], scaled[a][i], rewards[a][i], terminal[i])
-            self.ret[a] += np.where(was_live[a], rewards[a], 0.0)
+            self.ret[a] += np.where(was_live[a], info.ped_reward if a == PED else info.veh_reward, 0.0)
         self.tb.add_step(info, was_live)
         t3 = time.perf_counter()
         now = self.sim.steps

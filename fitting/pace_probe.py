@@ -1,0 +1,124 @@
+"""What pace a trained policy chooses when nothing hurries it (issue 27, deliverable 3).
+
+Why: the optimum of the reward (training.optimal_pace) is only what a converged policy
+*should* do; whether the policy follows its non-policy parameters has to be measured.
+Two probes, each a batch of seeded stochastic episodes at a population whose parameter
+under test is fixed (sigma 0) and the others at the paper's midpoint:
+
+- ``free_walking_speed``: the pedestrian starts ``behind_kerb`` m behind the near kerb on
+  the zebra's centre line, walking straight across at 1.3 m/s; the vehicle starts at the
+  far end of the run's approach at the extent's slowest speed and brakes at the action
+  limit (it stands about 28 m away in the default extent): no vehicle near. The speed is
+  the pedestrian's, from its positions, over the steps it moved faster than
+  ``WALKING`` m/s before reaching its goal; per episode the median, over episodes the
+  median.
+- ``free_acceleration``: the vehicle starts ``veh_x`` m upstream at ``veh_speed`` m/s and
+  the pedestrian stands on the near pavement 3 m behind the kerb, 15 m past the crossing
+  point on the vehicle's exit side (never on the road): nothing to yield to. The figure is
+  the vehicle's peak actual (low-passed) acceleration before its goal, median over episodes.
+
+The partner the probe holds (the braking vehicle, the standing pedestrian) is scripted
+here; the other agent acts from the trained policy, sampled, as in the paper's rollouts.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from pedmujoco.params import Population
+from pedmujoco.policy import JointPolicy
+from pedmujoco.sim import BatchSim, SimConfig, draw_episode
+from pedmujoco.start_states import EmbeddedStartSampler, StartState
+from pedmujoco.variants import get_variant
+
+WALKING = 0.2  # m/s: slower steps count as standing, not walking
+PED_START_SPEED = 1.3  # m/s
+
+
+@dataclass(frozen=True)
+class PaceResult:
+    median: float
+    """The probe's figure: m/s (walking speed) or m/s^2 (peak acceleration)."""
+    q25: float
+    q75: float
+    per_episode: tuple[float, ...]
+    """The figure of each episode (NaN where the agent never walked / drove)."""
+
+
+def population_at(name: str, value: float) -> Population:
+    """The paper's midpoint population with parameter ``name`` fixed at ``value`` (sigma 0)."""
+    mid = Population.midpoint()
+    return Population(mu={**mid.mu, name: float(value)}, sigma={**mid.sigma, name: 0.0})
+
+
+def _rollout(policy: JointPolicy, cfg: SimConfig, pop: Population, start: StartState, n: int,
+             seed: int, hold: str) -> dict[str, np.ndarray]:
+    """n seeded episodes from ``start``; ``hold`` ('veh' or 'ped') is the scripted side.
+    Returns (n, T) arrays of the states the probes read."""
+    sim = BatchSim(n, get_variant(policy.variant), cfg)
+    sampler = EmbeddedStartSampler(cfg.geometry, extent=cfg.extent)
+    for i in range(n):
+        sim.reset_one(i, draw_episode(np.random.default_rng([seed, i]), sampler, cfg.max_steps, pop, start))
+    names = ("ped_x", "ped_y", "veh_accel", "ped_live", "veh_live")
+    rows: dict[str, list[np.ndarray]] = {k: [] for k in names}
+    torch.manual_seed(seed)
+    while not sim.ended.all():
+        for k, live in (("ped_live", ~sim.ended & ~sim.ped_done), ("veh_live", ~sim.ended & ~sim.veh_done)):
+            rows[k].append(live)
+        rows["ped_x"].append(sim.ped_x.copy())
+        rows["ped_y"].append(sim.ped_y.copy())
+        o_ped, o_veh = sim.observe()
+        a_ped, a_veh = policy.act(o_ped, o_veh, deterministic=False)
+        if hold == "veh":
+            a_veh = np.full_like(a_veh, cfg.veh_accel_min)
+        else:
+            a_ped = np.zeros_like(a_ped)
+        sim.step(a_ped, a_veh)
+        rows["veh_accel"].append(sim.veh_accel.copy())
+    rows["ped_x"].append(sim.ped_x.copy())
+    rows["ped_y"].append(sim.ped_y.copy())
+    return {k: np.stack(v, axis=1) for k, v in rows.items()}
+
+
+def _summary(per: np.ndarray) -> PaceResult:
+    ok = per[np.isfinite(per)]
+    if not len(ok):
+        return PaceResult(float("nan"), float("nan"), float("nan"), tuple(per.tolist()))
+    q25, med, q75 = np.percentile(ok, [25, 50, 75])
+    return PaceResult(float(med), float(q25), float(q75), tuple(per.tolist()))
+
+
+def free_walking_speed(policy: JointPolicy, pop: Population, n: int = 60, seed: int = 0,
+                       behind_kerb: float = 2.0, config: SimConfig | None = None) -> PaceResult:
+    """The pedestrian's walking speed with no vehicle near (module doc), m/s."""
+    cfg = config or policy.sim_config  # type: ignore[attr-defined]
+    g, e = cfg.geometry, cfg.extent
+    start = StartState(ped_x=0.0, ped_y=g.kerb_near_y - behind_kerb, ped_speed=PED_START_SPEED,
+                       ped_heading=0.0, veh_x=e.approach_length, veh_speed=e.veh_speed_min)
+    r = _rollout(policy, cfg, pop, start, n, seed, hold="veh")
+    step = np.hypot(np.diff(r["ped_x"], axis=1), np.diff(r["ped_y"], axis=1)) / cfg.dt
+    moving = r["ped_live"] & (step > WALKING)
+    per = np.array([np.median(s[m]) if m.any() else np.nan for s, m in zip(step, moving, strict=True)])
+    return _summary(per)
+
+
+def free_acceleration(policy: JointPolicy, pop: Population, n: int = 60, seed: int = 0,
+                      veh_x: float = 20.0, veh_speed: float = 1.5, config: SimConfig | None = None
+                      ) -> PaceResult:
+    """The vehicle's peak acceleration with nothing to yield to (module doc), m/s^2."""
+    cfg = config or policy.sim_config  # type: ignore[attr-defined]
+    g = cfg.geometry
+    start = StartState(ped_x=-15.0, ped_y=g.kerb_near_y - 3.0, ped_speed=0.0, ped_heading=0.0,
+                       veh_x=veh_x, veh_speed=veh_speed)
+    r = _rollout(policy, cfg, pop, start, n, seed, hold="ped")
+    acc = np.where(r["veh_live"], r["veh_accel"], -np.inf)
+    per = acc.max(axis=1)
+    return _summary(np.where(np.isfinite(per), per, np.nan))
+
+
+def as_dict(r: PaceResult) -> dict[str, object]:
+    return dataclasses.asdict(r)
