@@ -14,7 +14,7 @@ left, on a collision (both terminate) or at the time limit (both truncate).
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -70,6 +70,29 @@ def check_seed(seed: object) -> int | None:
     if seed < 0:
         raise ValueError(f"reset(seed=...) must be an integer >= 0 or None, got {seed}")
     return int(seed)
+
+
+RESET_OPTIONS = ("start_state", "population")
+"""The keys ``reset(options=...)`` understands."""
+PROBE_OPTIONS = ("options",)
+"""Keys tolerated and ignored: PettingZoo's API test probes ``reset(options={"options": 1})``."""
+
+
+def check_reset_options(options: object) -> Mapping[str, Any]:
+    """``reset(options=...)``: None or a dict of ``RESET_OPTIONS`` keys.
+
+    Why strict: a misspelt key (``"start_sate"``) used to give a plain random reset, an
+    episode from the wrong start state with nothing said, and a string or list an
+    AttributeError. Unknown keys are a ValueError naming the key and the known ones."""
+    if options is None:
+        return {}
+    if not isinstance(options, Mapping):
+        raise ValueError(f"reset(options=...) must be a dict (keys {', '.join(RESET_OPTIONS)}) "
+                         f"or None, got {type(options).__name__} {options!r:.60}")
+    for key in options:
+        if key not in RESET_OPTIONS and key not in PROBE_OPTIONS:
+            raise ValueError(f"unknown reset option {key!r}; known: {', '.join(RESET_OPTIONS)}")
+    return options
 
 
 class CrossingEnv(ParallelEnv):
@@ -146,17 +169,19 @@ class CrossingEnv(ParallelEnv):
         """Options: ``start_state`` (a StartState, checked by ``check_start_state``) and
         ``population`` (a Population). ``seed``: None or an integer >= 0.
 
-        Other keys are ignored, as PettingZoo's API test expects of a ParallelEnv.
+        Everything is checked before anything changes (``check_reset_options``): a refused
+        reset leaves the episode under way, and the random stream, as they were.
         """
-        options = options or {}
-        pop = options.get("population", self.population)
+        opts = check_reset_options(options)
+        pop = opts.get("population", self.population)
         if pop is not None and not isinstance(pop, Population):
             raise ValueError(f"reset option 'population' must be a Population, got {type(pop)}")
-        if seed is not None or self.draws is None:
-            self.rng = np.random.default_rng(check_seed(seed))
-        start = options.get("start_state")
+        seed = check_seed(seed)
+        start = opts.get("start_state")
         if start is not None:
             start = check_start_state(as_start_state(start))
+        if seed is not None or self.draws is None:
+            self.rng = np.random.default_rng(seed)
         draws = self.draws = draw_episode(self.rng, self.start_sampler, self.config.max_steps,
                                   population=pop,
                                   start=start)

@@ -29,7 +29,7 @@ import gymnasium as gym
 import numpy as np
 
 from pedmujoco import registration
-from pedmujoco.env import PED, VEH, CrossingEnv
+from pedmujoco.env import PED, VEH, CrossingEnv, check_reset_options, check_seed
 from pedmujoco.params import Population
 from pedmujoco.policy import JointPolicy
 from pedmujoco.scripted import scripted_partner
@@ -98,13 +98,19 @@ class SingleAgentCrossingEnv(gym.Env):
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
               ) -> tuple[np.ndarray, dict[str, Any]]:
-        """Options as ``CrossingEnv.reset``: ``start_state``, ``population``."""
-        super().reset(seed=seed)
+        """Options as ``CrossingEnv.reset``: ``start_state``, ``population``; unknown keys and
+        options that are not a dict are a ValueError, and the refused reset changes nothing
+        (so it is checked here before Gymnasium's own ``reset`` reseeds ``np_random``)."""
+        check_reset_options(options)
+        check_seed(seed)
         obs, infos = self.env.reset(seed=seed, options=options)
+        super().reset(seed=seed)
         self._last_obs = dict(obs)
         return obs[self.agent], infos[self.agent]
 
     def step(self, action: Any) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
+        if self.env.draws is None:  # the wording of CrossingEnv.step
+            raise RuntimeError("step() called before the first reset(); call reset() first")
         if self.agent not in self.env.agents:
             raise RuntimeError("step() called after the learner's episode ended; call reset()")
         actions = {self.agent: action}
