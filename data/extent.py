@@ -2,7 +2,7 @@
 
 Why in the data layer: training derives a run's extent from its ``--data`` set, and
 evaluation and fitting check a run's saved extent against the set they are handed; both
-must count the same start states (each pair's first sample) the same way, so that the
+must count the same start states (every 2 s segment start, ``start_states``) the same way, so that the
 training error and the evaluation warning say the same numbers (docs/data-format.md
 "Scenario extent").
 """
@@ -11,11 +11,12 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 from data.canonical import InteractionSet
 from data.kde import PhysicalBounds, describe_outside
-from pedmujoco.extent import DEFAULT_EXTENT, ScenarioExtent
+from data.splits import segments
+from pedmujoco.extent import DEFAULT_EXTENT, EXTENT_LIMITS, ScenarioExtent
 from pedmujoco.start_states import StartState
 
 MARGIN = 0.10
@@ -28,9 +29,17 @@ ARRIVAL_FACTOR = 1.5  # an episode lasts at least 1.5 x the slowest arrival at t
 EXTENT_FEATURES = ("veh_x", "veh_speed", "ped_x")
 
 
+SEGMENT_S = 2.0
+"""s: the fitting segments' length (fitting.fit --segment's default); training starts episodes
+from every segment start of the data, with the clock at 0 as fitting does."""
+
+
 def start_states(s: InteractionSet) -> list[StartState]:
-    """Each pair's first sample as a start state (what the training KDE is fitted to)."""
-    return [p.start_state(0) for p in s.pairs]
+    """Every ``SEGMENT_S`` segment start of every pair (t = 0, 2 s, 4 s, ...): the states
+    training fits its KDE to and derives or checks its extent on. Why one function: training
+    counted these and evaluation each pair's first sample, so the same data were "17 of 18
+    start states" outside the extent in training's error and "6 of 6" in evaluation's warning."""
+    return [g.start_state() for g in segments(s, SEGMENT_S)]
 
 
 def extent_from_states(states: Sequence[StartState], base: ScenarioExtent = DEFAULT_EXTENT,
@@ -44,19 +53,40 @@ def extent_from_states(states: Sequence[StartState], base: ScenarioExtent = DEFA
     if not states:
         raise ValueError("extent from data: no start states")
     k = 1.0 + margin
-    veh_x = max(s.veh_x for s in states)
-    veh_speed = max(s.veh_speed for s in states)
-    ped_x = max(abs(s.ped_x) for s in states)
+    veh_x = _within_limit(states, "veh_x", lambda s: s.veh_x, "approach_length")
+    veh_speed = _within_limit(states, "veh_speed", lambda s: s.veh_speed, "veh_speed_limit")
+    ped_x = _within_limit(states, "ped_x", lambda s: abs(s.ped_x), "ped_zone")
     arrivals = [s.veh_x / s.veh_speed for s in states if s.veh_speed >= MIN_ARRIVAL_SPEED and s.veh_x > 0]
     arrival = max(arrivals, default=0.0)
     return dataclasses.replace(
         base,
-        approach_length=max(base.approach_length, _up(k * veh_x)),
-        veh_speed_limit=max(base.veh_speed_limit, _up(k * veh_speed)),
-        veh_speed_obs_max=max(base.veh_speed_obs_max, _up(k * veh_speed)),
-        ped_zone=max(base.ped_zone, _up(k * ped_x)),
-        time_limit=max(base.time_limit, _up(ARRIVAL_FACTOR * k * arrival)),
+        approach_length=max(base.approach_length, _grown(k * veh_x, "approach_length")),
+        veh_speed_limit=max(base.veh_speed_limit, _grown(k * veh_speed, "veh_speed_limit")),
+        veh_speed_obs_max=max(base.veh_speed_obs_max, _grown(k * veh_speed, "veh_speed_obs_max")),
+        ped_zone=max(base.ped_zone, _grown(k * ped_x, "ped_zone")),
+        time_limit=max(base.time_limit, _grown(ARRIVAL_FACTOR * k * arrival, "time_limit")),
     )
+
+
+def _within_limit(states: Sequence[StartState], feature: str, value: Callable[[StartState], float],
+                  field: str) -> float:
+    """The largest ``value`` of ``states``; one beyond the extent field's physical limit (the
+    start-state limit, ``pedmujoco.extent.EXTENT_LIMITS``) is a ValueError naming the feature:
+    no extent can hold it, and reset would refuse such a start."""
+    hi, unit, _ = EXTENT_LIMITS[field]
+    values = [value(s) for s in states]
+    beyond = [v for v in values if v > hi]
+    if beyond:
+        raise ValueError(f"extent from data: {feature} up to {max(beyond)} {unit} in {len(beyond)} of "
+                         f"{len(values)} start states, beyond the physical limit {hi} {unit} "
+                         "(PHYSICAL_LIMITS); such a start state is a unit slip or not of this site")
+    return max(values)
+
+
+def _grown(x: float, field: str) -> float:
+    """``x`` rounded up, the margin cut at the field's physical limit (data at 95 m give a 100 m
+    approach, not 104.5 m, which no start state may have)."""
+    return min(_up(x), EXTENT_LIMITS[field][0])
 
 
 def _up(x: float) -> float:

@@ -17,6 +17,40 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
+# Plausibility limits of a start state (SI), also the extent's upper bounds. Loose on
+# purpose: real pedestrians start 13 m behind the kerb and run at 3 m/s (DUT), beyond the
+# observation tables, which saturate but still work. What they refuse is a unit slip or a
+# garbage value. ``pedmujoco.start_states.START_LIMITS`` is this table.
+PHYSICAL_LIMITS: dict[str, tuple[float, float]] = {
+    "ped_x": (-100.0, 100.0),  # m from the crossing point; the road model is 80 m long
+    "ped_y": (-100.0, 100.0),  # m
+    "veh_x": (-100.0, 100.0),  # m
+    "ped_speed": (0.0, 12.5),  # m/s, above the fastest human sprint
+    "veh_speed": (0.0, 60.0),  # m/s, the canonical format's MAX_SPEED
+    "veh_accel": (-10.0, 10.0),  # m/s^2, about 1 g: beyond what brakes or engines give
+}
+
+MAX_TIME_LIMIT = 600.0
+"""s: the longest episode an extent may ask for. A data set's derived time limit stays below
+about 165 s (a vehicle 100 m out at the 1 m/s that counts, x 1.5 x 1.1); each env holds its
+noise for every step of the episode, so 1e9 s would be a MemoryError, not a run."""
+
+EXTENT_LIMITS: dict[str, tuple[float, str, str]] = {
+    "approach_length": (PHYSICAL_LIMITS["veh_x"][1], "m", "start_state.veh_x"),
+    "approach_min": (PHYSICAL_LIMITS["veh_x"][1], "m", "start_state.veh_x"),
+    "veh_x_obs_margin": (PHYSICAL_LIMITS["veh_x"][1], "m", "start_state.veh_x"),
+    "veh_speed_min": (PHYSICAL_LIMITS["veh_speed"][1], "m/s", "start_state.veh_speed"),
+    "veh_speed_max": (PHYSICAL_LIMITS["veh_speed"][1], "m/s", "start_state.veh_speed"),
+    "veh_speed_limit": (PHYSICAL_LIMITS["veh_speed"][1], "m/s", "start_state.veh_speed"),
+    "veh_speed_obs_max": (PHYSICAL_LIMITS["veh_speed"][1], "m/s", "start_state.veh_speed"),
+    "ped_zone": (PHYSICAL_LIMITS["ped_x"][1], "m", "start_state.ped_x"),
+    "time_limit": (MAX_TIME_LIMIT, "s", "MAX_TIME_LIMIT"),
+}
+"""Extent field -> (upper bound, unit, where it comes from). Why the start-state limits: an
+extent whose approach a start state may not have (``--extent '{"approach_length": 1e9}'``
+once trained with vehicles 8e8 m away while reset refused one at 101 m) is one set of
+limits for both, so a start state at the extent's edge is always one reset accepts."""
+
 
 @dataclass(frozen=True)
 class ScenarioExtent:
@@ -46,6 +80,10 @@ class ScenarioExtent:
             v = getattr(self, f.name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0 or v == float("inf"):
                 raise ValueError(f"ScenarioExtent.{f.name} must be a finite number > 0, got {v!r}")
+            hi, unit, source = EXTENT_LIMITS[f.name]
+            if v > hi:
+                raise ValueError(f"ScenarioExtent.{f.name} = {v:g} {unit} is above {hi} {unit}, the "
+                                 f"physical limit ({source}, PHYSICAL_LIMITS)")
         if self.approach_min > self.approach_length:
             raise ValueError(f"ScenarioExtent.approach_min={self.approach_min} must be <= "
                              f"approach_length={self.approach_length}")

@@ -12,7 +12,7 @@ from typing import NamedTuple, Protocol
 
 import numpy as np
 
-from pedmujoco.extent import ScenarioExtent
+from pedmujoco.extent import PHYSICAL_LIMITS, ScenarioExtent
 from pedmujoco.geometry import SiteGeometry
 
 
@@ -94,17 +94,9 @@ def as_start_state(obj: object) -> StartState:
                          f"{', '.join(StartState._fields)}): {e}") from None
 
 
-# Plausibility limits of a start state (SI). Loose on purpose: real pedestrians start
-# 13 m behind the kerb and run at 3 m/s (DUT), beyond the observation tables, which
-# saturate but still work. What they refuse is a unit slip or a garbage value.
-START_LIMITS: dict[str, tuple[float, float]] = {
-    "ped_x": (-100.0, 100.0),  # m from the crossing point; the road model is 80 m long
-    "ped_y": (-100.0, 100.0),  # m
-    "veh_x": (-100.0, 100.0),  # m
-    "ped_speed": (0.0, 12.5),  # m/s, above the fastest human sprint
-    "veh_speed": (0.0, 60.0),  # m/s, the canonical format's MAX_SPEED
-    "veh_accel": (-10.0, 10.0),  # m/s^2, about 1 g: beyond what brakes or engines give
-}
+START_LIMITS: dict[str, tuple[float, float]] = PHYSICAL_LIMITS
+"""Plausibility limits of a start state (field -> (low, high), SI): the one table the
+extent's upper bounds come from too (``pedmujoco.extent.PHYSICAL_LIMITS``, why each)."""
 
 
 def check_start_state(s: StartState,

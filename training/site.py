@@ -19,19 +19,22 @@ from pathlib import Path
 from typing import Any
 
 from data.canonical import load_set, meta_path
-from data.extent import describe, extent_from_states, outside_extent, outside_physical
+from data.canonical_checks import read_text
+from data.extent import (
+    SEGMENT_S,
+    describe,
+    extent_from_states,
+    outside_extent,
+    outside_physical,
+    start_states,
+)
 from data.kde import PhysicalBounds, StartStateKDE
 from data.sim_config import speed_belief_sds
-from data.splits import segments
 from pedmujoco.extent import ScenarioExtent
 from pedmujoco.sim import SimConfig
 from pedmujoco.start_states import EmbeddedStartSampler, StartSampler
 from training.config import TrainConfig
 from training.run_dir import RunError
-
-SEGMENT_S = 2.0
-"""s: the fitting segments' length (fitting.fit --segment's default); training starts episodes
-from every segment start of the data, with the clock at 0 as fitting does."""
 
 
 @dataclass
@@ -53,7 +56,13 @@ def parse_extent(text: str) -> ScenarioExtent | None:
         path = Path(text)
         if not path.is_file():
             raise RunError(f"--extent {text!r}: neither 'default', a JSON object nor a file")
-        where, text = f"--extent {path}", path.read_text(encoding="utf-8")
+        where = f"--extent {path}"
+        try:  # UTF-8 with or without a byte-order mark, as the data files (issue 30, item 20)
+            text = read_text(path)
+        except ValueError as e:  # DataFormatError: names the file, row and byte
+            raise RunError(f"--extent {e}") from e
+        except OSError as e:
+            raise RunError(f"{where}: cannot read: {e.strerror or e}") from e
     try:
         d = json.loads(text)
     except json.JSONDecodeError as e:
@@ -85,8 +94,9 @@ def training_site(cfg: TrainConfig, resumed: ScenarioExtent | None = None) -> Si
     except ValueError as e:  # DataFormatError is a ValueError and names file/row/column
         raise RunError(f"--data {path}: not a valid canonical data set: {e}") from e
     # Every 2 s segment start (t = 0, 2 s, 4 s, ...), the states fitting starts rollouts from
-    # (docs/environment.md "Start states"); the extent is derived from the same states.
-    states = [g.start_state() for g in segments(s, SEGMENT_S)]
+    # (docs/environment.md "Start states"); the extent is derived from the same states, and
+    # evaluation's warning counts them too (data.extent.start_states).
+    states = start_states(s)
     if not states:
         raise RunError(f"--data {path}: no pair is at least {SEGMENT_S} s long")
     if given is not None:
@@ -99,7 +109,10 @@ def training_site(cfg: TrainConfig, resumed: ScenarioExtent | None = None) -> Si
                            "given; widen --extent or leave it out to derive it from the data")
         extent = given
     else:
-        extent = extent_from_states(states)
+        try:
+            extent = extent_from_states(states)
+        except ValueError as e:  # a start state beyond the physical limits: no extent holds it
+            raise RunError(f"--data {path}: {e}") from e
     physical = outside_physical(states, extent)
     if physical:
         print(f"note: --data {path}: {describe(physical, len(states), extent)}; the start-state "
