@@ -27,6 +27,7 @@ import math
 import sys
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass
+from itertools import product
 from pathlib import Path
 from typing import Any
 
@@ -40,7 +41,7 @@ from fitting.evaluate import EvaluationError
 from fitting.evaluate import load_policy as _load
 from fitting.objective import OBJECTIVES, Objective
 from pedmujoco.atomic import atomic_path, atomic_write_text
-from pedmujoco.destinations import check_out_folder
+from pedmujoco.destinations import check_out_folder, check_resume_context
 from pedmujoco.params import PARAM_FLOORS, PARAM_RANGES, population_keys
 from pedmujoco.variants import get_variant
 
@@ -150,10 +151,9 @@ def policy_for_fit(run: RunSpec, data: Any) -> Any:
     if run.spec in ("replay",) or run.spec.startswith("random:"):
         raise FitError(f"--run {run.spec!r}: cannot be fitted (no population, or no fixed policy)")
     try:
-        policy = _load(run.label, run.spec, data)
+        return _load(run.label, run.spec, data)
     except EvaluationError as e:
         raise FitError(f"--run {run.spec}: {e}") from e
-    return policy
 
 
 def load_data(path: str, segment_s: float) -> Any:
@@ -189,11 +189,6 @@ def make_objective(policy: Any, data: Any, repeats: int, seed: int, segment_s: f
 # --------------------------------------------------------------------------- outputs
 
 
-def _atomic_savefig(fig: Any, path: Path) -> None:
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=120)
-
-
 def convergence_plot(result: BOResult, n_initial: int, path: Path, title: str = "") -> None:
     """Every evaluation's NLL and the best so far; the shaded part is the random start."""
     y = np.array([e.nll for e in result.evaluations])
@@ -202,12 +197,11 @@ def convergence_plot(result: BOResult, n_initial: int, path: Path, title: str = 
     ax.axvspan(0.5, min(n_initial, len(y)) + 0.5, color="0.92", label="random initial points")
     ax.plot(it, y, ".", ms=3, color="0.5", label="evaluation")
     ax.plot(it, np.minimum.accumulate(y), "-", color="C0", label="best so far")
-    ax.set_xlabel("evaluation")
-    ax.set_ylabel("composite NLL (nats)")
-    ax.set_title(title or "convergence")
+    ax.set(xlabel="evaluation", ylabel="composite NLL (nats)", title=title or "convergence")
     ax.legend(loc="upper right", fontsize=8)
     fig.tight_layout()
-    _atomic_savefig(fig, path)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=120)
     plt.close(fig)
 
 
@@ -233,13 +227,9 @@ def fit_one(objective: Callable[[dict[str, float]], float], variant: str,
         convergence_plot(res, settings.n_initial, out / "convergence.png", f"{label} ({variant})")
     write_json(out / "result.json", res.to_json())
     write_json(out / "fit.json", {
-        "variant": variant,
-        "fitted": list(bounds),
-        "bounds": {k: list(v) for k, v in bounds.items()},
-        "settings": asdict(settings),
-        "context": dict(context),
-        "timing_s": res.timing_s,
-        "optimiser_s_per_evaluation": res.optimiser_s,
+        "variant": variant, "fitted": list(bounds), "bounds": {k: list(v) for k, v in bounds.items()},
+        "settings": asdict(settings), "context": dict(context),
+        "timing_s": res.timing_s, "optimiser_s_per_evaluation": res.optimiser_s,
         "note": "" if bounds else f"variant {variant} has no non-policy parameter: scored once",
     })
     return res
@@ -274,14 +264,20 @@ def run(a: argparse.Namespace) -> dict[str, Any]:
                 "fold_seed": a.fold_seed}
 
     single = len(runs) == 1
+
+    def folder(label: str, fold: int | None) -> Path:
+        return (out if single else out / label) if fold is None else out / label / f"fold{fold}"
+
+    if a.resume:  # each folder continues its own fit only, all checked before any is written
+        for r, i in product(runs, [None] if a.folds is None else range(a.folds)):
+            check_resume_context(folder(r.label, i), ("fit.json", "checkpoint.json"), context(r.label, i))
     summary: dict[str, Any] = {"runs": {r.label: {"spec": r.spec, "variant": variants[r.label]}
                                         for r in runs}}
     if a.folds is None:
         scores = {}
         for r in runs:
-            d = out if single else out / r.label
             obj = make_objective(policies[r.label], data, a.repeats, a.seed, a.segment, a.objective)
-            res = fit_one(obj, variants[r.label], bounds[r.label], settings, d, a.resume,
+            res = fit_one(obj, variants[r.label], bounds[r.label], settings, folder(r.label, None), a.resume,
                           context(r.label, None), progress, r.label)
             scores[r.label] = res.nll
             summary["runs"][r.label].update(best=res.best, nll=res.nll)
@@ -305,7 +301,7 @@ def run(a: argparse.Namespace) -> dict[str, Any]:
         for r in runs:
             obj = make_objective(policies[r.label], train, a.repeats, a.seed, a.segment, a.objective)
             res = fit_one(obj, variants[r.label], bounds[r.label], settings,
-                          out / r.label / f"fold{i}", a.resume, context(r.label, i), progress,
+                          folder(r.label, i), a.resume, context(r.label, i), progress,
                           f"{r.label} fold {i}")
             score = make_objective(policies[r.label], test, a.repeats, a.seed, a.segment, a.objective)
             entry["train"][r.label] = res.nll
@@ -336,9 +332,8 @@ def folds_table(summary: Mapping[str, Any]) -> str:
         cells = " | ".join(f"{f['test'][r]:.4f}" for f in folds)
         ms = f"{s['test_nll_mean']:.4f} ± {s['test_nll_sd']:.4f}"
         lines.append(f"| {r} | {s['variant']} | {cells} | {ms} |")
-    lines.append("")
-    lines.append("Validation composite NLL (nats; lower is better), parameters fitted on the other folds.")
-    lines.append("")
+    lines += ["", "Validation composite NLL (nats; lower is better), parameters fitted on the other "
+              "folds.", ""]
     for f in folds:
         lines.append(f"- fold {f['fold']} ranking: {' < '.join(f['ranking'])}")
     lines.append(f"- ranking by mean: {' < '.join(summary['ranking'])}"

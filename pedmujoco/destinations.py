@@ -9,9 +9,12 @@ minutes of work, and none may delete what a folder already holds (issue 12, item
 
 from __future__ import annotations
 
+import json
 import os
 import sys
+from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 
 class DestinationError(ValueError):
@@ -75,3 +78,26 @@ def check_out_folder(path: str | os.PathLike[str], what: str, resume: bool | Non
             raise DestinationError(f"{e}{hint}") from None
     check_writable(p, what)
     return p
+
+
+def check_resume_context(folder: Path, records: Sequence[str], context: Mapping[str, Any],
+                         what: str = "--resume") -> None:
+    """A folder resumed must hold the job these arguments describe: every record file in it
+    (JSON with a ``"context"`` object) agrees with ``context`` on the keys both have.
+
+    Why: ``fitting.fit --resume`` of a parameter-less NC run into a VMC fit's folder once
+    overwrote its result.json and fit.json while checkpoint.json stayed VMC's. A missing or
+    unreadable record is skipped (its own reader names a corrupt one); a differing one is a
+    DestinationError naming the file and each differing key, before anything is written."""
+    now = json.loads(json.dumps(dict(context)))
+    for name in records:
+        f = folder / name
+        try:
+            had = dict(json.loads(f.read_text(encoding="utf-8"))["context"])
+        except (OSError, ValueError, TypeError, KeyError):
+            continue
+        diff = [f"{k} {had[k]!r}, not {now[k]!r}" for k in now if k in had and had[k] != now[k]]
+        if diff:
+            raise DestinationError(f"{what}: {f} is another job's ({'; '.join(diff)}); nothing was "
+                                   "written. Resume with the arguments it was made with, or give a "
+                                   "new --out")
