@@ -33,6 +33,7 @@ import shutil
 import sys
 import tempfile
 import warnings
+import zipfile
 from collections.abc import Sequence
 from importlib import metadata
 from pathlib import Path
@@ -43,6 +44,8 @@ from stable_baselines3 import SAC
 from stable_baselines3.common.torch_layers import FlattenExtractor
 from torch import nn
 
+from pedmujoco.atomic import current_umask
+from pedmujoco.destinations import DestinationError, check_out_folder
 from pedmujoco.env import PED, VEH, action_spaces
 from pedmujoco.observations import Feature, pedestrian_features, vehicle_features
 from pedmujoco.params import ALL_PARAM_NAMES, PARAM_RANGES, Population
@@ -208,10 +211,12 @@ def read_population(path: Path) -> Population:
 
 # ---------------------------------------------------------------------------- writing
 def check_new_or_empty(out: Path) -> None:
-    if out.exists() and not out.is_dir():
-        raise ExportError(f"--out {out} exists and is not a folder; nothing was written")
-    if out.is_dir() and any(out.iterdir()):
-        raise ExportError(f"--out {out} is not empty; nothing was written. Choose a new or empty folder")
+    """``--out`` new or empty, not the working folder (``--out .`` once ended in an OSError from
+    removing it) and writable, before any work: the checks every command makes."""
+    try:
+        check_out_folder(out, "--out")
+    except DestinationError as e:
+        raise ExportError(str(e)) from None
 
 
 def export_run(run_dir: str | Path, out: str | Path, population: Population | None = None,
@@ -223,12 +228,16 @@ def export_run(run_dir: str | Path, out: str | Path, population: Population | No
         policy = load_run(run_dir)
     except RunError as e:
         raise ExportError(str(e)) from e
+    except (ValueError, OSError, zipfile.BadZipFile) as e:  # SB3 on a truncated or corrupt zip
+        raise ExportError(f"{run_dir}: its policies cannot be loaded ({type(e).__name__}: {e}); "
+                          "nothing was written") from e
     if population is None:
         population, population_source = Population.midpoint(), "midpoint of the paper's ranges (no fit given)"
     source = population_source or "given"
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".tmp_{out.name}_"))
     try:
+        tmp.chmod(0o777 & ~current_umask())  # mkdtemp's 0700, as a mkdir would have made it
         for agent in AGENTS:
             _write_agent(tmp, agent, policy, population, source)
         if out.exists():
@@ -272,7 +281,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         pop = read_population(a.population) if a.population is not None else None
         out = export_run(a.run_dir, a.out, pop, f"fit result {a.population}" if pop else None)
     except ExportError as e:
-        print(f"training.export: {e}", file=sys.stderr)
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except OSError as e:  # the place turned out not writable, disk full: no traceback
+        print(f"error: --out {a.out}: cannot write the export ({e.strerror or e}"
+              f"{': ' + str(e.filename) if e.filename else ''}); nothing was written", file=sys.stderr)
         return 2
     print(f"wrote {', '.join(sorted(f.name for f in out.iterdir()))} to {out}")
     return 0
