@@ -12,6 +12,7 @@ because the upstream files hold such cells and the other events are good.
 
 from __future__ import annotations
 
+import io
 import math
 import os
 from collections.abc import Sequence
@@ -86,6 +87,35 @@ def _cell(text: str) -> float:
         return math.nan
 
 
+UTF16_BOMS = (b"\xff\xfe", b"\xfe\xff")
+
+
+def read_text(path: Path) -> str:
+    """The file's text: UTF-8, with or without a byte-order mark. Anything else is a
+    DataFormatError naming the file, the row and (for a bad byte) the column.
+
+    Why: a spreadsheet's "Unicode text" export is UTF-16; its byte-order mark used to give a
+    bare UnicodeDecodeError naming no file, and without one its NUL bytes decode as UTF-8 and
+    gave "cell beyond the 13 data cells is not empty: '\\x00'"."""
+    data = path.read_bytes()
+    nul = data.find(b"\x00")
+    if data.startswith(UTF16_BOMS) or nul >= 0:
+        bom = data.startswith(UTF16_BOMS)
+        row = 1 if bom else data.count(b"\n", 0, nul) + 1
+        raise DataFormatError(f"{path}: row {row}: {'a UTF-16 byte-order mark' if bom else 'a NUL byte'}: "
+                              "not UTF-8 text (UTF-16, as a spreadsheet's 'Unicode text' export "
+                              "writes?); save it as UTF-8")
+    body = data[3:] if data.startswith(b"\xef\xbb\xbf") else data
+    try:
+        return body.decode("utf-8")
+    except UnicodeDecodeError as e:
+        row = body.count(b"\n", 0, e.start) + 1
+        k = body.count(b"\t", body.rfind(b"\n", 0, e.start) + 1, e.start)  # cells before the byte
+        column = repr(COLUMNS[k]) if k < len(COLUMNS) else str(k)
+        raise DataFormatError(f"{path}: row {row}, column {column}: byte 0x{body[e.start]:02x} is "
+                              "not UTF-8 (save the file as UTF-8)") from None
+
+
 def read_file(path: Path) -> list[RawEvent]:
     """All events of one CQUT file. Structural problems raise DataFormatError
     (file, row, column); bad values in used cells mark the event's ``defect``."""
@@ -94,7 +124,7 @@ def read_file(path: Path) -> list[RawEvent]:
     first_row: dict[int, int] = {}
     defect: dict[int, tuple[str, str]] = {}
     last: int | None = None
-    with open(path, encoding="utf-8-sig", newline="") as f:
+    with io.StringIO(read_text(path), newline="") as f:  # lines split as open(newline="") does
         for row_no, line in enumerate(f, start=1):
             line = line.rstrip("\r\n")
             if not line.strip():
