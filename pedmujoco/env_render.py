@@ -38,7 +38,8 @@ class LiveRenderer:
     def __init__(self, sim: BatchSim, width: int = R.DEFAULT_WIDTH, height: int = R.DEFAULT_HEIGHT
                  ) -> None:
         self.sim = sim
-        self.scene = CrossingScene(sim.cfg.geometry, sim.cfg.dims)
+        self.scene = CrossingScene(sim.cfg.geometry, sim.cfg.dims,
+                                   stripes=sim.cfg.right_of_way == "zebra")  # none: a plain road
         R._soften_headlight(self.scene.model)  # the renderer's own model only
         self.renderer = R.make_renderer(self.scene.model, width, height)
 

@@ -117,7 +117,8 @@ class EpisodeRenderer:
     def __init__(self, trace: EpisodeTrace, width: int = DEFAULT_WIDTH,
                  height: int = DEFAULT_HEIGHT) -> None:
         self.trace = trace
-        self.scene = CrossingScene(trace.config.geometry, trace.config.dims)
+        self.scene = CrossingScene(trace.config.geometry, trace.config.dims,
+                                   stripes=trace.config.right_of_way == "zebra")  # none: a plain road
         _soften_headlight(self.scene.model)
         self.width, self.height = width, height
         self.renderer = make_renderer(self.scene.model, width, height)

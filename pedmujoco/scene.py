@@ -41,9 +41,11 @@ def scene_xml_path() -> Path:
 
 
 def build_spec(
-    geometry: SiteGeometry | None = None, dims: AgentDims | None = None
+    geometry: SiteGeometry | None = None, dims: AgentDims | None = None, stripes: bool = True
 ) -> mujoco.MjSpec:
-    """Load the MJCF and rewrite every dimension from ``geometry`` and ``dims``."""
+    """Load the MJCF and rewrite every dimension from ``geometry`` and ``dims``. ``stripes``
+    False: a plain road without zebra stripes (``SimConfig.right_of_way == "none"``); the
+    stripes have no contacts, so only the picture changes."""
     g = geometry or SiteGeometry()
     a = dims or AgentDims()
     spec = mujoco.MjSpec.from_file(str(scene_xml_path()))
@@ -74,7 +76,7 @@ def build_spec(
     material = template.material
     for geom in [gm for gm in spec.geoms if gm.name.startswith("zebra_stripe_")]:
         spec.delete(geom)
-    n_stripes = max(1, int((g.kerb_far_y - g.kerb_near_y) // (2 * g.stripe_width)))
+    n_stripes = max(1, int((g.kerb_far_y - g.kerb_near_y) // (2 * g.stripe_width))) if stripes else 0
     world = spec.worldbody
     for i in range(n_stripes):
         y = g.kerb_near_y + (2 * i + 0.5) * g.stripe_width + g.stripe_width / 2
@@ -111,10 +113,11 @@ class CrossingScene:
     Heading convention: from +y, positive towards +x; MuJoCo yaw = -heading.
     """
 
-    def __init__(self, geometry: SiteGeometry | None = None, dims: AgentDims | None = None):
+    def __init__(self, geometry: SiteGeometry | None = None, dims: AgentDims | None = None,
+                 stripes: bool = True):
         self.geometry = geometry or SiteGeometry()
         self.dims = dims or AgentDims()
-        self.spec = build_spec(self.geometry, self.dims)
+        self.spec = build_spec(self.geometry, self.dims, stripes)
         self.model = self.spec.compile()
         self.data = mujoco.MjData(self.model)
         m = self.model

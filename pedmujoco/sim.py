@@ -122,6 +122,7 @@ class BatchSim:
         # Per-step constants as arrays (pedmujoco.numeric): action bounds, dt.
         self.action_bounds = action_bounds(variant, c)
         self._dt = const(c.dt)
+        self._reward = c.reward_in_force()  # the right of way's terms (SimConfig.right_of_way)
         # Both agents' beliefs in one bank, one axis per PERCEIVED coordinate.
         self.belief = BatchKalman(n, len(PERCEIVED), c.dt,
                                   (c.veh_accel_sd, c.ped_accel_sd, c.ped_accel_sd))
@@ -332,7 +333,7 @@ class BatchSim:
         ev = detect_events(c.geometry, c.dims, self.ped_x, self.ped_y, self.veh_x, collided, ped_live,
                            veh_live, self.ped_done, self.veh_in_zone, self.nonyield_given)
         costs = episode_costs(self.variant, self.episode_value, self.veh_accel, c.dt, veh_live)
-        ped_terms, veh_terms = reward_terms(c.reward, self.t, ev, dy, effort, ped_live, veh_live, costs)
+        ped_terms, veh_terms = reward_terms(self._reward, self.t, ev, dy, effort, ped_live, veh_live, costs)
         end = terminate(ev, live, ped_live, veh_live, self.steps, c.max_steps, self.ped_done,
                         self.veh_done, self.collided, self.ended)
         self.veh_in_zone, self.nonyield_given = ev.veh_in_zone, ev.nonyield_given

@@ -24,6 +24,8 @@ from pedmujoco.variants import Variant
 INITIAL_BELIEFS = ("fixation", "paper")
 LEGACY_INITIAL_BELIEF = "paper"
 """What a saved config without ``initial_belief`` (written before the field existed) ran with."""
+RIGHTS_OF_WAY = ("zebra", "none")
+"""The values of ``SimConfig.right_of_way``; a saved config without it ran as ``"zebra"``."""
 
 
 @dataclass(frozen=True)
@@ -56,15 +58,31 @@ class SimConfig:
     reward: RewardConfig = field(default_factory=RewardConfig)
     extent: ScenarioExtent = field(default_factory=ScenarioExtent)
     # the scenario's extent: start-state bounds, observation ranges (runs without one: default)
+    right_of_way: str = "zebra"
+    """Who has priority at the crossing: "zebra" = the pedestrian (the driver's non-yield
+    penalty, the pedestrian's off-zebra cost; every run before the setting), "none" = nobody
+    (both terms 0, no stripes drawn: a plain road). Not observed: each setting is trained on
+    its own (docs/environment.md "Right of way")."""
 
     def __post_init__(self) -> None:
         if self.initial_belief not in INITIAL_BELIEFS:
             raise ValueError(f"SimConfig.initial_belief must be one of {INITIAL_BELIEFS}, "
                              f"got {self.initial_belief!r}")
+        if self.right_of_way not in RIGHTS_OF_WAY:
+            raise ValueError(f"SimConfig.right_of_way must be one of {RIGHTS_OF_WAY}, "
+                             f"got {self.right_of_way!r}")
 
     @property
     def max_steps(self) -> int:
         return int(round(self.max_time / self.dt))
+
+    def reward_in_force(self) -> RewardConfig:
+        """The reward the simulator pays: ``reward`` under "zebra" (the same object, so the
+        arithmetic is today's bit for bit), with the two crossing-priority terms (``nonyield``,
+        ``off_crossing``) 0 under "none"; ``reward`` itself is saved unchanged either way."""
+        if self.right_of_way == "zebra":
+            return self.reward
+        return dataclasses.replace(self.reward, nonyield=0.0, off_crossing=0.0)
 
     def to_dict(self) -> dict[str, Any]:
         """Every field, the nested geometry / dims / reward as their own mappings (JSON-ready)."""
@@ -73,9 +91,9 @@ class SimConfig:
     @classmethod
     def from_dict(cls, d: Mapping[str, Any], where: str = "sim config") -> SimConfig:
         """Inverse of :meth:`to_dict`. Missing fields take today's defaults (older runs saved
-        fewer: a run without ``extent`` has the default one), except ``initial_belief``, which
-        takes the reading those runs were trained with (``LEGACY_INITIAL_BELIEF``); unknown fields
-        are an error naming ``where`` and the field."""
+        fewer: a run without ``extent`` has the default one, one without ``right_of_way`` is
+        "zebra"), except ``initial_belief``, which takes the reading those runs were trained with
+        (``LEGACY_INITIAL_BELIEF``); unknown fields are an error naming ``where`` and the field."""
         nested: dict[str, type] = {"geometry": SiteGeometry, "dims": AgentDims, "reward": RewardConfig,
                                    "extent": ScenarioExtent}
         known = {f.name for f in dataclasses.fields(cls)}
@@ -87,6 +105,11 @@ class SimConfig:
             if name == "initial_belief":
                 if value not in INITIAL_BELIEFS:
                     raise ValueError(f"{where}.initial_belief: expected one of {INITIAL_BELIEFS}, "
+                                     f"got {value!r}")
+                kw[name] = value
+            elif name == "right_of_way":
+                if value not in RIGHTS_OF_WAY:
+                    raise ValueError(f"{where}.right_of_way: expected one of {RIGHTS_OF_WAY}, "
                                      f"got {value!r}")
                 kw[name] = value
             elif name in nested:

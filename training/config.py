@@ -130,7 +130,8 @@ class TrainConfig:
     """Canonical data set (CSV with meta.json): its start-state KDE and site geometry; '' = embedded."""
     extent: str = ""
     """Scenario extent (pedmujoco.extent.ScenarioExtent): '' = derived from --data's start states
-    with 10% margins (the default extent without --data); 'default' = the paper's extent; or a
+    with 10% margins (the default extent without --data); 'default' = the paper's extent, 'leeds'
+    = the paper's Leeds traffic (pedmujoco.extent.EXTENT_PRESETS); or a
     JSON object or JSON file of extent fields, e.g. '{"approach_length": 100}' (missing fields:
     the default). Data start states outside an explicit extent are an error."""
     initial_belief: str = "fixation"
@@ -138,6 +139,10 @@ class TrainConfig:
     'fixation' = from a look at the vehicle (the default), 'paper' = the paper's literal gaze 0
     (docs/environment.md "Initial belief"). Saved with the run's simulation, so fitting and
     evaluation of the run start their rollouts the same way."""
+    right_of_way: str = "zebra"
+    """Crossing priority (SimConfig.right_of_way): 'zebra' = the pedestrian's (the driver's
+    non-yield penalty, the off-zebra cost; runs before the setting), 'none' = nobody's (both
+    terms 0). Not observed: each setting is its own run (docs/environment.md "Right of way")."""
     tensorboard: bool = True
     """Write SB3's and the trainer's scalars for both agents to RUN/tensorboard/<agent>
     (training.tb_log); --no-tensorboard turns it off."""

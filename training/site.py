@@ -30,8 +30,9 @@ from data.extent import (
 )
 from data.kde import PhysicalBounds, StartStateKDE
 from data.sim_config import speed_belief_sds
-from pedmujoco.extent import ScenarioExtent
+from pedmujoco.extent import EXTENT_PRESETS, ScenarioExtent
 from pedmujoco.sim import SimConfig
+from pedmujoco.sim_config import RIGHTS_OF_WAY
 from pedmujoco.start_states import EmbeddedStartSampler, StartSampler
 from training.config import TrainConfig
 from training.run_dir import RunError
@@ -45,17 +46,19 @@ class Site:
 
 
 def parse_extent(text: str) -> ScenarioExtent | None:
-    """``--extent``: '' -> None (derive), 'default', a JSON object or a JSON file of fields."""
+    """``--extent``: '' -> None (derive), a preset's name ('default', 'leeds':
+    ``pedmujoco.extent.EXTENT_PRESETS``), a JSON object or a JSON file of fields."""
     text = text.strip()
     if not text:
         return None
-    if text == "default":
-        return ScenarioExtent()
+    if text in EXTENT_PRESETS:
+        return EXTENT_PRESETS[text]
     where = "--extent"
     if not text.startswith("{"):
         path = Path(text)
         if not path.is_file():
-            raise RunError(f"--extent {text!r}: neither 'default', a JSON object nor a file")
+            raise RunError(f"--extent {text!r}: neither a preset ({', '.join(EXTENT_PRESETS)}), "
+                           "a JSON object nor a file")
         where = f"--extent {path}"
         try:  # UTF-8 with or without a byte-order mark, as the data files (issue 30, item 20)
             text = read_text(path)
@@ -83,8 +86,11 @@ def training_site(cfg: TrainConfig, resumed: ScenarioExtent | None = None) -> Si
     ``resumed``: the extent a resumed run saved (runs from before extents: the default),
     used as it is; data outside it are warned about, not refused (the run is under way)."""
     given = resumed or parse_extent(cfg.extent)
+    if cfg.right_of_way not in RIGHTS_OF_WAY:
+        raise RunError(f"--right-of-way {cfg.right_of_way!r}: expected one of {', '.join(RIGHTS_OF_WAY)}")
     if not cfg.data:
-        sim_cfg = _sim_config(given or ScenarioExtent(), initial_belief=cfg.initial_belief)
+        sim_cfg = _sim_config(given or ScenarioExtent(), initial_belief=cfg.initial_belief,
+                              right_of_way=cfg.right_of_way)
         return Site(sim_cfg, EmbeddedStartSampler(sim_cfg.geometry, extent=sim_cfg.extent))
     path = Path(cfg.data)
     if not path.is_file():
@@ -125,7 +131,8 @@ def training_site(cfg: TrainConfig, resumed: ScenarioExtent | None = None) -> Si
         fixed = ", ".join(f"{k} = {v:g}" for k, v in kde.fixed.items())
         print(f"note: --data {path}: constant in the data, held fixed (not in the KDE): {fixed}",
               file=sys.stderr)
-    sim_cfg = _sim_config(extent, geometry=s.site, initial_belief=cfg.initial_belief, **speed_belief_sds(s))
+    sim_cfg = _sim_config(extent, geometry=s.site, initial_belief=cfg.initial_belief,
+                          right_of_way=cfg.right_of_way, **speed_belief_sds(s))
     if abs(s.dt - sim_cfg.dt) > 1e-9:
         print(f"note: data set dt {s.dt} s differs from the control step {sim_cfg.dt} s; "
               "only its start states are used", file=sys.stderr)
