@@ -123,3 +123,14 @@ class ScenarioExtent:
 
 
 DEFAULT_EXTENT = ScenarioExtent()
+
+EXTENT_PRESETS: dict[str, ScenarioExtent] = {
+    "default": DEFAULT_EXTENT,
+    # The paper's Leeds traffic (issue 28): vehicles 30-100 m upstream at 11-15.5 m/s (40-56
+    # km/h), observed up to 17 m/s, 25 s episodes: issue 28's trial extent but for its 110 m
+    # approach, above the 100 m start-state limit (PHYSICAL_LIMITS). The crossing experiments
+    # refuse the cells beyond it (35 mph x 6.5-7 s, 50 km/h x 7.5-8 s).
+    "leeds": ScenarioExtent(approach_length=100.0, approach_min=30.0, veh_speed_min=11.0,
+                            veh_speed_max=15.5, veh_speed_obs_max=17.0, time_limit=25.0),
+}
+"""Named extents (``--extent NAME`` in training and the crossing experiments)."""
