@@ -146,9 +146,11 @@ class BCPolicy:
         self.dt = float(dt)
         self.ped_net, self.veh_net = ped_net.eval(), veh_net.eval()
         self.ped_scaling, self.veh_scaling = ped_scaling, veh_scaling
-        self.ped_norm = Normaliser(pedestrian_features(NC))
-        self.veh_norm = Normaliser(vehicle_features(NC))
         cfg = config or SimConfig(dt=self.dt)
+        # The observations are scaled by the extent it is simulated in (a leeds road is 110 m
+        # long), so they are read back with the same tables.
+        self.ped_norm = Normaliser(pedestrian_features(NC, cfg.extent))
+        self.veh_norm = Normaliser(vehicle_features(NC, cfg.extent))
         self._plo, self._phi, self._vlo, self._vhi = action_bounds(cfg)
 
     @staticmethod
