@@ -108,10 +108,10 @@ def load_model(path: str, ns: argparse.Namespace) -> tuple[JointPolicy, SimConfi
                                   right_of_way=ns.right_of_way)
         return load_policy(path, config=cfg), cfg
     policy = load_policy(path)
-    cfg = getattr(policy, "sim_config", None)
-    if not isinstance(cfg, SimConfig):
+    saved = getattr(policy, "sim_config", None)  # a SAC run's own simulation
+    if not isinstance(saved, SimConfig):
         raise ExperimentError(f"{path}: neither a SAC run nor a BC folder")
-    return policy, cfg
+    return policy, saved
 
 
 def run(ns: argparse.Namespace) -> dict[str, Any]:

@@ -3,7 +3,7 @@ Wilson bands, written atomically (``fitting.figures._save``: a crash leaves no h
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -86,4 +86,5 @@ def encounter_figure(tables: Mapping[str, Mapping[str, Any]], path: Path) -> Non
     _save(fig, path)
 
 
-FIGURES = {"gap-acceptance": gap_acceptance_figure, "encounter": encounter_figure}
+FIGURES: dict[str, Callable[[Mapping[str, Mapping[str, Any]], Path], None]] = {
+    "gap-acceptance": gap_acceptance_figure, "encounter": encounter_figure}

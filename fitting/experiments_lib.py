@@ -178,5 +178,6 @@ def simulate(policy: JointPolicy, cfg: SimConfig, cells: Sequence[Cell], ped: Pe
             sim.step(a_ped, a_veh)
             record()
     cell_idx = np.repeat(np.arange(len(cells)), episodes)
-    return Trajectories(cfg.dt, cell_idx, *(np.stack(rows[k], axis=1) for k in rows),
-                        collided=sim.collided.copy())
+    arrays = {k: np.stack(v, axis=1) for k, v in rows.items()}
+    return Trajectories(dt=cfg.dt, cell=cell_idx, ped_x=arrays["ped_x"], ped_y=arrays["ped_y"],
+                        veh_x=arrays["veh_x"], veh_speed=arrays["veh_speed"], collided=sim.collided.copy())

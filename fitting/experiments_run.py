@@ -12,7 +12,7 @@ message naming the extent (``fitting.experiments_lib.split_inside``); the others
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 from fitting.experiments_lib import (
@@ -79,4 +79,5 @@ def encounter(policy: JointPolicy, cfg: SimConfig, speed_kmh: float = ENCOUNTER_
             "yield_fraction": YIELD_FRACTION, "rows": encounter_rows(cells, m, tr.cell)}
 
 
-EXPERIMENTS = {"gap-acceptance": gap_acceptance, "encounter": encounter}
+EXPERIMENTS: dict[str, Callable[..., dict[str, Any]]] = {"gap-acceptance": gap_acceptance,
+                                                         "encounter": encounter}

@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -32,6 +33,7 @@ class GapRule:
     vehicle to pass; the driver keeps its speed. NC: the percept is the truth."""
 
     variant = NC
+    dt = 0.1  # s
 
     def __init__(self, cfg: SimConfig, g_star: float = G_STAR) -> None:
         self.norm = Normaliser(pedestrian_features(NC, cfg.extent))
@@ -111,7 +113,7 @@ def test_every_episode_is_seeded() -> None:
     assert json.dumps(a) == json.dumps(b)
 
 
-TINY = dict(n_envs=8, net_arch=(16, 16), batch_size=32, buffer_size=5_000, learning_starts=96,
+TINY: dict[str, Any] = dict(n_envs=8, net_arch=(16, 16), batch_size=32, buffer_size=5_000, learning_starts=96,
             train_every=1, gradient_steps=1, eval_every=160, eval_episodes=8, log_every=80,
             checkpoint_every=10_000, learner_processes=1, tensorboard=False)
 ROOT = Path(__file__).resolve().parents[1]
@@ -162,3 +164,9 @@ def test_the_command_on_bc_in_a_named_extent_and_its_refusals(tmp_path: Path, ca
                      "--gaps", "5,6"]) == 2
     err = capsys.readouterr().err
     assert "every cell is outside the run's extent" in err and "default (approach_length 30 m" in err
+
+
+def test_help_prints_and_exits_zero(capsys) -> None:  # type: ignore[no-untyped-def]
+    with pytest.raises(SystemExit) as e:
+        cli.main(["--help"])
+    assert e.value.code == 0 and "gap-acceptance" in capsys.readouterr().out
