@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any, NamedTuple
 
 from fitting.study_profiles import StudySettings
+from training.config import PRESETS, TrainConfig
 
 STAGES = ("train", "bc", "fit", "evaluate", "cv")
 BC = "BC"
@@ -68,6 +69,22 @@ def plan(st: StudySettings, tasks_dir: Path, dut_root: str | None = None) -> lis
                              "repeats": st.repeats, "segment_s": st.segment_s, "models": fm},
                             (f"bc-s{seed}-f{f}", *(f"fit-{v}-s{seed}-f{f}" for v in st.variants))))
     return out
+
+
+def train_config(s: dict[str, Any]) -> TrainConfig:
+    """The training run a train task's settings ``s`` make: the preset, then the study's
+    ``train`` overrides, then the task's variant, seed and data. Here (not in
+    ``fitting.study_tasks``) so the driver can check every run's settings before it
+    writes anything or starts Ray, without importing the training stack."""
+    over = dict(s["train"])
+    d: dict[str, Any] = dict(PRESETS[over.pop("preset", "fast")])
+    d.update(over)
+    if "net_arch" in d:
+        d["net_arch"] = tuple(d["net_arch"])
+    # One process and one thread per task: the study already keeps every CPU busy with its
+    # tasks (a learner process of its own would only compete; the run is the same either way).
+    d.setdefault("learner_processes", 1)
+    return TrainConfig(**d, variant=s["variant"], seed=int(s["seed"]), data=s["data"], torch_threads=1)
 
 
 def count_by_stage(tasks: list[Task]) -> dict[str, int]:

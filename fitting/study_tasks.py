@@ -26,12 +26,12 @@ from fitting.bo import BOSettings
 from fitting.evaluate import ModelSpec, evaluate, load_policy, load_population
 from fitting.fit import RunSpec, default_bounds, fit_one, make_objective, policy_for_fit, subset
 from fitting.rollout import full_segments, rollout
+from fitting.study_plan import train_config  # light: the driver checks the runs' settings with it
 from pedmujoco.atomic import atomic_write_bytes, atomic_write_json
 from pedmujoco.params import Population
 from training.bc import BCConfig, fit_bc, losses_csv, plot_losses
 from training.bc_io import save_bc
 from training.checkpoint import has_checkpoint
-from training.config import PRESETS, TrainConfig
 from training.run_dir import CHECKPOINT
 from training.sac import resume_run, start_run
 
@@ -49,20 +49,6 @@ def _data(path: str, fold: int | None = None, folds: int = 0, fold_seed: int = 0
 
 
 # --------------------------------------------------------------------------- train
-
-
-def train_config(s: dict[str, Any]) -> TrainConfig:
-    """The training run a train task's settings ``s`` make: the preset, then the study's
-    ``train`` overrides, then the task's variant, seed and data."""
-    over = dict(s["train"])
-    d: dict[str, Any] = dict(PRESETS[over.pop("preset", "fast")])
-    d.update(over)
-    if "net_arch" in d:
-        d["net_arch"] = tuple(d["net_arch"])
-    # One process and one thread per task: the study already keeps every CPU busy with its
-    # tasks (a learner process of its own would only compete; the run is the same either way).
-    d.setdefault("learner_processes", 1)
-    return TrainConfig(**d, variant=s["variant"], seed=int(s["seed"]), data=s["data"], torch_threads=1)
 
 
 def train_task(work: Path, s: dict[str, Any]) -> dict[str, Any]:
