@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -52,7 +53,13 @@ def _ms(vals: Sequence[float]) -> tuple[float, float | None]:
 
 
 def _read(path: Path) -> dict[str, Any] | None:
-    return json.loads(path.read_text(encoding="utf-8")) if path.is_file() else None
+    """A task's output document, or None when it is missing or unreadable (the driver
+    names such files and runs their task again; the report then leaves them out)."""
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return None
+    return doc if isinstance(doc, dict) else None
 
 
 def _own_params(pop: Mapping[str, float] | None, variant: str) -> dict[str, float]:
@@ -150,6 +157,27 @@ def _pm(m: Mapping[str, Any], k: str) -> str:
     return _f(m[k]) + ("" if m.get(f"{k}_sd") is None else f" ± {_f(m[f'{k}_sd'])}")
 
 
+def incomplete_line(incomplete: Sequence[str], state: Mapping[str, Any]) -> str:
+    """What is missing, by why: failed, skipped (a dependency did not finish), and not
+    finished (interrupted, never started, or gone from disk), which a re-run of the same
+    command continues. Calling them all "failed or skipped" sent users hunting for errors
+    an interrupted study never had."""
+    groups: dict[str, list[str]] = {"failed": [], "skipped": [], "other": []}
+    for tid in incomplete:
+        status = state["tasks"].get(tid, {}).get("status")
+        groups[status if status in ("failed", "skipped") else "other"].append(tid)
+    parts = []
+    if groups["failed"]:
+        parts.append(f"failed: {', '.join(groups['failed'])} (errors in study.json)")
+    if groups["skipped"]:
+        parts.append(f"skipped because a task they need did not finish: {', '.join(groups['skipped'])}")
+    if groups["other"]:
+        parts.append("not finished (interrupted, not started yet, or missing): "
+                     f"{', '.join(groups['other'])}; running the same `python -m fitting.study` "
+                     "command again continues them")
+    return "**Incomplete:** " + "; ".join(parts) + "."
+
+
 def report_markdown(st: StudySettings, res: Mapping[str, Any], state: Mapping[str, Any],
                     figs: Sequence[str]) -> str:
     models = res["models"]
@@ -161,7 +189,7 @@ def report_markdown(st: StudySettings, res: Mapping[str, Any], state: Mapping[st
          f"BO {st.iters} evaluations ({st.initial} random), {st.repeats} rollouts per 2 s segment, "
          f"{st.eval_repeats} per pair in the evaluation; training {st.train}.", ""]
     if res["incomplete"]:
-        L += [f"**Incomplete:** tasks that failed or were skipped: {', '.join(res['incomplete'])}.", ""]
+        L += [incomplete_line(res["incomplete"], state), ""]
     L += ["## Table 2: NLL, ADE, FDE (mean ± sd over seeds)", "", head]
     for k, lab in (("NLL", "NLL"), ("ADE", "ADE (m)"), ("FDE", "FDE (m)")):
         L.append(f"| {lab} | " + " | ".join(_pm(models[n], k) for n in names) + " |")
@@ -236,10 +264,12 @@ def write_report(out: Path, st: StudySettings, tasks: Sequence[Task], state: Map
     incomplete = sorted(set(state["tasks"]) - ok)
     sets: dict[str, dict[str, Any]] = {}
     for name in (MAIN, *(e[0] for e in st.eval_data)):
-        seeds = [s for s in st.seeds if f"evaluate-{name}-s{s}" in ok]
-        tables = [_read(tdir / f"evaluate-{name}-s{s}" / "table.json") for s in seeds]
-        sets[name] = {"models": model_table([t for t in tables if t], seeds),
-                      "real_outcomes": tables[0]["real_outcomes"] if tables and tables[0] else {}}
+        read = {s: _read(tdir / f"evaluate-{name}-s{s}" / "table.json") for s in st.seeds
+                if f"evaluate-{name}-s{s}" in ok}
+        seeds = [s for s, t in read.items() if t]  # a seed per table that exists and parses
+        tables = [read[s] for s in seeds]
+        sets[name] = {"models": model_table(tables, seeds),
+                      "real_outcomes": tables[0]["real_outcomes"] if tables else {}}
     cv: dict[int, list[dict[str, Any]]] = {}
     for f in range(st.folds):
         for s in st.seeds:
@@ -274,3 +304,29 @@ def write_report(out: Path, st: StudySettings, tasks: Sequence[Task], state: Map
                 figs.append(name)
     atomic_write_json(out / "results.json", res)
     atomic_write_text(out / "REPORT.md", report_markdown(st, res, state, figs))
+
+
+def report_only(out: Path, st: StudySettings, tasks: Sequence[Task], old: Mapping[str, Any]) -> int:
+    """``--report-only``: REPORT.md, results.json and figures/ from the tasks whole on disk;
+    study.json is left as it is. A task it calls finished that is gone or damaged is
+    reported as not finished, named on stderr, and the exit code is 1 (it once ended in
+    ``zip() argument 2 is shorter``: issue 30, item 10)."""
+    from fitting import study_store  # the task folders' layout
+
+    tasks_dir = (out / "tasks").resolve()
+    study_store.repair(tasks_dir, [t.id for t in tasks], write=False)
+    state: dict[str, Any] = {**old, "tasks": {}}
+    missing = []
+    for t in tasks:
+        rec = dict((old.get("tasks") or {}).get(t.id) or {"status": "pending"})
+        if rec.get("status") in ("done", "reused") and study_store.whole(tasks_dir, t.id) is None:
+            rec["status"] = "missing"
+            missing.append(t.id)
+        state["tasks"][t.id] = rec
+    write_report(out, st, tasks, state)
+    print(f"{out}: report rewritten from the finished tasks: {out / 'REPORT.md'}")
+    if missing:
+        print(f"note: {len(missing)} task(s) that study.json calls finished are missing or damaged in "
+              f"{tasks_dir} (reported as not finished): {', '.join(missing)}; run the command "
+              "without --report-only to run them", file=sys.stderr)
+    return 1 if missing else 0
