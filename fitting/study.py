@@ -10,158 +10,46 @@ The tasks (``fitting.study_plan``) form a graph of Ray tasks, one CPU each, link
 their ObjectRefs, so Ray runs every task whose inputs exist on whichever CPU is free,
 here or on a cluster (``--ray-address``). Without it a local Ray runtime sized to the
 machine (or ``--cpus``) is started. Restart safety and outputs: docs/study.md.
-Exit code: 0 all tasks done, 1 some task failed (the others finished), 2 bad input.
+Exit code: 0 all tasks done, 1 some task failed (the others finished), 2 bad input (every
+check runs before anything is written or Ray starts: ``fitting.study_checks``), 130 stopped
+by SIGTERM or Ctrl-C (the command says how to continue).
 """
 
 from __future__ import annotations
 
 import argparse
-import hashlib
-import json
 import os
-import socket
+import shlex
+import signal
 import sys
+import threading
 import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from data.canonical import load_set
 from data.dut import resolve_root
 from fitting import study_store
+from fitting.study_checks import (  # noqa: F401 - re-exported: the command's API
+    FORMAT,
+    STUDY_JSON,
+    StudyError,
+    check_address,
+    check_input,
+    check_out,
+    inputs,
+    settings_from_args,
+)
 from fitting.study_plan import STAGES, Task, count_by_stage, plan
-from fitting.study_profiles import StudySettings, profile_defaults, setting_differences
-from fitting.study_report import write_report
+from fitting.study_report import report_only, write_report
 from pedmujoco.atomic import atomic_write_json
 from pedmujoco.sim_config import INITIAL_BELIEFS
-from pedmujoco.variants import VARIANTS
-from training.config import TrainConfig
 
-FORMAT = "pedmujoco-study"
-STUDY_JSON = "study.json"
 TASK_RETRIES = 2  # Ray re-runs a failed task this many times (its checkpoint makes that cheap)
-
-
-class StudyError(ValueError):
-    """Bad input; the message names the argument, file or setting."""
-
-
-# --------------------------------------------------------------------------- input
-
-
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
-def _csv_path(text: str, what: str) -> Path:
-    p = Path(text)
-    if not p.is_file():
-        raise StudyError(f"{what} {text}: no such file")
-    meta = p.with_suffix(".meta.json")
-    if not meta.is_file():
-        raise StudyError(f"{what} {text}: its metadata file {meta} is missing")
-    try:
-        load_set(p)
-    except ValueError as e:
-        raise StudyError(f"{what} {text}: not a valid canonical data set: {e}") from e
-    return p.resolve()
-
-
-def _int_list(text: str, what: str) -> tuple[int, ...]:
-    try:
-        vals = tuple(int(x) for x in text.split(",") if x.strip())
-    except ValueError:
-        raise StudyError(f"{what} {text!r}: expected comma-separated integers") from None
-    if not vals or len(set(vals)) != len(vals):
-        raise StudyError(f"{what} {text!r}: expected distinct integers")
-    return vals
-
-
-def settings_from_args(a: argparse.Namespace) -> StudySettings:
-    """Profile, then the explicit options; every value checked, nothing written."""
-    d = profile_defaults(a.profile)
-    variants = tuple(v.strip() for v in a.variants.split(",") if v.strip())
-    bad = [v for v in variants if v not in VARIANTS]
-    if not variants or bad or len(set(variants)) != len(variants):
-        raise StudyError(f"--variants {a.variants!r}: unknown or repeated name(s) {bad or variants}; "
-                         f"known: {', '.join(VARIANTS)}")
-    data = _csv_path(a.data, "--data")
-    if a.seeds is not None:
-        d["seeds"] = _int_list(a.seeds, "--seeds")
-    for k in ("folds", "iters", "initial", "repeats"):
-        if getattr(a, k) is not None:
-            d[k] = getattr(a, k)
-    for opt, key in (("train_steps", "steps"), ("train_batch_size", "batch_size"),
-                     ("train_gradient_steps", "gradient_steps")):
-        v = getattr(a, opt)
-        if v is not None:
-            if v < 1:
-                raise StudyError(f"--{opt.replace('_', '-')} must be >= 1, got {v}")
-            d["train"][key] = v
-    if a.train_tau is not None:
-        try:
-            TrainConfig(tau=a.train_tau)  # its own range check, not a copy of it
-        except ValueError as e:
-            raise StudyError(f"--train-tau: {e}") from e
-        d["train"]["tau"] = a.train_tau
-    if a.initial_belief is not None:  # only when given: a study without it keeps its settings
-        d["train"]["initial_belief"] = a.initial_belief
-    if d["repeats"] < 1:
-        raise StudyError(f"--repeats must be >= 1, got {d['repeats']}")
-    if not 1 <= d["initial"] <= d["iters"]:
-        raise StudyError(f"--initial must be in [1, --iters={d['iters']}], got {d['initial']}")
-    n_pairs = len(load_set(data).pairs)
-    if not 2 <= d["folds"] <= n_pairs:
-        raise StudyError(f"--folds must be in [2, {n_pairs}] (pairs in {a.data}), got {d['folds']}")
-    evals = []
-    for item in a.eval_data:
-        name, sep, path = item.partition("=")
-        if not sep or not name.isidentifier() or name == "data":
-            raise StudyError(f"--eval-data {item!r}: expected NAME=PATH with NAME a word other than 'data'")
-        p = _csv_path(path, f"--eval-data {name}:")
-        evals.append((name, str(p), _sha256(p)))
-    if len({e[0] for e in evals}) != len(evals):
-        raise StudyError("--eval-data: repeated NAME")
-    return StudySettings(data=str(data), data_sha256=_sha256(data), profile=a.profile, variants=variants,
-                         seeds=tuple(d["seeds"]), folds=d["folds"], iters=d["iters"], initial=d["initial"],
-                         repeats=d["repeats"], eval_repeats=d["eval_repeats"],
-                         bc_ped_epochs=d["bc_ped_epochs"], bc_veh_epochs=d["bc_veh_epochs"],
-                         train=d["train"], eval_data=tuple(evals))
-
-
-def check_out(out: Path, st: StudySettings) -> dict[str, Any] | None:
-    """``--out`` is new, empty, or this study (same settings); returns its study.json."""
-    if out.exists() and not out.is_dir():
-        raise StudyError(f"--out {out} exists and is not a folder; nothing was written")
-    if not out.is_dir() or not any(out.iterdir()):
-        return None
-    sj = out / STUDY_JSON
-    try:
-        doc = json.loads(sj.read_text(encoding="utf-8")) if sj.is_file() else None
-    except (OSError, json.JSONDecodeError):
-        doc = None
-    if not isinstance(doc, dict) or doc.get("format") != FORMAT:
-        raise StudyError(f"--out {out} is not empty and holds no study ({STUDY_JSON} missing or "
-                         "of another format); nothing was written. Choose a new or empty folder")
-    diff = setting_differences(doc.get("settings", {}), st.to_dict())
-    if diff:
-        old, new = doc["settings"], st.to_dict()
-        parts = [f"{k}: {old.get(k)!r} in {sj}, {new.get(k)!r} now" for k in diff]
-        raise StudyError(f"--out {out} holds this study with other settings ({'; '.join(parts)}); "
-                         "re-run with the same settings or choose a new --out")
-    return doc
-
-
-def check_address(address: str) -> None:
-    """Fail fast (seconds, not Ray's minute-long retries) when nothing listens there."""
-    host, _, port = address.rpartition(":")
-    if not host or not port.isdigit():
-        raise StudyError(f"--ray-address {address!r}: expected HOST:PORT of a Ray head node")
-    try:
-        socket.create_connection((host, int(port)), timeout=5).close()
-    except OSError as e:
-        raise StudyError(f"--ray-address {address}: cannot reach a Ray head node there ({e}); "
-                         "start one with `ray start --head` or leave the option out") from e
+WAIT_S = 1.0  # ray.wait's timeout: how soon a SIGTERM is acted on while tasks run
+VISIBLE_S = 60.0  # how long a task's published folder may take to appear here (NFS caches)
+INIT_TIMEOUT_S = 60.0  # joining --ray-address: ray.init's own retries take minutes
+INTERRUPTED = 130  # exit code after SIGTERM / Ctrl-C, as training.sac's
 
 
 # --------------------------------------------------------------------------- execution
@@ -197,10 +85,56 @@ def _remote_execute() -> Any:
     return run_task
 
 
-def run_graph(tasks: list[Task], tasks_dir: Path, state: dict[str, Any], save: Any) -> None:
-    """Submit every unfinished task with its dependencies' ObjectRefs, collect as they end."""
+class Stop:
+    """SIGTERM / Ctrl-C of the driver, noted here and acted on between two ``ray.wait``
+    calls: the driver then cancels what runs, records it as interrupted (not
+    "submitted", not "failed"), writes study.json and the report, and says how to
+    continue. Replaces Ray's own handler (``sys.exit`` inside ``ray.wait``: a stack dump
+    and every task left "submitted")."""
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self._old: dict[int, Any] = {}
+
+    def __call__(self, signum: int, frame: Any) -> None:
+        self.signum = signum
+
+    def install(self) -> None:
+        if threading.current_thread() is not threading.main_thread():
+            return  # Python installs handlers in the main thread only (a caller's thread: theirs)
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            self._old[sig] = signal.signal(sig, self)
+
+    def restore(self) -> None:
+        for sig, h in self._old.items():
+            signal.signal(sig, h)
+
+
+def _published_here(tasks_dir: Path, tid: str, doc: dict[str, Any]) -> None:
+    """A task that finished on another node published its folder there: unless ``--out`` is
+    on storage every node shares, at the same path, the driver (the report, the dependants
+    on other nodes) never sees it. FileNotFoundError, after ``VISIBLE_S``, saying so."""
+    deadline = time.monotonic() + VISIBLE_S
+    while study_store.finished(tasks_dir, tid) is None:
+        if time.monotonic() > deadline:
+            raise FileNotFoundError(
+                f"{tid} finished on host {doc.get('host')} (pid {doc.get('pid')}), but its folder "
+                f"{tasks_dir / tid} is not there for this driver: --out must be on storage that "
+                "every Ray node shares, at the same path (docs/study.md, 'Running on a real cluster')")
+        time.sleep(0.5)
+
+
+def _dependency_failed(t: Task, state: dict[str, Any]) -> str | None:
+    return next((d for d in t.deps if state["tasks"][d]["status"] in ("failed", "skipped")), None)
+
+
+def run_graph(tasks: list[Task], tasks_dir: Path, state: dict[str, Any], save: Any,
+              stop: Stop | None = None) -> bool:
+    """Submit every unfinished task with its dependencies' ObjectRefs, collect as they end.
+    Returns True when ``stop`` ended it early (what still ran was cancelled)."""
     import ray  # off the import path (see _remote_execute)
 
+    stop = stop or Stop()
     run_task = _remote_execute().options(max_retries=TASK_RETRIES, retry_exceptions=True)
     refs: dict[str, Any] = {}
     pending: dict[Any, str] = {}
@@ -216,45 +150,73 @@ def run_graph(tasks: list[Task], tasks_dir: Path, state: dict[str, Any], save: A
         rec["status"] = "submitted"
     save()
     by_id = {t.id: t for t in tasks}
-    while pending:
-        ready, _ = ray.wait(list(pending), num_returns=1)
+    while pending and stop.signum is None:
+        ready, _ = ray.wait(list(pending), num_returns=1, timeout=WAIT_S)
         for ref in ready:
             tid = pending.pop(ref)
             rec = state["tasks"][tid]
             try:
                 doc = ray.get(ref)
+                _published_here(tasks_dir, tid, doc)
                 rec.update(status="done", wall_s=doc["wall_s"], cpu_s=doc["cpu_s"], host=doc["host"],
                            invocation=state["invocations"], attempts=doc.get("attempts", 1))
             except Exception as e:  # a RayTaskError (after Ray's retries) or a lost worker
-                bad = [d for d in by_id[tid].deps if state["tasks"][d]["status"] in ("failed", "skipped")]
+                bad = _dependency_failed(by_id[tid], state)
                 if bad:
-                    rec.update(status="skipped", error=f"dependency {bad[0]} did not finish")
+                    rec.update(status="skipped", error=f"dependency {bad} did not finish")
                 else:
                     cause = getattr(e, "cause", None) or e
                     rec.update(status="failed", error=f"{type(cause).__name__}: {cause}"[:2000],
                                attempts=study_store.attempts_so_far(tasks_dir, tid))
             prog.update(by_id[tid].kind, rec["status"] == "done")
             save()
+    if pending:  # stopped: end what runs (a training or fit resumes from its checkpoint)
+        for ref in pending:
+            try:
+                ray.cancel(ref, force=True)
+            except Exception:  # noqa: BLE001 - already finished or gone: nothing to end
+                pass
+        return True
     # Ray may report a dependant's error before its dependency's: classify again in graph order.
     for t in tasks:
         rec = state["tasks"][t.id]
-        bad = [d for d in t.deps if state["tasks"][d]["status"] in ("failed", "skipped")]
+        bad = _dependency_failed(t, state)
         if rec["status"] == "failed" and bad:
-            rec.update(status="skipped", error=f"dependency {bad[0]} did not finish")
+            rec.update(status="skipped", error=f"dependency {bad} did not finish")
     save()
+    return False
 
 
 def _init_ray(address: str | None, cpus: int | None) -> bool:
-    """Connect (True if this call started or joined a runtime it must shut down)."""
+    """Connect (True if this call started or joined a runtime it must shut down).
+
+    Joining ``address`` is bounded by ``INIT_TIMEOUT_S``: past it the driver says so,
+    naming the address, and exits 2 (nothing is written before Ray is up)."""
     import ray  # off the import path (see _remote_execute)
 
     if ray.is_initialized():  # a caller (a test) already holds a runtime: use it
         return False
-    if address:
-        ray.init(address=address, log_to_driver=False)
-    else:
+    if not address:
         ray.init(address="local", num_cpus=cpus or os.cpu_count() or 1, include_dashboard=False,
                  log_to_driver=False)
+        return True
+
+    def give_up() -> None:
+        print(f"error: --ray-address {address}: no Ray head node answered within {INIT_TIMEOUT_S:.0f} s "
+              "(ray.init); check the address and that `ray start --head` runs there; nothing was "
+              "written", file=sys.stderr, flush=True)
+        os._exit(2)
+
+    timer = threading.Timer(INIT_TIMEOUT_S, give_up)
+    timer.daemon = True
+    timer.start()
+    try:
+        ray.init(address=address, log_to_driver=False)
+    except Exception as e:  # ConnectionError, an authentication error, a version mismatch
+        raise StudyError(f"--ray-address {address}: cannot join the Ray cluster there "
+                         f"({type(e).__name__}: {e}); nothing was written") from None
+    finally:
+        timer.cancel()
     return True
 
 
@@ -265,31 +227,56 @@ def _dut_root() -> str | None:
         return None
 
 
-def run_study(a: argparse.Namespace) -> int:
-    st = settings_from_args(a)
+def _summary(state: dict[str, Any]) -> dict[str, Any]:
+    recs = state["tasks"].values()
+    statuses = [r["status"] for r in recs]
+    s: dict[str, Any] = {k: statuses.count(k) for k in ("done", "reused", "failed", "skipped")}
+    if "interrupted" in statuses:
+        s["interrupted"] = statuses.count("interrupted")
+    s["task_wall_s"] = sum(float(r.get("wall_s", 0.0)) for r in recs)
+    s["task_cpu_s"] = sum(float(r.get("cpu_s", 0.0)) for r in recs)
+    return s
+
+
+def run_study(a: argparse.Namespace, argv: Sequence[str] = ()) -> int:
+    st, old = check_input(a)  # every check: nothing is written or started before it returns
     out = Path(a.out)
-    old = check_out(out, st)
-    if a.ray_address:
-        check_address(a.ray_address)
-    if a.cpus is not None and a.cpus < 1:
-        raise StudyError(f"--cpus must be >= 1, got {a.cpus}")
     tasks_dir = (out / "tasks").resolve()
     tasks = plan(st, tasks_dir, _dut_root())
     if a.plan:
+        study_store.repair(tasks_dir, [t.id for t in tasks], write=False)
         counts = count_by_stage(tasks)
-        todo = sum(study_store.finished(tasks_dir, t.id) is None for t in tasks)
+        todo = sum(study_store.whole(tasks_dir, t.id) is None for t in tasks)
         print(f"{len(tasks)} tasks (" + ", ".join(f"{k} {v}" for k, v in counts.items())
               + f"), {todo} still to run; nothing was started")
         return 0
     if a.report_only:
         if old is None:
             raise StudyError(f"--report-only: {out / STUDY_JSON} does not exist (no study to report on)")
-        write_report(out, st, tasks, old)  # study.json (statuses, timings) stays as it is
-        print(f"{out}: report rewritten from the finished tasks: {out / 'REPORT.md'}")
-        return 0
+        return report_only(out, st, tasks, old)
     state: dict[str, Any] = {"format": FORMAT, "version": 1, "settings": st.to_dict(),
+                             "inputs": inputs(st),
                              "invocations": int((old or {}).get("invocations", 0)) + 1,
                              "planned": count_by_stage(tasks), "tasks": {}}
+    started = _init_ray(a.ray_address, a.cpus)
+    import ray  # off the import path (see _remote_execute)
+
+    stop = Stop()
+    stop.install()  # after ray.init, which installs its own SIGTERM handler
+    try:
+        return _run(a, argv, out, st, tasks, tasks_dir, state, old, started, stop)
+    finally:
+        stop.restore()
+        if started and ray.is_initialized():
+            ray.shutdown()
+
+
+def _run(a: argparse.Namespace, argv: Sequence[str], out: Path, st: Any, tasks: list[Task],
+         tasks_dir: Path, state: dict[str, Any], old: dict[str, Any] | None, started: bool,
+         stop: Stop) -> int:
+    import ray  # off the import path (see _remote_execute)
+
+    study_store.repair(tasks_dir, [t.id for t in tasks], write=True)
     prev = (old or {}).get("tasks", {})
     for t in tasks:
         fin = study_store.finished(tasks_dir, t.id)
@@ -300,9 +287,6 @@ def run_study(a: argparse.Namespace) -> int:
             rec.update(status="reused", wall_s=fin["wall_s"], cpu_s=fin["cpu_s"], host=fin.get("host"),
                        invocation=p.get("invocation"))
         state["tasks"][t.id] = rec
-    started = _init_ray(a.ray_address, a.cpus)
-    import ray  # off the import path (see _remote_execute)
-
     state["ray"] = {"address": a.ray_address or "local", "cpus": ray.cluster_resources().get("CPU")}
     w0 = time.perf_counter()
 
@@ -311,19 +295,31 @@ def run_study(a: argparse.Namespace) -> int:
         atomic_write_json(out / STUDY_JSON, state)
 
     out.mkdir(parents=True, exist_ok=True)
-    try:
-        run_graph(tasks, tasks_dir, state, save)
-    finally:
+    interrupted = run_graph(tasks, tasks_dir, state, save, stop)
+    if interrupted:
         if started:
-            ray.shutdown()
-    statuses = [r["status"] for r in state["tasks"].values()]
-    state["summary"] = {s: statuses.count(s) for s in ("done", "reused", "failed", "skipped")}
-    state["summary"]["task_wall_s"] = sum(float(r.get("wall_s", 0.0)) for r in state["tasks"].values())
-    state["summary"]["task_cpu_s"] = sum(float(r.get("cpu_s", 0.0)) for r in state["tasks"].values())
+            ray.shutdown()  # ends this runtime's workers (a cluster's end with the job)
+        for tid, rec in state["tasks"].items():
+            if rec["status"] in ("submitted", "pending"):
+                fin = study_store.finished(tasks_dir, tid)  # it may have published meanwhile
+                if fin is not None:
+                    rec.update(status="done", wall_s=fin["wall_s"], cpu_s=fin["cpu_s"], host=fin.get("host"),
+                               invocation=state["invocations"], attempts=fin.get("attempts", 1))
+                else:
+                    rec.update(status="interrupted")
+    state["summary"] = _summary(state)
+    save()  # first: the statuses survive even if the report is cut short
     write_report(out, st, tasks, state)
     save()
-    bad = {k: r["error"] for k, r in state["tasks"].items() if r["status"] in ("failed", "skipped")}
     s = state["summary"]
+    if interrupted:
+        name = signal.Signals(stop.signum or signal.SIGTERM).name
+        print(f"{out}: interrupted by {name}: {s['done']} tasks run, {s['reused']} reused, "
+              f"{s.get('interrupted', 0)} not finished (a training or fit continues from its "
+              f"checkpoint); report {out / 'REPORT.md'}", file=sys.stderr)
+        print(f"continue with: python -m fitting.study {shlex.join(argv)}", file=sys.stderr)
+        return INTERRUPTED
+    bad = {k: r["error"] for k, r in state["tasks"].items() if r["status"] in ("failed", "skipped")}
     print(f"{out}: {s['done']} tasks run, {s['reused']} reused, {s['failed']} failed, "
           f"{s['skipped']} skipped; wall {state['wall_s']:.0f} s; report {out / 'REPORT.md'}")
     for k, e in bad.items():
@@ -370,9 +366,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    a = build_parser().parse_args(argv)
+    args = list(sys.argv[1:] if argv is None else argv)
+    a = build_parser().parse_args(args)
     try:
-        return run_study(a)
+        return run_study(a, args)
     except (StudyError, OSError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -1,0 +1,373 @@
+"""The study driver (``python -m fitting.study``) under hostile but realistic input
+(issue 30, items 4, 9-11, 13-15, 17, 19): a changed meta.json, truncated task files, a
+report of an unfinished study, bad options, an unwritable ``--out``, SIGTERM, a
+``--ray-address`` where something else listens, and the attempts of a retried training.
+
+One finished smoke study (NC, seeds 0 and 1: 20 tasks) is made once per module; the
+tests work on copies of it. Every runtime is local, on 127.0.0.1, and started and ended
+by the process that needs it; in-process calls replace ``_init_ray`` so that a check
+that does not happen shows as a failure, not as a Ray runtime started inside pytest."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from data.canonical import Pair, make_set, write_set
+from fitting import study
+from fitting.study import main
+from pedmujoco.geometry import SiteGeometry
+
+pytestmark = pytest.mark.xdist_group("ray_study")  # one worker: the runs share 2 cores
+DT = 0.1
+META = {"clip": "c", "ped_track_id": 1, "veh_track_id": 2, "time_offset_s": 0.0, "n_others_within_10m": 0}
+
+
+def _pair(pid: str, g: np.random.Generator, n: int = 41) -> Pair:
+    t = np.arange(n) * DT
+    v0, a = g.uniform(6, 11), g.choice([0.0, -1.5])
+    v = np.maximum(v0 + a * t, 0.0)
+    x = g.uniform(15, 30) - np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * DT)])
+    ps = g.uniform(1.0, 1.6)
+    return Pair(pid, "synthetic", DT, SiteGeometry(), t, ped_x=np.full(n, g.uniform(-3, 3)),
+                ped_y=g.uniform(-5, -3) + ps * t, ped_speed=np.full(n, ps), ped_heading=np.zeros(n),
+                veh_x=x, veh_y=np.zeros(n), veh_speed=v, veh_heading=np.full(n, np.pi), meta=dict(META))
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    g = np.random.default_rng(0)
+    path = tmp_path_factory.mktemp("rs_data") / "d.csv"
+    write_set(make_set([_pair(f"p{i}", g) for i in range(6)], "synthetic", DT), path)
+    return path
+
+
+def _argv(data: Path, out: Path, *extra: str) -> list[str]:
+    return ["--data", str(data), "--variants", "NC", "--seeds", "0,1", "--profile", "smoke",
+            "--cpus", "2", "--out", str(out), *extra]
+
+
+def _run(data: Path, out: Path, *extra: str, timeout: float = 600) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "fitting.study", *_argv(data, out, *extra)],
+                          capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.fixture(scope="module")
+def finished(data: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """S: a finished smoke study (its own local runtime, ended with the command)."""
+    out = tmp_path_factory.mktemp("rs_study") / "S"
+    r = _run(data, out)
+    assert r.returncode == 0, r.stderr[-3000:]
+    return out
+
+
+def _copy(src: Path, dst: Path) -> Path:
+    shutil.copytree(src, dst)
+    return dst
+
+
+def _tree(p: Path) -> dict[str, bytes]:
+    return {str(f.relative_to(p)): f.read_bytes() for f in sorted(p.rglob("*")) if f.is_file()}
+
+
+def _status(out: Path) -> dict[str, str]:
+    return {k: r["status"] for k, r in json.loads((out / "study.json").read_text())["tasks"].items()}
+
+
+@pytest.fixture
+def no_ray(monkeypatch: pytest.MonkeyPatch) -> None:
+    """An in-process call must be refused before a Ray runtime would start."""
+    def refuse(*a: Any, **k: Any) -> bool:
+        raise AssertionError("Ray was started: the input was not refused first")
+    monkeypatch.setattr(study, "_init_ray", refuse)
+
+
+def _refused(argv: list[str], capsys: pytest.CaptureFixture[str], where: Path, *words: str) -> str:
+    before = _tree(where) if where.exists() else None
+    assert main(argv) == 2, argv
+    err = capsys.readouterr().err
+    assert err.startswith("error:") and "Traceback" not in err, err
+    for w in words:
+        assert w in err, (w, err)
+    assert (_tree(where) if where.exists() else None) == before, "something was written"
+    return err
+
+
+# --------------------------------------------------------------------------- item 4
+
+
+def test_a_changed_meta_json_is_refused_naming_it(data: Path, finished: Path, tmp_path: Path,
+                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    """The issue's case: fits, evaluations and scores removed, the site's lane width
+    changed in the meta.json: the train tasks (made at the old width) must not be mixed
+    with new fits; refused naming the file, as ``training.sac --resume`` does."""
+    s = _copy(finished, tmp_path / "S")
+    for d in (s / "tasks").iterdir():
+        if d.name.split("-")[0] in ("fit", "evaluate", "cv"):
+            shutil.rmtree(d)
+    meta = data.with_name("d.meta.json")
+    original = meta.read_bytes()
+    doc = json.loads(original)
+    doc["site"]["lane_width"] = 3.0
+    meta.write_text(json.dumps(doc))
+    try:
+        err = _refused([*_argv(data, s), "--plan"], capsys, s, str(meta), "changed")
+        assert "nothing was written" in err
+        before = _tree(s)
+        r = _run(data, s, timeout=120)
+        assert r.returncode == 2 and r.stderr.startswith("error:"), r.stderr[-3000:]
+        assert str(meta) in r.stderr and "Traceback" not in r.stderr
+        assert _tree(s) == before
+    finally:
+        meta.write_bytes(original)
+    assert main([*_argv(data, s), "--plan"]) == 0  # the same file again: this study
+    assert "12 still to run" in capsys.readouterr().out
+
+
+# --------------------------------------------------------------------------- items 9, 10, 17
+
+
+def test_truncated_task_json_and_table_json_are_named_and_run_again(data: Path, finished: Path,
+                                                                     tmp_path: Path) -> None:
+    s = _copy(finished, tmp_path / "S")
+    tj = s / "tasks" / "bc-s0-f0" / "task.json"
+    table = s / "tasks" / "evaluate-data-s1" / "table.json"
+    for f in (tj, table):
+        f.write_bytes(f.read_bytes()[: f.stat().st_size // 2])
+    r = _run(data, s)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "Traceback" not in r.stderr
+    assert str(tj) in r.stderr and str(table) in r.stderr, r.stderr[-3000:]
+    st = json.loads((s / "study.json").read_text())
+    status = {k: v["status"] for k, v in st["tasks"].items()}
+    assert status.pop("bc-s0-f0") == "done" and status.pop("evaluate-data-s1") == "done"
+    assert set(status.values()) == {"reused"}
+    assert st["summary"]["done"] == 2
+    assert json.loads((s / "results.json").read_text()) == json.loads((finished / "results.json").read_text())
+    assert not list((s / "tasks").glob("*.partial"))
+
+
+def test_report_only_with_a_task_missing_names_it(data: Path, finished: Path, tmp_path: Path,
+                                                   capsys: pytest.CaptureFixture[str]) -> None:
+    """``rm -rf S/tasks/evaluate-data-s1`` of a study marked done: the report is written
+    from what exists, the task is named as missing, study.json stays as it is."""
+    s = _copy(finished, tmp_path / "S")
+    shutil.rmtree(s / "tasks" / "evaluate-data-s1")
+    sj = (s / "study.json").read_bytes()
+    assert main([*_argv(data, s), "--report-only"]) == 1
+    err = capsys.readouterr().err
+    assert "evaluate-data-s1" in err and "Traceback" not in err, err
+    res = json.loads((s / "results.json").read_text())
+    assert res["incomplete"] == ["evaluate-data-s1"]
+    assert res["models"]["NC"]["NLL_sd"] is None  # one seed's evaluation left
+    line = next(ln for ln in (s / "REPORT.md").read_text().splitlines() if ln.startswith("**Incomplete"))
+    assert "not finished" in line and "evaluate-data-s1" in line and "failed" not in line
+    assert (s / "study.json").read_bytes() == sj
+
+
+def test_report_of_an_interrupted_study_says_not_finished(data: Path, finished: Path, tmp_path: Path,
+                                                          capsys: pytest.CaptureFixture[str]) -> None:
+    s = _copy(finished, tmp_path / "S")
+    st = json.loads((s / "study.json").read_text())
+    for tid in ("cv-s1-f0", "cv-s1-f1"):  # left running by an interrupted driver
+        st["tasks"][tid]["status"] = "submitted"
+        shutil.rmtree(s / "tasks" / tid)
+    st["tasks"]["cv-s0-f1"]["status"] = "failed"
+    st["tasks"]["cv-s0-f1"]["error"] = "RuntimeError: boom"
+    (s / "study.json").write_text(json.dumps(st))
+    main([*_argv(data, s), "--report-only"])
+    report = (s / "REPORT.md").read_text()
+    assert "failed or were skipped" not in report
+    line = next(ln for ln in report.splitlines() if ln.startswith("**Incomplete"))
+    assert "not finished" in line and "cv-s1-f0, cv-s1-f1" in line
+    assert "failed: cv-s0-f1" in line
+    assert "python -m fitting.study" in line  # how to continue
+
+
+# --------------------------------------------------------------------------- items 11, 13
+
+
+BAD_OPTIONS = [  # (extra argv, the words the error must hold); --plan first: no Ray either way
+    (["--seeds=-1", "--plan"], "--seeds"),
+    (["--seeds=-1"], "--seeds"),
+    (["--seeds", "0,4294967296"], "--seeds"),
+    (["--seeds", "0,x"], "--seeds"),
+    (["--folds", "1"], "--folds"),
+    (["--iters", "0"], "--iters"),
+    (["--iters", "-3", "--initial", "-3"], "--iters"),
+    (["--initial", "0"], "--initial"),
+    (["--repeats", "0"], "--repeats"),
+    (["--cpus", "0"], "--cpus"),
+    (["--cpus", "-2", "--plan"], "--cpus"),
+    (["--train-steps", "0"], "--train-steps"),
+    (["--train-batch-size", "-1"], "--train-batch-size"),
+    (["--ray-address", "nohost"], "--ray-address"),
+]
+
+
+@pytest.mark.parametrize("extra,words", BAD_OPTIONS, ids=[" ".join(e) for e, _ in BAD_OPTIONS])
+def test_every_option_is_checked_before_anything(data: Path, tmp_path: Path, no_ray: None,
+                                                 capsys: pytest.CaptureFixture[str], extra: list[str],
+                                                 words: str) -> None:
+    out = tmp_path / "o"
+    _refused([*_argv(data, out)[:-2], "--out", str(out), *extra], capsys, out, words)
+    assert not out.exists()
+
+
+def test_unwritable_out_is_named_before_ray_starts(data: Path, tmp_path: Path, no_ray: None,
+                                                   monkeypatch: pytest.MonkeyPatch,
+                                                   capsys: pytest.CaptureFixture[str]) -> None:
+    import os
+
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    real = os.access
+    # as root every folder is writable: simulate os.access's answer for ro
+    monkeypatch.setattr(os, "access", lambda p, m, **k: False if Path(p) == ro else real(p, m, **k))
+    for out in (ro / "study", ro / "a" / "b"):
+        _refused(_argv(data, out), capsys, ro, f"--out {out}", "not writable")
+    assert list(ro.iterdir()) == []
+
+
+# --------------------------------------------------------------------------- item 14
+
+
+def test_sigterm_stops_the_driver_with_a_resume_hint(data: Path, finished: Path, tmp_path: Path) -> None:
+    out = tmp_path / "T"
+    p = subprocess.Popen([sys.executable, "-m", "fitting.study", *_argv(data, out)],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 300
+        while len(list((out / "tasks").glob("*/task.json")) if out.is_dir() else []) < 3:
+            assert p.poll() is None and time.monotonic() < deadline, "study ended before the signal"
+            time.sleep(0.2)
+        p.send_signal(signal.SIGTERM)
+        _, err = p.communicate(timeout=120)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    assert p.returncode == 130, err[-3000:]
+    assert "Traceback" not in err and "some task failed" not in err, err[-3000:]
+    assert "continue with: python -m fitting.study" in err, err[-3000:]
+    status = _status(out)
+    assert "submitted" not in status.values() and "failed" not in status.values(), status
+    for tid, s in status.items():
+        on_disk = (out / "tasks" / tid / "task.json").is_file()
+        assert (s == "done") == on_disk, (tid, s)
+        if not on_disk:
+            assert s == "interrupted", (tid, s)
+    assert "interrupted" in status.values()
+    report = (out / "REPORT.md").read_text()
+    assert "failed or were skipped" not in report and "not finished" in report
+    time.sleep(2)  # the local runtime's workers went with the driver's shutdown
+    r = _run(data, out)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert (json.loads((out / "results.json").read_text())
+            == json.loads((finished / "results.json").read_text()))
+
+
+# --------------------------------------------------------------------------- item 15
+
+
+class _Listener:
+    """Something that is not Ray on a port of 127.0.0.1: silent, an HTTP server, or one
+    that hangs up at once."""
+
+    def __init__(self, kind: str) -> None:
+        self.sock = socket.socket()
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.listen(8)
+        self.port = int(self.sock.getsockname()[1])
+        self.kind = kind
+        self.conns: list[socket.socket] = []
+        threading.Thread(target=self._serve, daemon=True).start()
+
+    def _serve(self) -> None:
+        while True:
+            try:
+                c, _ = self.sock.accept()
+            except OSError:
+                return
+            if self.kind == "http":
+                c.sendall(b"HTTP/1.1 400 Bad Request\r\nContent-Length: 0\r\n\r\n")
+            if self.kind == "close":
+                c.close()
+            else:
+                self.conns.append(c)
+
+    def close(self) -> None:
+        self.sock.close()
+        for c in self.conns:
+            c.close()
+
+
+@pytest.fixture(params=["silent", "http", "close"])
+def listener(request: pytest.FixtureRequest) -> Iterator[_Listener]:
+    li = _Listener(request.param)
+    yield li
+    li.close()
+
+
+def test_ray_address_of_something_else_is_refused_naming_it(data: Path, tmp_path: Path, no_ray: None,
+                                                            listener: _Listener,
+                                                            capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "o"
+    addr = f"127.0.0.1:{listener.port}"
+    t0 = time.monotonic()
+    _refused([*_argv(data, out), "--ray-address", addr], capsys, out, f"--ray-address {addr}",
+             "not a Ray head node")
+    assert time.monotonic() - t0 < 15
+    assert not out.exists()
+
+
+# --------------------------------------------------------------------------- item 19
+
+
+def test_attempts_of_a_train_task_count_every_start(data: Path, tmp_path: Path,
+                                                    monkeypatch: pytest.MonkeyPatch) -> None:
+    """A training that fails after the task cleared its folder, then succeeds: attempts
+    1 while it failed, 2 in task.json (the task's wipe used to reset the count)."""
+    from fitting import study_store, study_tasks
+    from fitting.study_profiles import profile_defaults
+
+    class Fake:
+        env_steps = 600
+
+        def run(self) -> str:
+            return "steps"
+
+        def grad_steps(self) -> int:
+            return 400
+
+    calls: list[int] = []
+
+    def start_run(cfg: Any, work: Path) -> Fake:
+        calls.append(1)
+        (work / "progress.csv").write_text("step\n")
+        if len(calls) == 1:
+            raise RuntimeError("the worker died")
+        return Fake()
+
+    monkeypatch.setattr(study_tasks, "start_run", start_run)
+    tasks = tmp_path / "tasks"
+    s = {"variant": "NC", "seed": 0, "data": str(data), "train": profile_defaults("smoke")["train"]}
+    with pytest.raises(RuntimeError, match="the worker died"):
+        study_store.execute(str(tasks), "train-NC-s0", "train", s)
+    assert study_store.attempts_so_far(tasks, "train-NC-s0") == 1
+    doc = study_store.execute(str(tasks), "train-NC-s0", "train", s)
+    assert doc["attempts"] == 2
+    assert json.loads((tasks / "train-NC-s0" / "task.json").read_text())["attempts"] == 2
+    assert sorted(p.name for p in tasks.iterdir()) == ["train-NC-s0"]  # nothing left beside it
