@@ -266,8 +266,8 @@ def write_report(out: Path, st: StudySettings, tasks: Sequence[Task], state: Map
     for name in (MAIN, *(e[0] for e in st.eval_data)):
         read = {s: _read(tdir / f"evaluate-{name}-s{s}" / "table.json") for s in st.seeds
                 if f"evaluate-{name}-s{s}" in ok}
-        seeds = [s for s, t in read.items() if t]  # a seed per table that exists and parses
-        tables = [read[s] for s in seeds]
+        tables = [t for t in read.values() if t]  # a seed per table that exists and parses
+        seeds = [s for s, t in read.items() if t]
         sets[name] = {"models": model_table(tables, seeds),
                       "real_outcomes": tables[0]["real_outcomes"] if tables else {}}
     cv: dict[int, list[dict[str, Any]]] = {}
