@@ -1,15 +1,17 @@
 """The study on a two-node Ray cluster whose worker node is lost mid-study.
 
     python bench/ray_cluster.py [--data PATH] [--eval-data NAME=PATH] [--variants NC,VMC]
-        [--profile smoke] [--kill-after 3] [--local-disk] [--out DIR [--keep] [--reuse-reference]]
+        [--profile smoke] [--kill-after 3] [--worker-done 0] [--any-task] [--local-disk]
+        [--out DIR [--keep] [--reuse-reference]]
 
 1. An uninterrupted reference: ``python -m fitting.study`` on a local runtime (``--cpus 2``).
 2. A cluster on 127.0.0.1: a head node and a worker node, each a separate
    ``ray start --block`` child of this script in its own process group (its own session),
    1 CPU each, every port chosen free here and each node's own ``--temp-dir``, so other Ray
    instances on the machine are neither seen nor touched.
-3. The same study through ``--ray-address``. Once ``--kill-after`` tasks are finished and the
-   worker node is running a training task past its first checkpoint, every process of the
+3. The same study through ``--ray-address``. Once ``--kill-after`` tasks are finished (of them
+   ``--worker-done`` on the worker node) and the worker node is running a training task past
+   its first checkpoint, every process of the
    worker node (``ray start``'s process group: its raylet and agents; and its Ray workers,
    each in a group of its own in the node's session) is SIGKILLed at once: the machine is
    lost. Ray retries what ran there on the head; if the study still fails, the same command
@@ -107,7 +109,7 @@ def session_members(sid: int) -> dict[int, str]:
             continue
         try:
             stat = (d / "stat").read_text().rsplit(")", 1)[1].split()
-            if int(stat[3]) != sid:
+            if int(stat[3]) != sid or stat[0] == "Z":  # a zombie is dead already
                 continue
             cmd = (d / "cmdline").read_bytes().replace(b"\0", b" ")
             out[int(d.name)] = cmd.decode(errors="replace").strip()
@@ -316,15 +318,20 @@ def run_with_a_lost_node(a: argparse.Namespace, cl: Cluster, out: Path, log: Pat
                 worker_pids |= set(running)
                 done = finished_tasks(out)
                 trains = [t for t in planned(out) if t.startswith("train-")]
-                if trains and all(t in done for t in trains):
+                if trains and all(t in done for t in trains) and not a.any_task:
                     raise RuntimeError("every training task finished before the worker node ran one past "
-                                       "its checkpoint with --kill-after tasks done: lower --kill-after")
-                if len(done) >= a.kill_after:
+                                       "its checkpoint with --kill-after / --worker-done tasks done: "
+                                       "lower them, or give more --variants")
+                on_worker = [t for t, d in done.items() if d.get("pid") in worker_pids]
+                if len(done) >= a.kill_after and len(on_worker) >= a.worker_done:
                     for pid in running:
                         tid = task_of(pid, tasks)
                         ckpt = tasks / f"{tid}.partial" / "checkpoint"
                         if tid and tid.startswith("train-") and ckpt.is_dir():
                             lost = tid
+                        elif a.any_task and lost is None:
+                            time.sleep(1.0)  # into the task (past its imports)
+                            lost = task_of(pid, tasks) or "(a task that keeps no file open)"
                 time.sleep(0.05)
             m["lost_task"] = lost
             m["in_flight"] = partial_tasks(out)
@@ -391,6 +398,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--variants", default="NC,VMC")
     ap.add_argument("--profile", default="smoke")
     ap.add_argument("--kill-after", type=int, default=3, help="finished tasks before the worker node dies")
+    ap.add_argument("--worker-done", type=int, default=0,
+                    help="tasks the worker node must have finished before it dies (their outputs must "
+                         "survive it; with 0 it may die in its first task)")
+    ap.add_argument("--any-task", action="store_true",
+                    help="kill in whatever task the worker node runs (1 s into it), not only in a "
+                         "training past its checkpoint")
     ap.add_argument("--timeout", type=float, default=900.0, help="seconds per study run")
     ap.add_argument("--out", default=None, help="working folder (default: a new one under /tmp)")
     ap.add_argument("--keep", action="store_true", help="keep the working folder")
