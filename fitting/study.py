@@ -3,6 +3,7 @@
     python -m fitting.study --data PATH [--variants NC,MC,VC,VMC] [--seeds 0,1,2]
         [--folds 3] [--profile paper|quick|smoke] [--train-steps N] [--iters 500]
         [--train-batch-size N] [--train-gradient-steps N] [--train-tau X]
+        [--train-time-preference P] [--train-stop-success X]
         [--initial 100] [--repeats 5] [--eval-data NAME=PATH ...]
         [--ray-address ADDR] [--cpus N] --out DIR
 
@@ -44,6 +45,7 @@ from fitting.study_plan import STAGES, Task, count_by_stage, plan
 from fitting.study_report import report_only, write_report
 from pedmujoco.atomic import atomic_write_json
 from pedmujoco.sim_config import INITIAL_BELIEFS
+from training.time_preference import TIME_PREFERENCES
 
 TASK_RETRIES = 2  # Ray re-runs a failed task this many times (its checkpoint makes that cheap)
 WAIT_S = 1.0  # ray.wait's timeout: how soon a SIGTERM is acted on while tasks run
@@ -347,6 +349,12 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--train-tau", type=float, default=None,
                     help="Polyak coefficient of the target critics in every training run "
                          "(default: the profile's)")
+    ap.add_argument("--train-time-preference", default=None, choices=TIME_PREFERENCES,
+                    help="the learners' objective in every training run (training.time_preference; "
+                         "default: the profile's; the studies published before issue 27: 'discounted')")
+    ap.add_argument("--train-stop-success", type=float, default=None,
+                    help="every training run stops once an evaluation reaches this success rate, "
+                         "--train-steps being its cap (0 = never; default: the profile's)")
     ap.add_argument("--initial-belief", default=None, choices=INITIAL_BELIEFS,
                     help="the pedestrian's belief at an episode's start in training, hence in the "
                          "fits and evaluations of those runs (training.config.TrainConfig."

@@ -102,12 +102,16 @@ def settings_from_args(a: argparse.Namespace) -> StudySettings:
                      ("train_gradient_steps", "gradient_steps")):
         if getattr(a, opt) is not None:
             d["train"][key] = getattr(a, opt)
-    if a.train_tau is not None:
+    for opt, key in (("train_tau", "tau"), ("train_time_preference", "time_preference"),
+                     ("train_stop_success", "stop_success")):
+        value = getattr(a, opt, None)
+        if value is None:
+            continue
         try:
-            TrainConfig(tau=a.train_tau)  # its own range check, not a copy of it
+            TrainConfig(**{key: value})  # its own range check, not a copy of it
         except ValueError as e:
-            raise StudyError(f"--train-tau: {e}") from e
-        d["train"]["tau"] = a.train_tau
+            raise StudyError(f"--{opt.replace('_', '-')}: {e}") from e
+        d["train"][key] = value
     if a.initial_belief is not None:  # only when given: a study without it keeps its settings
         d["train"]["initial_belief"] = a.initial_belief
     if not 1 <= d["initial"] <= d["iters"]:

@@ -12,6 +12,9 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
+QUICK_TIME_PREFERENCE = "undiscounted"
+"""The quick profile's objective (training.time_preference; docs/training.md "Time preference")."""
+
 #: Training settings per profile: ``training.config.TrainConfig`` fields over a preset.
 #: ``max_minutes`` stays 0: a wall-clock stop would make a run depend on the load.
 _TRAIN: dict[str, dict[str, Any]] = {
@@ -19,12 +22,17 @@ _TRAIN: dict[str, dict[str, Any]] = {
     # default length (600k joint steps; the paper's "20,000 RLlib iterations" has no
     # env-step count).
     "paper": {"preset": "paper", "steps": 600_000},
-    # The fast preset ([64, 64]) and a quarter of the length. The schedule and the target
-    # critics' rate are spelled out (two gradient steps of 512 per training call and tau
-    # 0.02, the defaults since issue 16) so that a study folder made with others (four of
-    # 256 and tau 0.005 before) is refused by name, not mixed.
-    "quick": {"preset": "fast", "steps": 150_000, "eval_episodes": 100, "checkpoint_every": 25_000,
-              "batch_size": 512, "gradient_steps": 2, "tau": 0.02},
+    # The fast preset ([64, 64]), each run trained until an evaluation reaches 95 % success
+    # (issue 27: the studies before compared policies at a fixed 150k steps, some of them
+    # unconverged), 400k steps at most (VMC reaches 95 % at 150k-350k on the embedded
+    # default; a run stopped by the cap is marked in the report). The schedule, the target
+    # critics' rate and the objective are spelled out (two gradient steps of 512 per
+    # training call and tau 0.02, the defaults since issue 16; the time preference of
+    # issue 27) so that a study folder made with others (four of 256, tau 0.005, the
+    # discounted return and 150k steps before) is refused by name, not mixed.
+    "quick": {"preset": "fast", "steps": 400_000, "stop_success": 0.95, "eval_episodes": 100,
+              "checkpoint_every": 25_000, "batch_size": 512, "gradient_steps": 2, "tau": 0.02,
+              "time_preference": QUICK_TIME_PREFERENCE},
     # Seconds: tiny nets, a few hundred steps, a checkpoint half-way so restarts resume.
     "smoke": {"preset": "fast", "steps": 600, "n_envs": 8, "net_arch": [16, 16], "batch_size": 32,
               "buffer_size": 2_000, "learning_starts": 200, "gradient_steps": 1, "eval_every": 600,

@@ -178,6 +178,50 @@ def incomplete_line(incomplete: Sequence[str], state: Mapping[str, Any]) -> str:
     return "**Incomplete:** " + "; ".join(parts) + "."
 
 
+CONVERGED = 0.9
+"""A run whose last evaluation success is below this is marked unconverged in the report."""
+
+
+def training_table(tdir: Path, st: StudySettings, ok: set[str]) -> dict[str, Any]:
+    """Per training run: env steps, why it stopped and its last evaluation's success rate
+    (eval.csv), so the report says which comparisons are between unconverged policies."""
+    import csv
+
+    out: dict[str, Any] = {}
+    for v in st.variants:
+        for seed in st.seeds:
+            tid = f"train-{v}-s{seed}"
+            if tid not in ok:
+                continue
+            doc = _read(tdir / tid / "task.json") or {}
+            try:
+                with open(tdir / tid / "eval.csv", newline="") as f:
+                    rows = list(csv.DictReader(f))
+            except OSError:
+                rows = []
+            success = float(rows[-1]["success_rate"]) if rows else None
+            result = doc.get("result") or {}
+            out[tid] = {"variant": v, "seed": seed, "env_steps": result.get("env_steps"),
+                        "stop": result.get("stop"), "final_success": success,
+                        "converged": success is not None and success >= CONVERGED}
+    return out
+
+
+def training_lines(runs: Mapping[str, Any], st: StudySettings) -> list[str]:
+    """REPORT.md's table of the training runs."""
+    cap = st.train.get("steps")
+    target = st.train.get("stop_success", 0)
+    L = ["## Training runs", "",
+         f"Each run stops once an evaluation's success rate reaches {target} (0 = never), {cap} env "
+         f"steps at most; a run whose last evaluation is below {CONVERGED} is marked **unconverged**: "
+         "comparisons with it are between policies that had not learnt the task.", "",
+         "| run | env steps | stopped by | final success | |", "|---|---|---|---|---|"]
+    for tid, r in runs.items():
+        mark = "" if r["converged"] else "**unconverged**"
+        L.append(f"| {tid} | {r['env_steps']} | {r['stop']} | {_f(r['final_success'])} | {mark} |")
+    return L + [""]
+
+
 def report_markdown(st: StudySettings, res: Mapping[str, Any], state: Mapping[str, Any],
                     figs: Sequence[str]) -> str:
     models = res["models"]
@@ -248,6 +292,8 @@ def report_markdown(st: StudySettings, res: Mapping[str, Any], state: Mapping[st
         for k in ("NLL", "ADE", "FDE"):
             L.append(f"| {k} | " + " | ".join(_pm(em[n], k) for n in en) + " |")
         L.append("| agreement | " + " | ".join(_pm(em[n], "agreement") for n in en) + " |")
+    if res.get("training"):
+        L += [""] + training_lines(res["training"], st)
     L += ["", "## Figures", ""] + [f"![{f}](figures/{f})" for f in figs]
     tot = state.get("summary", {})
     L += ["", f"Tasks: {tot.get('done', 0)} run now, {tot.get('reused', 0)} reused; timings in study.json."]
@@ -283,7 +329,8 @@ def write_report(out: Path, st: StudySettings, tasks: Sequence[Task], state: Map
                          for n, v in sets.items()},
            "paper_leeds": {"data_set": "Leeds (the paper's Table 2): another data set", **PAPER_LEEDS},
            "findings": findings(main["models"], folds, main["real_outcomes"]),
-           "incomplete": incomplete, "settings": st.to_dict()}
+           "incomplete": incomplete, "settings": st.to_dict(),
+           "training": training_table(tdir, st, ok)}
     res = _clean(res)
     figdir = out / "figures"
     figdir.mkdir(parents=True, exist_ok=True)

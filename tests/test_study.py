@@ -412,3 +412,54 @@ def test_report_only_rewrites_the_report_and_leaves_study_json(data, local_run: 
     assert (out / "REPORT.md").read_text() == (local_run / "REPORT.md").read_text()
     assert (out / "study.json").read_bytes() == study_before
     assert main(_args(data, tmp_path / "none", "--report-only")[3:]) == 2  # no study there
+
+
+# --------------------------------------------------------------------------- convergence (issue 27)
+
+
+def test_the_report_shows_every_training_runs_final_success(local_run: Path) -> None:
+    """results.json's training table holds each run's last evaluation success (eval.csv), and
+    REPORT.md marks each run below 0.9 as unconverged (the smoke runs are: 600 steps)."""
+    import csv
+
+    from fitting.study_report import CONVERGED
+
+    res = json.loads((local_run / "results.json").read_text())
+    report = (local_run / "REPORT.md").read_text()
+    trains = sorted(p.name for p in (local_run / "tasks").iterdir() if p.name.startswith("train-"))
+    assert trains and sorted(res["training"]) == trains
+    for tid in trains:
+        with open(local_run / "tasks" / tid / "eval.csv", newline="") as f:
+            last = list(csv.DictReader(f))[-1]
+        row = res["training"][tid]
+        assert row["final_success"] == pytest.approx(float(last["success_rate"]))
+        assert row["converged"] == (float(last["success_rate"]) >= CONVERGED)
+        line = next(ln for ln in report.splitlines() if ln.startswith(f"| {tid} |"))
+        assert ("unconverged" in line) == (not row["converged"])
+
+
+def test_the_objective_and_the_stop_rule_are_settings_of_the_study(data, tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
+    """The quick profile spells the time preference and the stop at 95 % success out, so a
+    study folder made before issue 27 is refused by name; the options rebuild its runs."""
+    from fitting.study import FORMAT, build_parser, settings_from_args
+    from fitting.study_plan import plan, train_config
+    from pedmujoco.atomic import atomic_write_json
+
+    def run_cfg(argv: list[str]):  # type: ignore[no-untyped-def]
+        t = next(t for t in plan(settings_from_args(build_parser().parse_args(argv)), Path("tasks"))
+                 if t.kind == "train")
+        return train_config(t.settings)
+
+    out = tmp_path / "o"
+    quick = ["--data", str(data[0]), "--variants", "NC", "--profile", "quick", "--out", str(out)]
+    new = run_cfg(quick)
+    assert new.stop_success == 0.95 and new.time_preference != "discounted"
+    old = run_cfg([*quick, "--train-time-preference", "discounted", "--train-stop-success", "0",
+                   "--train-steps", "150000"])
+    assert (old.time_preference, old.stop_success, old.steps) == ("discounted", 0.0, 150_000)
+    st = settings_from_args(build_parser().parse_args(quick)).to_dict()
+    for k in ("time_preference", "stop_success"):  # study.json before issue 27
+        st["train"].pop(k)
+    atomic_write_json(out / "study.json", {"format": FORMAT, "settings": st, "tasks": {}})
+    _refused(quick, capsys, out, "train:")
+    _refused([*quick, "--train-stop-success", "1.5"], capsys, out, "--train-stop-success")

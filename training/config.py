@@ -174,6 +174,9 @@ class TrainConfig:
             raise ValueError("setting learner_processes 2 needs learner_rng 'own' (two processes cannot "
                              "share one random stream)")
         check_time_preference(self.time_preference)
+        if not 0.0 <= self.stop_success <= 1.0:
+            raise ValueError(f"setting stop_success (--stop-success) must be in [0, 1], got "
+                             f"{self.stop_success!r}")
         if self.adam not in ADAMS:
             raise ValueError(f"setting adam (--adam) must be one of {', '.join(ADAMS)}, got {self.adam!r}")
         if self.device not in DEVICES:

@@ -25,10 +25,12 @@ pace. The objectives here change only the rewards the learners see (the env's re
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
-from pedmujoco.env import PED, VEH
-from pedmujoco.sim import StepInfo
+if TYPE_CHECKING:  # training.config imports this module: keep the simulator off its path
+    from pedmujoco.sim import StepInfo
 
 TIME_PREFERENCES = ("discounted", "neutral_arrival", "undiscounted")
 """The values of ``TrainConfig.time_preference``."""
@@ -69,12 +71,12 @@ def learner_rewards(name: str, gamma: float, k: np.ndarray, reward: np.ndarray,
 
 
 def step_rewards(name: str, gamma: float, steps_after: np.ndarray, info: StepInfo
-                 ) -> dict[str, np.ndarray]:
-    """Both agents' learner rewards of one ``BatchSim.step`` (``steps_after``: its step
-    counters after the step)."""
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """(pedestrian, vehicle) learner rewards of one ``BatchSim.step`` (``steps_after``: its
+    step counters after the step)."""
     k = step_index(steps_after)
-    return {PED: learner_rewards(name, gamma, k, info.ped_reward, info.ped_terms["arrive"]),
-            VEH: learner_rewards(name, gamma, k, info.veh_reward, info.veh_terms["arrive"])}
+    return (learner_rewards(name, gamma, k, info.ped_reward, info.ped_terms["arrive"]),
+            learner_rewards(name, gamma, k, info.veh_reward, info.veh_terms["arrive"]))
 
 
 def truncation_is_terminal(name: str) -> bool:

@@ -173,7 +173,8 @@ class Trainer:
         info = sim.step(self._physical(PED, scaled[PED]), self._physical(VEH, scaled[VEH]))
         nxt = dict(zip(AGENTS, sim.observe(), strict=True))
         t2 = time.perf_counter()
-        rewards = step_rewards(cfg.time_preference, cfg.gamma, sim.steps, info)  # the logged stay the env's
+        rewards = dict(zip(AGENTS, step_rewards(cfg.time_preference, cfg.gamma, sim.steps, info),
+                           strict=True))  # what the learners store; the logged returns stay the env's
         dones = {PED: info.ped_done, VEH: info.veh_done}
         cut_ends = truncation_is_terminal(cfg.time_preference)
         for a in AGENTS:
