@@ -2,7 +2,8 @@
 
     python bench/pace_sweep.py RUN_DIR [RUN_DIR ...] [--episodes 60] [--json out.json]
 
-For each run: the pedestrian's free walking speed (fitting.pace_probe: no vehicle near)
+For each run: the pedestrian's free walking speed (fitting.pace_probe: its crossing speed
+on the road, no vehicle near)
 at w_ped over the paper's range, and at c_time_ped over its range when the variant draws
 it (VMC_time); the driver's peak acceleration with nothing to yield to, at the midpoint
 and over c_comfort_veh when the variant draws it (VMC_comfort). Beside each figure, the
@@ -39,7 +40,7 @@ def run_sweeps(run: str, episodes: int) -> dict[str, Any]:
     settings = pol.config["settings"]
     gamma, pref = float(settings["gamma"]), str(settings.get("time_preference", "discounted"))
     g = cfg.geometry
-    width = g.lane_far_y - (g.kerb_near_y - BEHIND_KERB)  # m, start to goal
+    width = g.lane_far_y - g.kerb_near_y  # m, kerb to goal: the crossing the probe's speed is of
     dist = VEH_X - (-g.crossing_width / 2 - cfg.dims.veh_length / 2)  # m, start to the vehicle's goal
     mid = Population.midpoint()
     out: dict[str, Any] = {"run": run, "variant": pol.variant.name, "gamma": gamma, "time_preference": pref,
@@ -78,7 +79,7 @@ def main() -> None:
         r = run_sweeps(run, a.episodes)
         results.append(r)
         print(f"{run}: {r['variant']}, gamma {r['gamma']}, {r['time_preference']}")
-        print("  free walking speed (m/s): param value -> median [q25, q75] | optimum own / undiscounted")
+        print("  free crossing speed (m/s): param value -> median [q25, q75] | optimum own / undiscounted")
         for w in r["walk"]:
             print(f"    {w['param']} {w['value']:.3f} -> {w['speed']:.2f} [{w['q25']:.2f}, {w['q75']:.2f}]"
                   f" | {w['optimum']:.2f} / {w['optimum_undiscounted']:.2f}")

@@ -9,9 +9,11 @@ under test is fixed (sigma 0) and the others at the paper's midpoint:
   the zebra's centre line, walking straight across at 1.3 m/s; the vehicle starts at the
   far end of the run's approach at the extent's slowest speed and brakes at the action
   limit (it stands about 28 m away in the default extent): no vehicle near. The speed is
-  the pedestrian's, from its positions, over the steps it moved faster than
-  ``WALKING`` m/s before reaching its goal; per episode the median, over episodes the
-  median.
+  the pedestrian's crossing speed, its path length on the road over its time on the road
+  (from the kerb to its goal), from its positions; over episodes the median. Not the
+  speed over the whole walk: the trained pedestrians stop for 1-3 s at an episode's start
+  (looking at the vehicle) whatever their objective, and the steps of that stop would
+  make a walking-speed median measure the stop, not the pace.
 - ``free_acceleration``: the vehicle starts ``veh_x`` m upstream at ``veh_speed`` m/s and
   the pedestrian stands on the near pavement 3 m behind the kerb, 15 m past the crossing
   point on the vehicle's exit side (never on the road): nothing to yield to. The figure is
@@ -35,7 +37,6 @@ from pedmujoco.sim import BatchSim, SimConfig, draw_episode
 from pedmujoco.start_states import EmbeddedStartSampler, StartState
 from pedmujoco.variants import get_variant
 
-WALKING = 0.2  # m/s: slower steps count as standing, not walking
 PED_START_SPEED = 1.3  # m/s
 
 
@@ -73,7 +74,9 @@ def _rollout(policy: JointPolicy, cfg: SimConfig, pop: Population, start: StartS
         rows["ped_y"].append(sim.ped_y.copy())
         o_ped, o_veh = sim.observe()
         a_ped, a_veh = policy.act(o_ped, o_veh, deterministic=False)
-        if hold == "veh":
+        if hold == "none":
+            pass
+        elif hold == "veh":
             a_veh = np.full_like(a_veh, cfg.veh_accel_min)
         else:
             a_ped = np.zeros_like(a_ped)
@@ -94,16 +97,31 @@ def _summary(per: np.ndarray) -> PaceResult:
 
 def free_walking_speed(policy: JointPolicy, pop: Population, n: int = 60, seed: int = 0,
                        behind_kerb: float = 2.0, config: SimConfig | None = None) -> PaceResult:
-    """The pedestrian's walking speed with no vehicle near (module doc), m/s."""
+    """The pedestrian's crossing speed with no vehicle near (module doc), m/s."""
     cfg = config or policy.sim_config  # type: ignore[attr-defined]
     g, e = cfg.geometry, cfg.extent
     start = StartState(ped_x=0.0, ped_y=g.kerb_near_y - behind_kerb, ped_speed=PED_START_SPEED,
                        ped_heading=0.0, veh_x=e.approach_length, veh_speed=e.veh_speed_min)
     r = _rollout(policy, cfg, pop, start, n, seed, hold="veh")
-    step = np.hypot(np.diff(r["ped_x"], axis=1), np.diff(r["ped_y"], axis=1)) / cfg.dt
-    moving = r["ped_live"] & (step > WALKING)
-    per = np.array([np.median(s[m]) if m.any() else np.nan for s, m in zip(step, moving, strict=True)])
-    return _summary(per)
+    return _summary(crossing_speeds(r["ped_x"], r["ped_y"], r["ped_live"], g.kerb_near_y, g.lane_far_y,
+                                    cfg.dt))
+
+
+def crossing_speeds(x: np.ndarray, y: np.ndarray, live: np.ndarray, kerb_y: float, goal_y: float,
+                    dt: float) -> np.ndarray:
+    """(n,) path length on the road over the time on it, m/s: from the first step that
+    starts at or past the kerb (y >= ``kerb_y``) to the goal (y >= ``goal_y``). NaN for an
+    episode that never stepped onto the road or never arrived. ``x``, ``y``: (n, T + 1) positions; ``live``:
+    (n, T) the pedestrian was live during step t."""
+    out = np.full(len(x), np.nan)
+    for i in range(len(x)):
+        on_road = np.flatnonzero(live[i] & (y[i, :-1] >= kerb_y))
+        if not len(on_road) or y[i].max() < goal_y:
+            continue
+        a, b = int(on_road[0]), int(np.flatnonzero(live[i])[-1]) + 1  # steps a .. b-1
+        path = np.hypot(np.diff(x[i, a:b + 1]), np.diff(y[i, a:b + 1])).sum()
+        out[i] = path / ((b - a) * dt)
+    return out
 
 
 def free_acceleration(policy: JointPolicy, pop: Population, n: int = 60, seed: int = 0,
