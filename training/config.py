@@ -56,11 +56,13 @@ class TrainConfig:
     """Adam learning rate of actor, critics and entropy coefficient (the paper's 1e-3)."""
     gamma: float = 0.99
     """Discount factor per 0.1 s control step (horizon about 10 s)."""
-    time_preference: str = "discounted"
+    time_preference: str = "undiscounted"
     """How the learners' rewards carry the time preference (training.time_preference):
-    'discounted' = the env's rewards (the paper; runs before issue 27), 'neutral_arrival' =
-    the arrival reward undone of the discount, 'undiscounted' = every term undone of it and
-    the time limit terminal, so the named time cost is the only one."""
+    'undiscounted' (the default since issue 27) = every reward term undone of the discount
+    and the time limit terminal, so the named time cost is the only one and the policy
+    maximises the plain sum of the env's rewards; 'discounted' = the env's rewards (the
+    paper's objective, --preset paper; runs before issue 27); 'neutral_arrival' = only the
+    arrival reward undone of the discount. Measured in docs/training.md "Time preference"."""
     batch_size: int = 512
     """Minibatch size of one gradient step. 512 with ``gradient_steps`` 2: SB3's gradient step
     is mostly a fixed cost (4.75 ms at 256, 5.7 ms at 512 here), so two steps of 512 draw as
