@@ -24,14 +24,17 @@ _TRAIN: dict[str, dict[str, Any]] = {
     "paper": {"preset": "paper", "steps": 600_000},
     # The fast preset ([64, 64]), each run trained until an evaluation reaches 95 % success
     # (issue 27: the studies before compared policies at a fixed 150k steps, some of them
-    # unconverged), 400k steps at most (VMC reaches 95 % at 150k-350k on the embedded
-    # default; a run stopped by the cap is marked in the report). The schedule, the target
-    # critics' rate and the objective are spelled out (two gradient steps of 512 per
-    # training call and tau 0.02, the defaults since issue 16; the time preference of
-    # issue 27) so that a study folder made with others (four of 256, tau 0.005, the
-    # discounted return and 150k steps before) is refused by name, not mixed.
-    "quick": {"preset": "fast", "steps": 400_000, "stop_success": 0.95, "eval_episodes": 100,
-              "checkpoint_every": 25_000, "batch_size": 512, "gradient_steps": 2, "tau": 0.02,
+    # unconverged), 300k steps at most (a run stopped by the cap is marked in the report).
+    # The target critics' rate 0.005 and four gradient steps of 256 per training call, not
+    # the fast preset's 0.02 and two of 512: on CQUT-PVI's start states VMC reached 95 % in
+    # 150k steps with them, and with tau 0.02 its driver learnt to yield and stay (vehicle
+    # goal rate 0-0.37 at 300k-400k; 0.905 at 250k with tau 0.005 and two of 512;
+    # docs/training.md "On CQUT-PVI's start states"). Schedule, rate and objective are
+    # spelled out so that a study folder made with others (the discounted return and 150k
+    # steps before issue 27; two of 512 and tau 0.02 in the DUT study of 2026-12-18) is
+    # refused by name, not mixed.
+    "quick": {"preset": "fast", "steps": 300_000, "stop_success": 0.95, "eval_episodes": 100,
+              "checkpoint_every": 25_000, "batch_size": 256, "gradient_steps": 4, "tau": 0.005,
               "time_preference": QUICK_TIME_PREFERENCE},
     # Seconds: tiny nets, a few hundred steps, a checkpoint half-way so restarts resume.
     "smoke": {"preset": "fast", "steps": 600, "n_envs": 8, "net_arch": [16, 16], "batch_size": 32,

@@ -272,10 +272,10 @@ def test_the_initial_belief_reaches_every_training_run_of_the_study(data) -> Non
 
 
 def test_the_training_schedule_is_a_setting_of_the_study(data, tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
-    """The quick profile spells its schedule and tau out, so a study folder made with those
-    of before issue 16 is refused by name instead of mixing runs of both; with
-    --train-batch-size 256 --train-gradient-steps 4 --train-tau 0.005 a study builds the
-    runs it made."""
+    """The quick profile spells its schedule and tau out, so a study folder made with other
+    ones is refused by name instead of mixing runs of both; with --train-batch-size 512
+    --train-gradient-steps 2 --train-tau 0.02 a study builds the runs of the DUT study
+    made with issue 16's schedule."""
     from fitting.study import FORMAT, build_parser, settings_from_args
     from fitting.study_plan import plan
     from fitting.study_tasks import train_config
@@ -292,9 +292,9 @@ def test_the_training_schedule_is_a_setting_of_the_study(data, tmp_path: Path, c
 
     out = tmp_path / "o"
     quick = ["--data", str(data[0]), "--variants", "NC", "--profile", "quick", "--out", str(out)]
-    old = ["--train-batch-size", "256", "--train-gradient-steps", "4", "--train-tau", "0.005"]
-    assert schedule(run_cfg(quick)) == (512, 2, 0.02)
-    assert schedule(run_cfg([*quick, *old])) == (256, 4, 0.005)
+    other = ["--train-batch-size", "512", "--train-gradient-steps", "2", "--train-tau", "0.02"]
+    assert schedule(run_cfg(quick)) == (256, 4, 0.005)  # issue 27: what converged on CQUT
+    assert schedule(run_cfg([*quick, *other])) == (512, 2, 0.02)  # the DUT study of issue 16
     for keys in (("batch_size", "gradient_steps", "tau"), ("tau",)):  # study.json before each change
         st = settings_from_args(build_parser().parse_args(quick)).to_dict()
         for k in keys:
