@@ -67,8 +67,11 @@ def test_smoke_run_writes_a_loadable_run(tmp_path: Path, variant: str) -> None:
 def test_goal_and_collision_transitions_stop_bootstrapping(tmp_path: Path) -> None:
     """An arrival (+40 - 0.5 t >= 30) or a collision (-40) ends that agent's episode, so its
     transition is terminal; ordinary steps (|r| < 5, and the driver's -30 non-yield penalty)
-    never are, and truncations keep bootstrapping."""
-    tr = start_run(tiny(variant="VMC", steps=800, learning_starts=10_000), tmp_path / "run")
+    never are, and truncations keep bootstrapping. The discounted objective, whose stored
+    rewards are the env's (the undiscounted one scales them and ends at the time limit:
+    tests/test_time_preference.py)."""
+    tr = start_run(tiny(variant="VMC", steps=800, learning_starts=10_000, time_preference="discounted"),
+                   tmp_path / "run")
     tr.run()
     seen_terminal = 0
     for agent in (PED, VEH):
