@@ -11,9 +11,9 @@ under test is fixed (sigma 0) and the others at the paper's midpoint:
   limit (it stands about 28 m away in the default extent): no vehicle near. The speed is
   the pedestrian's crossing speed, its path length on the road over its time on the road
   (from the kerb to its goal), from its positions; over episodes the median. Not the
-  speed over the whole walk: the trained pedestrians stop for 1-3 s at an episode's start
-  (looking at the vehicle) whatever their objective, and the steps of that stop would
-  make a walking-speed median measure the stop, not the pace.
+  speed over the whole walk: the trained pedestrians nearly stop in an episode's first
+  seconds (looking at the vehicle), and the steps of that stop would make a walking-speed
+  median measure the stop, not the pace.
 - ``free_acceleration``: the vehicle starts ``veh_x`` m upstream at ``veh_speed`` m/s and
   the pedestrian stands on the near pavement 3 m behind the kerb, 15 m past the crossing
   point on the vehicle's exit side (never on the road): nothing to yield to. The figure is
