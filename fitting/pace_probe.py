@@ -25,7 +25,6 @@ here; the other agent acts from the trained policy, sampled, as in the paper's r
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -58,7 +57,7 @@ def population_at(name: str, value: float) -> Population:
 
 def _rollout(policy: JointPolicy, cfg: SimConfig, pop: Population, start: StartState, n: int,
              seed: int, hold: str) -> dict[str, np.ndarray]:
-    """n seeded episodes from ``start``; ``hold`` ('veh' or 'ped') is the scripted side.
+    """n seeded episodes from ``start``; ``hold`` ('veh', 'ped' or 'none') is the scripted side.
     Returns (n, T) arrays of the states the probes read."""
     sim = BatchSim(n, get_variant(policy.variant), cfg)
     sampler = EmbeddedStartSampler(cfg.geometry, extent=cfg.extent)
@@ -74,11 +73,9 @@ def _rollout(policy: JointPolicy, cfg: SimConfig, pop: Population, start: StartS
         rows["ped_y"].append(sim.ped_y.copy())
         o_ped, o_veh = sim.observe()
         a_ped, a_veh = policy.act(o_ped, o_veh, deterministic=False)
-        if hold == "none":
-            pass
-        elif hold == "veh":
+        if hold == "veh":
             a_veh = np.full_like(a_veh, cfg.veh_accel_min)
-        else:
+        elif hold == "ped":
             a_ped = np.zeros_like(a_ped)
         sim.step(a_ped, a_veh)
         rows["veh_accel"].append(sim.veh_accel.copy())
@@ -137,6 +134,3 @@ def free_acceleration(policy: JointPolicy, pop: Population, n: int = 60, seed: i
     per = acc.max(axis=1)
     return _summary(np.where(np.isfinite(per), per, np.nan))
 
-
-def as_dict(r: PaceResult) -> dict[str, object]:
-    return dataclasses.asdict(r)

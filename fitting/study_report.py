@@ -11,6 +11,7 @@ results.json, so two runs of the same study give identical files.
 
 from __future__ import annotations
 
+import csv
 import json
 import math
 import sys
@@ -185,8 +186,6 @@ CONVERGED = 0.9
 def training_table(tdir: Path, st: StudySettings, ok: set[str]) -> dict[str, Any]:
     """Per training run: env steps, why it stopped and its last evaluation's success rate
     (eval.csv), so the report says which comparisons are between unconverged policies."""
-    import csv
-
     out: dict[str, Any] = {}
     for v in st.variants:
         for seed in st.seeds:

@@ -25,25 +25,13 @@ from typing import Any
 import numpy as np
 import pytest
 
-from data.canonical import Pair, make_set, write_set
+from data.canonical import make_set, write_set
 from fitting import study
 from fitting.study import main
-from pedmujoco.geometry import SiteGeometry
+from tests.test_study import _pair  # the study tests' synthetic pair
 
 pytestmark = pytest.mark.xdist_group("ray_study")  # one worker: the runs share 2 cores
 DT = 0.1
-META = {"clip": "c", "ped_track_id": 1, "veh_track_id": 2, "time_offset_s": 0.0, "n_others_within_10m": 0}
-
-
-def _pair(pid: str, g: np.random.Generator, n: int = 41) -> Pair:
-    t = np.arange(n) * DT
-    v0, a = g.uniform(6, 11), g.choice([0.0, -1.5])
-    v = np.maximum(v0 + a * t, 0.0)
-    x = g.uniform(15, 30) - np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * DT)])
-    ps = g.uniform(1.0, 1.6)
-    return Pair(pid, "synthetic", DT, SiteGeometry(), t, ped_x=np.full(n, g.uniform(-3, 3)),
-                ped_y=g.uniform(-5, -3) + ps * t, ped_speed=np.full(n, ps), ped_heading=np.zeros(n),
-                veh_x=x, veh_y=np.zeros(n), veh_speed=v, veh_heading=np.full(n, np.pi), meta=dict(META))
 
 
 @pytest.fixture(scope="module")

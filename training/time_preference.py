@@ -64,10 +64,9 @@ def learner_rewards(name: str, gamma: float, k: np.ndarray, reward: np.ndarray,
     undo = np.power(gamma, -k.astype(float))  # gamma^(-k) >= 1
     if name == "neutral_arrival":
         return reward + arrive * (undo - 1.0)
-    if name == "undiscounted":
-        return reward * undo
-    check_time_preference(name)
-    raise AssertionError("unreachable")
+    if name != "undiscounted":
+        check_time_preference(name)  # raises: not a known name
+    return reward * undo
 
 
 def step_rewards(name: str, gamma: float, steps_after: np.ndarray, info: StepInfo
