@@ -84,8 +84,8 @@ def _within_limit(states: Sequence[StartState], feature: str, value: Callable[[S
 
 
 def _grown(x: float, field: str) -> float:
-    """``x`` rounded up, the margin cut at the field's physical limit (data at 95 m give a 100 m
-    approach, not 104.5 m, which no start state may have)."""
+    """``x`` rounded up, the margin cut at the field's physical limit (data at 115 m give a 120 m
+    approach, not 126.5 m, which no start state may have)."""
     return min(_up(x), EXTENT_LIMITS[field][0])
 
 

@@ -90,7 +90,7 @@ def start_state(cell: Cell, ped: PedestrianStart, cfg: SimConfig) -> StartState:
 
 
 def extent_name(e: ScenarioExtent) -> str:
-    """'leeds (approach_length 100 m, veh_speed_limit 20 m/s)' or 'custom (...)'."""
+    """'leeds (approach_length 115 m, veh_speed_limit 20 m/s)' or 'custom (...)'."""
     name = next((k for k, v in EXTENT_PRESETS.items() if v == e), "custom")
     return f"{name} (approach_length {e.approach_length:g} m, veh_speed_limit {e.veh_speed_limit:g} m/s)"
 

@@ -24,7 +24,7 @@ from typing import Any
 PHYSICAL_LIMITS: dict[str, tuple[float, float]] = {
     "ped_x": (-100.0, 100.0),  # m from the crossing point; the road model is 80 m long
     "ped_y": (-100.0, 100.0),  # m
-    "veh_x": (-100.0, 100.0),  # m
+    "veh_x": (-120.0, 120.0),  # m: 8 s at 50 km/h is 111 m (the leeds experiments)
     "ped_speed": (0.0, 12.5),  # m/s, above the fastest human sprint
     "veh_speed": (0.0, 60.0),  # m/s, the canonical format's MAX_SPEED
     "veh_accel": (-10.0, 10.0),  # m/s^2, about 1 g: beyond what brakes or engines give
@@ -126,11 +126,10 @@ DEFAULT_EXTENT = ScenarioExtent()
 
 EXTENT_PRESETS: dict[str, ScenarioExtent] = {
     "default": DEFAULT_EXTENT,
-    # The paper's Leeds traffic (issue 28): vehicles 30-100 m upstream at 11-15.5 m/s (40-56
-    # km/h), observed up to 17 m/s, 25 s episodes: issue 28's trial extent but for its 110 m
-    # approach, above the 100 m start-state limit (PHYSICAL_LIMITS). The crossing experiments
-    # refuse the cells beyond it (35 mph x 6.5-7 s, 50 km/h x 7.5-8 s).
-    "leeds": ScenarioExtent(approach_length=100.0, approach_min=30.0, veh_speed_min=11.0,
+    # The paper's Leeds traffic (issue 28): vehicles 30-115 m upstream at 11-15.5 m/s (40-56
+    # km/h), observed up to 17 m/s, 25 s episodes. 115 m holds the experiments' farthest
+    # starts (50 km/h x 8 s = 111 m, 35 mph x 7 s = 110 m) with a margin.
+    "leeds": ScenarioExtent(approach_length=115.0, approach_min=30.0, veh_speed_min=11.0,
                             veh_speed_max=15.5, veh_speed_obs_max=17.0, time_limit=25.0),
 }
 """Named extents (``--extent NAME`` in training and the crossing experiments)."""

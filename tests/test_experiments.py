@@ -73,16 +73,16 @@ def test_a_driver_that_never_brakes_never_yields_and_one_that_stops_always_does(
 
 
 def test_starts_outside_the_runs_extent_are_refused_naming_the_extent() -> None:
-    cells = grid([35 * 0.44704], [6.0, 6.5, 7.0])  # 93.9 m, 101.7 m, 109.5 m upstream
+    cells = grid([35 * 0.44704], [7.0, 7.4, 7.6])  # 109.5 m, 115.8 m, 118.9 m upstream
     inside, refused = split_inside(cells, PedestrianStart(), LEEDS)
-    assert [c.gap for c in inside] == [6.0] and len(refused) == 2
+    assert [c.gap for c in inside] == [7.0] and len(refused) == 2
     for why in refused.values():
-        assert "outside the run's scenario extent leeds (approach_length 100 m" in why
+        assert "outside the run's scenario extent leeds (approach_length 115 m" in why
         assert "veh_x outside" in why
     # the table lists them and simulates only the rest
-    table = encounter(ConstantPolicy(NC), LEEDS, speed_kmh=50.0, ttas_s=(7.0, 7.5, 8.0), episodes=2)
-    assert [r["tta_s"] for r in table["rows"]] == [7.0]
-    assert [r["gap_s"] for r in table["refused"]] == [7.5, 8.0]
+    table = encounter(ConstantPolicy(NC), LEEDS, speed_kmh=50.0, ttas_s=(8.0, 8.5, 8.6), episodes=2)
+    assert [r["tta_s"] for r in table["rows"]] == [8.0]  # 111.1 m: the farthest default cell
+    assert [r["gap_s"] for r in table["refused"]] == [8.5, 8.6]
     with pytest.raises(ValueError, match=r"every cell is outside the run's extent; first: .*default"):
         gap_acceptance(ConstantPolicy(NC), SimConfig(), gaps_s=(5.0, 6.0), episodes=2)
 
@@ -132,21 +132,21 @@ def tiny_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def test_the_command_on_a_run_with_a_fit_writes_the_table_and_the_figure(tiny_run: Path, tmp_path: Path,
                                                                           capsys) -> None:  # type: ignore[no-untyped-def]
     saved = json.loads((tiny_run / "config.json").read_text())
-    assert saved["sim"]["right_of_way"] == "none" and saved["sim"]["extent"]["approach_length"] == 100.0
+    assert saved["sim"]["right_of_way"] == "none" and saved["sim"]["extent"]["approach_length"] == 115.0
     fit = ROOT / "models" / "cqut" / "VMC" / "result.json"
     out = tmp_path / "out"
     args = [str(tiny_run), "--out", str(out), "--episodes", "2", "--fit", str(fit)]
-    assert cli.main(["gap-acceptance", *args, "--gaps", "2,6.5", "--walking"]) == 0
-    assert cli.main(["encounter", *args, "--tta", "3:8:2.5"]) == 0  # 3, 5.5 and 8 s (refused)
+    assert cli.main(["gap-acceptance", *args, "--gaps", "2,7.5", "--walking"]) == 0
+    assert cli.main(["encounter", *args, "--tta", "3:8.5:2.75"]) == 0  # 3, 5.75 and 8.5 s (refused)
     err = capsys.readouterr().err
-    assert "refused: run: 13.89 m/s x 8 s" in err and "leeds" in err
+    assert "refused: run: 13.89 m/s x 8.5 s" in err and "leeds" in err
     gap = json.loads((out / "gap_acceptance.json").read_text())["models"]["run"]
     assert gap["right_of_way"] == "none" and gap["variant"] == "NC"
     assert gap["pedestrian_start"] == {"behind_kerb_m": 0.3, "walking": True}
     assert gap["population"]["mu"]["nu_ped"] == json.loads(fit.read_text())["best"]["mu_nu_ped"]
-    assert len(gap["rows"]) == 5 and len(gap["refused"]) == 1  # 35 mph x 6.5 s = 101.7 m
+    assert len(gap["rows"]) == 5 and len(gap["refused"]) == 1  # 35 mph x 7.5 s = 117.3 m
     enc = json.loads((out / "encounter.json").read_text())["models"]["run"]
-    assert [r["tta_s"] for r in enc["rows"]] == [3.0, 5.5]
+    assert [r["tta_s"] for r in enc["rows"]] == [3.0, 5.75]
     for row in enc["rows"]:
         assert set(row) >= {"ped_first", "yield", "min_ttc_s", "pet_s", "collision"}
         assert 0 <= row["yield"]["ci95"][0] <= row["yield"]["ci95"][1] <= 1

@@ -131,15 +131,15 @@ def test_training_refuses_an_extent_beyond_the_limits(tmp_path: Path, capsys) ->
     assert sac_cli.main(["--extent", '{"approach_length": 1e9}', "--steps", "8", "--out", str(out),
                          "--no-progress"]) == 2
     err = capsys.readouterr().err
-    assert err.startswith("error: --extent: ") and "approach_length" in err and "100" in err, err
+    assert err.startswith("error: --extent: ") and "approach_length" in err and "120" in err, err
     assert not out.exists()
 
 
 def test_derived_extent_stays_inside_the_limits() -> None:
-    """Data 95 m out derive the 100 m limit (not 104.5 m); data beyond a limit are named."""
-    near = StartState(1.0, -3.0, 1.2, 0.0, 95.0, 10.0)
+    """Data 115 m out derive the 120 m limit (not 126.5 m); data beyond a limit are named."""
+    near = StartState(1.0, -3.0, 1.2, 0.0, 115.0, 10.0)
     assert extent_from_states([near]).approach_length == START_LIMITS["veh_x"][1]
-    with pytest.raises(ValueError, match=r"veh_x.* 150\.0 m .*100\.0"):
+    with pytest.raises(ValueError, match=r"veh_x.* 150\.0 m .*120\.0"):
         extent_from_states([near._replace(veh_x=150.0)])
 
 

@@ -14,7 +14,18 @@ import mujoco
 import numpy as np
 import pytest
 
-from pedmujoco.extent import EXTENT_PRESETS, ScenarioExtent
+from fitting.experiments_lib import (
+    ENCOUNTER_SPEED_KMH,
+    GAP_SPEEDS_MPH,
+    GAPS_S,
+    KMH,
+    MPH,
+    TTAS_S,
+    PedestrianStart,
+    grid,
+    split_inside,
+)
+from pedmujoco.extent import EXTENT_PRESETS
 from pedmujoco.scene import CrossingScene
 from pedmujoco.sim import BatchSim, SimConfig, draw_episode
 from pedmujoco.sim_config import RIGHTS_OF_WAY
@@ -155,10 +166,13 @@ def test_training_takes_right_of_way_and_the_leeds_extent() -> None:
     site = training_site(cfg)
     assert site.sim_cfg.right_of_way == "none"
     assert site.sim_cfg.extent == EXTENT_PRESETS["leeds"] and site.sim_cfg.max_time == 25.0
-    leeds = parse_extent("leeds")
-    # issue 28's trial extent, its 110 m approach cut at the 100 m start-state limit
-    assert leeds == ScenarioExtent(approach_length=100, approach_min=30, veh_speed_min=11,
-                                   veh_speed_max=15.5, veh_speed_obs_max=17, time_limit=25)
+    assert parse_extent("leeds") == EXTENT_PRESETS["leeds"]
+    # the preset holds every cell of both experiments' default grids, standing or walking
+    for walking in (False, True):
+        ped = PedestrianStart(walking=walking)
+        for cells in (grid([s * MPH for s in GAP_SPEEDS_MPH], GAPS_S),
+                      grid([ENCOUNTER_SPEED_KMH * KMH], TTAS_S)):
+            assert split_inside(cells, ped, site.sim_cfg)[1] == {}
     assert training_site(parse([])[0]).sim_cfg == SimConfig()  # the default run is today's
     with pytest.raises(RunError, match="--right-of-way 'pelican'"):
         training_site(dataclasses.replace(cfg, right_of_way="pelican"))
