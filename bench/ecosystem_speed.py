@@ -17,8 +17,8 @@ import time
 
 import numpy as np
 
-from pedmujoco.env import CrossingEnv
-from pedmujoco.wrappers import single_agent
+from pedmujoco.envs.env import CrossingEnv
+from pedmujoco.envs.wrappers import single_agent
 
 
 def _joint_rate(render_mode: str | None, n: int) -> float:

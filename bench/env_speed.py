@@ -21,8 +21,8 @@ import time
 import numpy as np
 
 from pedmujoco import CrossingEnv, get_variant
-from pedmujoco.sim import BatchSim, draw_episode
-from pedmujoco.start_states import EmbeddedStartSampler
+from pedmujoco.sim.batch import BatchSim, draw_episode
+from pedmujoco.world.start_states import EmbeddedStartSampler
 
 
 def env_rate(variant: str, n_steps: int) -> float:

@@ -26,15 +26,15 @@ from collections.abc import Callable, Iterator
 import numpy as np
 import torch
 
-from data.canonical import load_set, make_set
-from data.sim_config import sim_config_for
-from fitting.features import FEATURES, compute_features
-from fitting.metrics import RealReference, composite, displacement_errors, feature_nll
-from fitting.objective import Objective
-from fitting.rollout import full_segments, rollout, split_segments
-from pedmujoco.env import PED, VEH, CrossingEnv
-from pedmujoco.params import Population
-from pedmujoco.variants import get_variant
+from data.canonical.load import load_set, make_set
+from data.derived.pair_sim import sim_config_for
+from fitting.evaluation.objective import Objective
+from fitting.evaluation.rollout import full_segments, rollout, split_segments
+from fitting.measures.features import FEATURES, compute_features
+from fitting.measures.metrics import RealReference, composite, displacement_errors, feature_nll
+from pedmujoco.envs.env import PED, VEH, CrossingEnv
+from pedmujoco.humans.params import Population
+from pedmujoco.task.variants import get_variant
 
 
 class MLPStandIn:
@@ -77,7 +77,7 @@ def _median_time(fn: Callable[[], object], n: int, clock: Callable[[], float] = 
 
 def plain_loop(policy, variant, pop, segments, repeats, seed, cfg) -> list[np.ndarray]:
     """The reference: one CrossingEnv episode after another, batch-1 inference."""
-    from fitting.rollout import episode_seeds
+    from fitting.evaluation.rollout import episode_seeds
 
     seeds = episode_seeds(seed, len(segments) * repeats)
     env = CrossingEnv(variant, config=cfg, population=pop)
@@ -113,7 +113,7 @@ def main() -> None:
         pairs = [data.pairs[i % len(data)] for i in range(a.pairs)]
         data = make_set(pairs, data.source, data.dt, data.site)
     if a.run:
-        from training.policy import load_run
+        from training.loader import load_run
 
         policy = load_run(a.run, variant=a.variant)
     else:
@@ -153,7 +153,7 @@ def main() -> None:
 
     # --- full-length evaluation: 5 rollouts x pairs, scored (NLL, ADE, FDE)
     segs = full_segments(data)
-    from fitting.features import states_from_pairs
+    from fitting.measures.features import states_from_pairs
 
     real = states_from_pairs(segs)
     ref = RealReference.fit(compute_features(real))
@@ -180,25 +180,25 @@ def main() -> None:
 def _before_issue_16() -> Iterator[None]:
     """The evaluator as it was: every episode reset by ``BatchSim.reset_one``, and the
     per-segment scores by boolean masks (restored on exit)."""
-    import fitting.metrics
-    import fitting.rollout
+    import fitting.evaluation.rollout
+    import fitting.measures.metrics
 
     def one_by_one(sim, idx, draws) -> None:  # type: ignore[no-untyped-def]
         for i, d in zip(idx, draws, strict=True):
             sim.reset_one(int(i), d)
 
-    saved = fitting.rollout.reset_many, fitting.metrics._contiguous_groups
-    fitting.rollout.reset_many = one_by_one
-    fitting.metrics._contiguous_groups = lambda segment, n: None
+    saved = fitting.evaluation.rollout.reset_many, fitting.measures.metrics._contiguous_groups
+    fitting.evaluation.rollout.reset_many = one_by_one
+    fitting.measures.metrics._contiguous_groups = lambda segment, n: None
     try:
         yield
     finally:
-        fitting.rollout.reset_many, fitting.metrics._contiguous_groups = saved
+        fitting.evaluation.rollout.reset_many, fitting.measures.metrics._contiguous_groups = saved
 
 
 def _score_plain(states: list[np.ndarray], obj: Objective) -> float:
     """Score plain-loop episodes with the same metric code (env.state() columns)."""
-    from fitting.features import States
+    from fitting.measures.features import States
 
     t = max(len(s) for s in states)
     arr = np.full((len(states), t, 10), np.nan)

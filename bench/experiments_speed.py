@@ -4,7 +4,7 @@
 
 Target: each experiment under 2 min on one core (numpy, OpenBLAS and torch held to one
 thread). The default grids: gap acceptance 3 speeds x 13 gaps, encounter 13 times to arrival,
-``fitting.experiments_lib.EPISODES`` episodes per cell, the pedestrian standing 0.3 m behind
+``fitting.experiments.grid.EPISODES`` episodes per cell, the pedestrian standing 0.3 m behind
 the kerb.
 
 The run is simulated in the ``leeds`` extent, not its own: the committed runs were trained in
@@ -30,10 +30,10 @@ from pathlib import Path  # noqa: E402
 
 import torch  # noqa: E402
 
-from fitting.experiments_lib import EPISODES  # noqa: E402
-from fitting.experiments_run import EXPERIMENTS  # noqa: E402
-from pedmujoco.extent import EXTENT_PRESETS  # noqa: E402
-from training.policy import load_run  # noqa: E402
+from fitting.experiments.grid import EPISODES  # noqa: E402
+from fitting.experiments.run import EXPERIMENTS  # noqa: E402
+from pedmujoco.world.extent import EXTENT_PRESETS  # noqa: E402
+from training.loader import load_run  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 

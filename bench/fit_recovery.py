@@ -19,10 +19,10 @@ from pathlib import Path
 
 import numpy as np
 
-from data.canonical import Pair, load_set, make_set, write_set
-from fitting.rollout import full_segments, rollout
-from pedmujoco.params import PARAM_RANGES, Population
-from training.policy import load_run
+from data.canonical.load import Pair, load_set, make_set, write_set
+from fitting.evaluation.rollout import full_segments, rollout
+from pedmujoco.humans.params import PARAM_RANGES, Population
+from training.loader import load_run
 
 TRUTH = {"mu_nu_ped": 0.03, "sigma_nu_ped": 0.003, "mu_nu_veh": 0.08, "sigma_nu_veh": 0.005,
          "mu_w_ped": 0.15, "sigma_w_ped": 0.02, "mu_w_veh": 3.0, "sigma_w_veh": 0.3}

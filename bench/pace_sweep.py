@@ -2,13 +2,13 @@
 
     python bench/pace_sweep.py RUN_DIR [RUN_DIR ...] [--episodes 60] [--json out.json]
 
-For each run: the pedestrian's free walking speed (fitting.pace_probe: its crossing speed
+For each run: the pedestrian's free walking speed (fitting.measures.pace_probe: its crossing speed
 on the road, no vehicle near)
 at w_ped over the paper's range, and at c_time_ped over its range when the variant draws
 it (VMC_time); the driver's peak acceleration with nothing to yield to, at the midpoint
 and over c_comfort_veh when the variant draws it (VMC_comfort). Beside each figure, the
 analytic optimum of the run's own objective (its gamma and time preference;
-training.optimal_pace) for the same crossing distance, and the undiscounted one. The other
+training.settings.optimal_pace) for the same crossing distance, and the undiscounted one. The other
 parameters sit at the paper's midpoint. Stochastic episodes, seeded; about 10 s a point.
 """
 
@@ -20,12 +20,12 @@ from typing import Any
 
 import numpy as np
 
-from fitting.pace_probe import free_acceleration, free_walking_speed, population_at
-from pedmujoco.params import PARAM_RANGES, Population
-from training.optimal_pace import driver_optimum, pedestrian_optimum
-from training.policy import load_run
+from fitting.measures.pace_probe import free_acceleration, free_walking_speed, population_at
+from pedmujoco.humans.params import PARAM_RANGES, Population
+from training.loader import load_run
+from training.settings.optimal_pace import driver_optimum, pedestrian_optimum
 
-BEHIND_KERB = 2.0  # m, fitting.pace_probe's default start
+BEHIND_KERB = 2.0  # m, fitting.measures.pace_probe's default start
 VEH_X, VEH_SPEED = 20.0, 1.5  # m, m/s: free_acceleration's default start
 
 
@@ -88,7 +88,7 @@ def main() -> None:
             print(f"    {d['value']:.3f} -> {d['peak_accel']:.2f} [{d['q25']:.2f}, {d['q75']:.2f}] | "
                   f"{d['optimum']:.2f}")
     if a.json:
-        from pedmujoco.atomic import atomic_write_text
+        from pedmujoco.tools.atomic import atomic_write_text
 
         atomic_write_text(a.json, json.dumps(results, indent=1))
 

@@ -60,8 +60,8 @@ DT = 0.1  # s
 
 def write_synthetic(path: Path, n_pairs: int, seed: int) -> Path:
     """tests/test_study.py's data: pedestrians crossing at 1-1.6 m/s, vehicles braking or cruising."""
-    from data.canonical import Pair, make_set, write_set
-    from pedmujoco.geometry import SiteGeometry
+    from data.canonical.load import Pair, make_set, write_set
+    from pedmujoco.world.geometry import SiteGeometry
 
     g = np.random.default_rng(seed)
     n = int(round(4.0 / DT)) + 1

@@ -6,7 +6,7 @@ speed, what the start states and the initial belief look like on a data set.
 Prints: (1) the pedestrian's return for crossing a lane at a steady speed (time cost vs
 walking effort at the paper's w_ped range) and its optimal speed, undiscounted, at the
 discounts of the presets and at the run's own objective (``--run``, or ``--gamma`` and
-``--time-preference``: training.time_preference); (2) the same for the driver covering the
+``--time-preference``: training.settings.time_preference); (2) the same for the driver covering the
 distance at constant speed vs accelerating, with the optimal acceleration; (3) how far
 the 2 s segment starts lie from the pairs' t = 0 states (KS per feature); (4) the
 pedestrian's initial position sd over the data's segment starts for both readings of the
@@ -21,23 +21,23 @@ import argparse
 import numpy as np
 from scipy.stats import ks_2samp
 
-from data.canonical import load_set
-from data.sim_config import sim_config_for
-from data.splits import segments
-from pedmujoco.params import PARAM_RANGES, Population
-from pedmujoco.rewards import RewardConfig
-from pedmujoco.sim import BatchSim, SimConfig, draw_episode
-from pedmujoco.start_states import EmbeddedStartSampler
-from pedmujoco.variants import get_variant
-from training.config import TrainConfig
-from training.optimal_pace import (
+from data.canonical.load import load_set
+from data.derived.pair_sim import sim_config_for
+from data.derived.splits import segments
+from pedmujoco.humans.params import PARAM_RANGES, Population
+from pedmujoco.sim.batch import BatchSim, SimConfig, draw_episode
+from pedmujoco.task.rewards import RewardConfig
+from pedmujoco.task.variants import get_variant
+from pedmujoco.world.start_states import EmbeddedStartSampler
+from training.runfolder.run_dir import read_run_config
+from training.settings.config import TrainConfig
+from training.settings.optimal_pace import (
     driver_optimum,
     driver_rewards,
     learner_return,
     pedestrian_optimum,
     pedestrian_rewards,
 )
-from training.run_dir import read_run_config
 
 SPEEDS = (1.0, 1.2, 1.4, 1.6, 1.9, 2.2, 2.4)  # m/s
 

@@ -57,7 +57,7 @@ def main() -> int:
     ap.add_argument("--data", required=True)
     ap.add_argument("--profile", default="smoke")
     ap.add_argument("--out", required=True)
-    ap.add_argument("extra", nargs="*", help="more fitting.study arguments (after --)")
+    ap.add_argument("extra", nargs="*", help="more fitting.study.run arguments (after --)")
     a = ap.parse_args()
     res = {}
     for cpus in (1, 2):

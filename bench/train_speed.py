@@ -1,4 +1,4 @@
-"""Training speed of ``training.sac`` on this machine (a benchmark, not a test).
+"""Training speed of ``training.sac.run`` on this machine (a benchmark, not a test).
 
 Three measurements:
 
@@ -11,7 +11,7 @@ Three measurements:
                 with both agents at their goals and no collision. Prints the success
                 curve and the per-phase profile (what limits the speed).
 ``compare``     ``quality`` twice in one run, one after the other on the same machine: the
-                defaults before issue 16 (``training.config.BEFORE_ISSUE_16``: one process,
+                defaults before issue 16 (``training.settings.config.BEFORE_ISSUE_16``: one process,
                 shared random streams, SB3's default Adam, 4 gradient steps of 256 per
                 training call) and today's; prints both times and their ratio.
 
@@ -36,9 +36,9 @@ import time
 from pathlib import Path
 from typing import Any
 
-from pedmujoco.settings_cli import add_fields
-from training.config import BEFORE_ISSUE_16, TrainConfig, explicit_overrides
-from training.sac import Trainer, resume_run, start_run
+from pedmujoco.tools.settings_cli import add_fields
+from training.sac.run import Trainer, resume_run, start_run
+from training.settings.config import BEFORE_ISSUE_16, TrainConfig, explicit_overrides
 
 
 def profile_table(tr: Trainer) -> str:
@@ -150,7 +150,7 @@ def compare(out: Path, minutes: float, seed: int, threshold: float) -> None:
           "curves differ)")
 
 
-#: TrainConfig fields the bench fixes itself (the rest may be given as in training.sac).
+#: TrainConfig fields the bench fixes itself (the rest may be given as in training.sac.run).
 FIXED = ("variant", "seed", "steps", "stop_success", "max_minutes", "tensorboard", "rerun_every")
 
 
@@ -185,7 +185,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--threshold", type=float, default=0.95)
     p.add_argument("--repeats", type=int, default=3, help="processes: runs of each count")
     add_fields(p.add_argument_group("quality, processes: training settings over the defaults "
-                                    "(as training.sac)"), TrainConfig, given_only=True, skip=FIXED)
+                                    "(as training.sac.run)"), TrainConfig, given_only=True, skip=FIXED)
     a = p.parse_args(argv)
     given = {k: v for k, v in explicit_overrides(a).items() if k not in FIXED}  # --seed is the bench's
     if a.what == "throughput":

@@ -1,7 +1,7 @@
 """Real trajectory data: the canonical interaction format, readers (DUT, canonical
 CSV), the paper's extraction pipeline, the start-state KDE and the split helpers."""
 
-from data.canonical import (
+from data.canonical.load import (
     COLUMNS,
     DataFormatError,
     InteractionSet,

@@ -5,7 +5,7 @@
 
 The destination is checked before any work (a folder, ``sub/`` or an unwritable place is
 refused), the stage counts are printed, and the set's two files are written as one unit.
-The pipeline itself is :mod:`data.pipeline`; its public names are re-exported here for
+The pipeline itself is :mod:`data.extraction.pipeline`; its public names are re-exported here for
 the code written against this module.
 """
 
@@ -15,9 +15,8 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from data import cqut, dut
-from data.canonical import check_set_destination, load_set, write_set
-from data.pipeline import (
+from data.canonical.load import check_set_destination, load_set, write_set
+from data.extraction.pipeline import (
     ExtractionResult,
     ExtractionSettings,
     clips_from_set,
@@ -25,7 +24,8 @@ from data.pipeline import (
     format_stages,
     restore_canonical_identity,
 )
-from data.tracks import IDENTITY, Clip, FrameMap, Track
+from data.extraction.tracks import IDENTITY, Clip, FrameMap, Track
+from data.readers import cqut, dut
 
 __all__ = [
     "IDENTITY",

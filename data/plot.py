@@ -19,9 +19,9 @@ from typing import NamedTuple
 import matplotlib
 import numpy as np
 
-from data import dut
-from data.canonical import Pair, load_set
-from pedmujoco.destinations import check_writable
+from data.canonical.load import Pair, load_set
+from data.readers import dut
+from pedmujoco.tools.destinations import check_writable
 
 matplotlib.use("Agg")  # files only; never a display
 import matplotlib.pyplot as plt  # noqa: E402
@@ -95,7 +95,7 @@ def _clip_view(p: Pair, root: str | None) -> _ClipView | None:
 def dut_background(p: Pair, root: str | None = None) -> tuple[np.ndarray, PixelMap] | None:
     """The background image of a DUT pair's clip and the map from the crossing frame
     (m) to its pixels, or None when the DUT folder is not found. Used to draw real and
-    simulated paths over the site (this module, fitting.study_figures)."""
+    simulated paths over the site (this module, fitting.study.figures)."""
     v = _clip_view(p, root)
     return None if v is None else (v.image, v.to_px)
 

@@ -1,7 +1,7 @@
 """Errors of a behavioural-cloning policy on a data set: one step (open loop) and closed loop.
 
-Why in fitting: the closed-loop numbers must be the evaluator's own (``fitting.rollout``
-and ``fitting.metrics``), so that they match ``fitting.evaluate``; training only fits
+Why in fitting: the closed-loop numbers must be the evaluator's own (``fitting.evaluation.rollout``
+and ``fitting.measures.metrics``), so that they match ``fitting.evaluate``; training only fits
 the nets. The replay of the inverted data actions is reported beside every error as
 its floor.
 
@@ -20,15 +20,17 @@ from typing import Any
 
 import numpy as np
 
-from data.canonical import InteractionSet, load_set
-from fitting.metrics import displacement_errors
-from fitting.rollout import full_segments, rollout
-from pedmujoco.atomic import atomic_write_json
-from pedmujoco.params import Population
-from pedmujoco.sim import BatchSim, SimConfig, draw_episode
-from pedmujoco.start_states import EmbeddedStartSampler, StartState
-from training.bc import bc_sim_config
-from training.bc_data import (
+from data.canonical.load import InteractionSet, load_set
+from fitting.evaluation.rollout import full_segments, rollout
+from fitting.measures.metrics import displacement_errors
+from pedmujoco.humans.params import Population
+from pedmujoco.sim.batch import BatchSim, SimConfig, draw_episode
+from pedmujoco.tools.atomic import atomic_write_json
+from pedmujoco.world.start_states import EmbeddedStartSampler, StartState
+from training.bc.folder import BC_JSON, load_bc
+from training.bc.model import BCPolicy
+from training.bc.pipeline import bc_sim_config
+from training.bc.samples import (
     NC,
     PED_ACTIONS,
     VEH_ACTIONS,
@@ -38,9 +40,7 @@ from training.bc_data import (
     invert_actions,
     pair_features,
 )
-from training.bc_io import BC_JSON, load_bc
-from training.bc_model import BCPolicy
-from training.run_dir import refuse_run_folder
+from training.runfolder.run_dir import refuse_run_folder
 
 REPORT = "report.json"
 
@@ -59,7 +59,7 @@ def _new_sim(n: int, starts: Sequence[StartState], cfg: SimConfig) -> BatchSim:
 
 class ReplayPolicy:
     """NC joint policy that plays back fixed per-pair action sequences, one step per
-    ``act`` call (rows = pairs, as ``fitting.rollout`` orders them with repeats=1); after
+    ``act`` call (rows = pairs, as ``fitting.evaluation.rollout`` orders them with repeats=1); after
     a sequence ends its last action is held."""
 
     def __init__(self, ped: Sequence[np.ndarray], veh: Sequence[np.ndarray], dt: float) -> None:
@@ -77,9 +77,9 @@ class ReplayPolicy:
 def closed_loop(s: InteractionSet, policy: Any, pairs: Sequence[int] | None = None,
                 cfg: SimConfig | None = None) -> dict[str, float]:
     """Closed-loop ADE/FDE (m) of ``policy`` rolled out from each pair's observed start
-    for the pair's whole length, with the evaluator's own code (``fitting.rollout.rollout``,
+    for the pair's whole length, with the evaluator's own code (``fitting.evaluation.rollout.rollout``,
     one deterministic rollout per pair, finished agents continued at constant velocity;
-    ``fitting.metrics.displacement_errors``), so the numbers match ``fitting.evaluate``."""
+    ``fitting.measures.metrics.displacement_errors``), so the numbers match ``fitting.evaluate``."""
     idx = list(range(len(s.pairs))) if pairs is None else list(pairs)
     segs = full_segments([s.pairs[i] for i in idx])
     r = rollout(policy, "NC", Population.midpoint(), segs, repeats=1, seed=0,

@@ -18,12 +18,12 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from data.canonical import load_set
-from fitting.evaluate import load_population
-from pedmujoco.gl import GLUnavailable
-from pedmujoco.render import render_episode
-from pedmujoco.trace import run_episode
-from training.policy import load_run
+from data.canonical.load import load_set
+from fitting.evaluation.models import load_population
+from pedmujoco.envs.episode import run_episode
+from pedmujoco.views.gl import GLUnavailable
+from pedmujoco.views.render import render_episode
+from training.loader import load_run
 
 DEFAULT_MODELS = Path("models") / "dut" / "VMC"
 DEFAULT_OUT = Path("demo") / "dut_pair.mp4"

@@ -10,9 +10,9 @@ import argparse
 
 import numpy as np
 
-from pedmujoco.env import CrossingEnv
-from pedmujoco.policy import RandomPolicy
-from pedmujoco.variants import PAPER_VARIANTS
+from pedmujoco.envs.env import CrossingEnv
+from pedmujoco.envs.policy import RandomPolicy
+from pedmujoco.task.variants import PAPER_VARIANTS
 
 
 def episode_summary(variant: str, seed: int) -> str:

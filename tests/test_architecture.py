@@ -1,4 +1,5 @@
-"""The import graph of the project follows its layers: pedmujoco <- data <- training <- fitting.
+"""The import graph of the project follows its layers: pedmujoco <- data <- training <- fitting,
+and inside each layer its rooms (sub-packages) in their order (docs/architecture.md).
 
 Why a test: an upward import (the simulator reaching into training to load a run) makes the
 core impossible to use, test or reason about without everything above it, and such arrows
@@ -16,7 +17,18 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 LAYERS = ("pedmujoco", "data", "training", "fitting")
 """Lowest first: a module may import its own package or any package to its left."""
-MAX_LINES = 400
+MAX_LINES = 400  # issue 29 asks 300: 13 modules are still over it (see the note)
+TOP = ""
+"""The room of a layer's top-level modules: its commands and the old paths users have."""
+ROOMS: dict[str, tuple[str, ...]] = {
+    "pedmujoco": ("tools", "world", "humans", "task", "sim", "views", "envs", TOP),
+    "data": ("canonical", "extraction", "readers", "derived", TOP),
+    "training": ("settings", "runfolder", "bc", "loader", "sac", TOP),
+    "fitting": ("measures", "evaluation", "optimise", "experiments", "study", TOP),
+}
+"""Each layer's rooms, lowest first: a module may import its own room, a room to its left in
+its layer, or any room of a layer to the left. ``loader`` is ``training/loader.py``, a room of
+one module (both the SAC loop and every layer above load runs through it)."""
 
 
 def _module_name(path: Path) -> str:
@@ -82,6 +94,13 @@ def _layer(module: str) -> int:
     return LAYERS.index(module.split(".")[0])
 
 
+def _room(module: str) -> int:
+    """Index of the module's room in its layer's ``ROOMS`` (the top-level modules are last)."""
+    layer, *rest = module.split(".")
+    rooms = ROOMS[layer]
+    return rooms.index(rest[0]) if rest and rest[0] in rooms else rooms.index(TOP)
+
+
 def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
     """One cycle of ``graph`` as a list of nodes (first = last), or None."""
     colour: dict[str, int] = {}
@@ -112,24 +131,47 @@ def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
 def test_the_graph_sees_function_level_and_relative_imports(tmp_path: Path) -> None:
     """The walker must see what the layer test relies on, or the test below proves nothing."""
     src = tmp_path / "m.py"
-    src.write_text("def f():\n    from training.policy import load_run\n    import fitting.bo\n"
+    # fictional module names, so that a rewrite of the project's paths leaves them alone
+    src.write_text("def f():\n    from upper.loader import load_run\n    import top.bo\n"
                    "from . import geometry\n")
-    mods = {"pedmujoco.m", "pedmujoco.geometry", "training.policy", "fitting.bo"}
-    assert imports_of("pedmujoco.m", src, mods) == {"pedmujoco.geometry", "training.policy", "fitting.bo"}
+    mods = {"low.m", "low.geometry", "upper.loader", "top.bo"}
+    assert imports_of("low.m", src, mods) == {"low.geometry", "upper.loader", "top.bo"}
     assert find_cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == ["a", "b", "c", "a"]
     assert find_cycle({"a": {"b"}, "b": set()}) is None
 
 
 def test_the_graph_covers_the_packages() -> None:
     g = import_graph()
-    assert {"pedmujoco.sim", "data.canonical", "training.sac", "fitting.fit"} <= set(g)
-    assert "pedmujoco.sim" in g["training.sac"] or any("pedmujoco" in t for t in g["training.sac"])
+    assert {"pedmujoco.sim.batch", "data.canonical.load", "training.sac.run", "fitting.fit"} <= set(g)
+    assert any(t.startswith("pedmujoco.") for t in g["training.sac.run"])
 
 
 def test_no_import_points_down_the_layers() -> None:
     g = import_graph()
     bad = sorted(f"{m} -> {t}" for m, ts in g.items() for t in ts if _layer(t) > _layer(m))
     assert not bad, "imports against the layers pedmujoco <- data <- training <- fitting:\n" + "\n".join(bad)
+
+
+def test_every_room_is_listed() -> None:
+    """A new sub-package must be given its floor, or the room test below would not see it."""
+    rooms = {(m.split(".")[0], m.split(".")[1]) for m, p in project_files().items()
+             if m.count(".") == 1 and p.name == "__init__.py"}
+    missing = sorted(f"{lay}.{r}" for lay, r in rooms if r not in ROOMS[lay])
+    assert not missing, f"sub-packages without a place in ROOMS: {missing}"
+
+
+def test_no_import_points_up_the_rooms_of_a_layer() -> None:
+    g = import_graph()
+    bad = sorted(f"{m} -> {t}" for m, ts in g.items() for t in ts
+                 if _layer(t) == _layer(m) and _room(t) > _room(m))
+    assert not bad, "imports against the rooms of a layer (docs/architecture.md):\n" + "\n".join(bad)
+
+
+def test_sub_package_inits_hold_only_their_docstring() -> None:
+    """A sub-package's __init__ re-exporting its modules would add arrows the room test misses."""
+    bad = [m for m, p in project_files().items() if p.name == "__init__.py" and m not in LAYERS
+           and any(not isinstance(n, ast.Expr) for n in ast.parse(p.read_text()).body)]
+    assert not bad, f"sub-package __init__ with code: {bad}"
 
 
 def test_no_import_cycle_between_modules() -> None:
@@ -149,7 +191,7 @@ def test_no_import_cycle_between_packages() -> None:
 
 
 @pytest.mark.parametrize("module", sorted(project_files()))
-def test_no_module_over_400_lines(module: str) -> None:
+def test_no_module_over_the_line_cap(module: str) -> None:
     n = len(project_files()[module].read_text().splitlines())
     assert n <= MAX_LINES, f"{module}: {n} lines > {MAX_LINES}; split it by job"
 
@@ -157,6 +199,6 @@ def test_no_module_over_400_lines(module: str) -> None:
 def test_every_module_has_its_line_in_docs_architecture() -> None:
     """docs/architecture.md names every module with its job, so it stays true as files move."""
     doc = (ROOT / "docs" / "architecture.md").read_text()
-    missing = [m for m in project_files() if m not in LAYERS
+    missing = [m for m, p in project_files().items() if p.name != "__init__.py"
                and f"`{m.split('.', 1)[1].replace('.', '/')}.py`" not in doc]
     assert not missing, f"modules without a line in docs/architecture.md: {missing}"

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from pedmujoco.atomic import atomic_path, atomic_write_json, atomic_write_text
+from pedmujoco.tools.atomic import atomic_path, atomic_write_json, atomic_write_text
 
 
 def test_failed_write_keeps_the_old_file_and_leaves_no_temporary(tmp_path: Path) -> None:

@@ -1,16 +1,16 @@
-"""pedmujoco.batch_reset: a batched reset leaves the simulator exactly as one-by-one resets do."""
+"""pedmujoco.sim.batch_reset: a batched reset leaves the simulator exactly as one-by-one resets do."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from pedmujoco.batch_reset import reset_many
-from pedmujoco.params import Population
-from pedmujoco.sim import BatchSim, SimConfig, draw_episode
-from pedmujoco.sim_config import INITIAL_BELIEFS
-from pedmujoco.start_states import EmbeddedStartSampler
-from pedmujoco.variants import get_variant
+from pedmujoco.humans.params import Population
+from pedmujoco.sim.batch import BatchSim, SimConfig, draw_episode
+from pedmujoco.sim.batch_reset import reset_many
+from pedmujoco.sim.config import INITIAL_BELIEFS
+from pedmujoco.task.variants import get_variant
+from pedmujoco.world.start_states import EmbeddedStartSampler
 
 N = 40
 
@@ -90,7 +90,7 @@ def test_batched_reset_refuses_bad_indices() -> None:
 def test_feature_nll_of_sorted_groups_equals_that_of_interleaved_groups() -> None:
     """The sorted-rows fast path of feature_nll (slices) scores exactly as the mask path:
     the same rows with the groups interleaved (each group's rows in the same order)."""
-    from fitting.metrics import RealReference, feature_nll
+    from fitting.measures.metrics import RealReference, feature_nll
 
     g = np.random.default_rng(0)
     m, t, n_seg = 24, 15, 6

@@ -10,15 +10,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from data.canonical import Pair, load_set, make_set, write_set
+from data.canonical.load import Pair, load_set, make_set, write_set
 from fitting import bc_eval
-from pedmujoco.observations import Normaliser, pedestrian_features, vehicle_features
-from pedmujoco.params import Population
-from pedmujoco.policy import JointPolicy
-from pedmujoco.sim import BatchSim, SimConfig, draw_episode
-from pedmujoco.start_states import EmbeddedStartSampler
-from training import bc
-from training.bc_data import NC, PED_FEATURES, VEH_FEATURES, build_samples, validate_set
+from pedmujoco.envs.policy import JointPolicy
+from pedmujoco.humans.params import Population
+from pedmujoco.sim.batch import BatchSim, SimConfig, draw_episode
+from pedmujoco.task.observations import Normaliser, pedestrian_features, vehicle_features
+from pedmujoco.world.start_states import EmbeddedStartSampler
+from training.bc import pipeline as bc
+from training.bc.samples import NC, PED_FEATURES, VEH_FEATURES, build_samples, validate_set
 
 # A known linear policy of the raw NC features: action = bias + sum(coef * feature).
 # Chosen so that over 4 s from the embedded start states every action stays inside

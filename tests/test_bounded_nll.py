@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fitting.metrics import BOUNDED_FLOOR_BW, FeatureKDE, RealReference, feature_nll
-from fitting.objective import OBJECTIVES
+from fitting.evaluation.objective import OBJECTIVES
+from fitting.measures.metrics import BOUNDED_FLOOR_BW, FeatureKDE, RealReference, feature_nll
 
 
 def test_a_sample_far_outside_costs_exactly_the_floor() -> None:

@@ -9,9 +9,9 @@ import io
 
 import pytest
 
-COMMANDS = ["pedmujoco.demo", "training.bc", "training.demo", "training.export",
-            "training.sac", "training.views", "fitting.bc_eval", "fitting.demo_replay",
-            "fitting.evaluate", "fitting.fit", "fitting.study", "fitting.study_publish",
+COMMANDS = ["pedmujoco.demo", "training.bc.pipeline", "training.demo", "training.export",
+            "training.sac.run", "training.views", "fitting.bc_eval", "fitting.demo_replay",
+            "fitting.evaluate", "fitting.fit", "fitting.study.run", "fitting.study.publish",
             "data.extract", "data.plot"]
 
 
@@ -26,5 +26,5 @@ def test_help_prints_and_exits_zero(module: str) -> None:
 
 
 def test_training_help_keeps_a_percent_sign_of_a_docstring() -> None:
-    from training.config import build_parser
+    from training.settings.config import build_parser
     assert "10% margins" in build_parser().format_help()

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from data.canonical import (
+from data.canonical.load import (
     DataFormatError,
     InteractionSet,
     Pair,
@@ -17,7 +17,7 @@ from data.canonical import (
     write_set,
 )
 from data.extract import main as extract_main
-from pedmujoco.geometry import SiteGeometry
+from pedmujoco.world.geometry import SiteGeometry
 
 
 def synthetic_pair(

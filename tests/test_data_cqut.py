@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from data import cqut
-from data.canonical import DataFormatError, load_set, write_set
+from data.canonical.load import DataFormatError, load_set, write_set
+from data.readers import cqut
 
 CONFLICT = np.array([15.0, 8.0])  # m, site frame: where the pedestrian crosses the vehicle's path
 ROAD = np.array([math.cos(math.radians(30)), math.sin(math.radians(30))])  # vehicle travel
@@ -168,7 +168,7 @@ def test_real_extraction_yields_150_pairs_of_4s(tmp_path: Path) -> None:
     lane = s.site.lane_width
     assert 3.0 <= lane <= 7.0  # a single (wide) slip lane, not a multi-lane road
     # the simulator's start-state model takes the set as it is (training uses it)
-    from data.kde import PhysicalBounds, StartStateKDE
+    from data.derived.kde import PhysicalBounds, StartStateKDE
 
     kde = StartStateKDE.from_set(s)
     assert all(PhysicalBounds().valid(x) for x in kde.sample_n(np.random.default_rng(0), 50))

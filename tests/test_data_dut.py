@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from data import dut
-from data.canonical import DataFormatError, load_set
+from data.canonical.load import DataFormatError, load_set
 from data.extract import extract_pairs
+from data.readers import dut
 
 try:
     ROOT: Path | None = dut.resolve_root()
@@ -177,7 +177,7 @@ def test_resampling_to_dt() -> None:
 def test_kde_over_dut_start_states(clips) -> None:  # type: ignore[no-untyped-def]
     from scipy.stats import ks_2samp
 
-    from data.kde import DEFAULT_FEATURES, PhysicalBounds, StartStateKDE
+    from data.derived.kde import DEFAULT_FEATURES, PhysicalBounds, StartStateKDE
 
     s = extract_pairs(clips, strict=False, per_vehicle=None).set
     kde = StartStateKDE.from_set(s)

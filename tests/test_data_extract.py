@@ -7,9 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from data.canonical import load_set, write_set
+from data.canonical.load import load_set, write_set
 from data.extract import IDENTITY, Clip, Track, clips_from_set, extract_pairs, main
-from pedmujoco.geometry import SiteGeometry
+from pedmujoco.world.geometry import SiteGeometry
 
 DT = 0.1
 SITE = SiteGeometry()

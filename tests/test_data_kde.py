@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from scipy.stats import ks_2samp
 
-from data.kde import DEFAULT_FEATURES, PhysicalBounds, StartStateKDE
-from pedmujoco.env import CrossingEnv
-from pedmujoco.start_states import StartState
+from data.derived.kde import DEFAULT_FEATURES, PhysicalBounds, StartStateKDE
+from pedmujoco.envs.env import CrossingEnv
+from pedmujoco.world.start_states import StartState
 
 
 def data_states(n: int = 150, seed: int = 1) -> list[StartState]:
@@ -69,7 +69,7 @@ def test_impossible_bounds_fail_loudly() -> None:
 def test_from_set_and_crossing_env_accepts_it() -> None:
     from test_data_canonical import synthetic_pair
 
-    from data.canonical import make_set
+    from data.canonical.load import make_set
 
     rng = np.random.default_rng(2)
     s = make_set(

@@ -6,8 +6,9 @@ from pathlib import Path
 
 import pytest
 
-from data import cqut_read, dut, extract
-from data.sources import CQUT, DUT
+from data import extract
+from data.readers import cqut_read, dut
+from data.readers.sources import CQUT, DUT
 
 
 @pytest.mark.parametrize("reader, source", [(dut, DUT), (cqut_read, CQUT)])

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from test_data_canonical import synthetic_pair, synthetic_set
 
-from data.splits import kfold_pairs, kfold_segments, segments
+from data.derived.splits import kfold_pairs, kfold_segments, segments
 
 
 def test_kfold_pairs_partition_and_seed() -> None:

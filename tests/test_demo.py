@@ -10,15 +10,15 @@ import imageio.v3 as iio
 import numpy as np
 import pytest
 
-import pedmujoco.gl as G
-from data.canonical import Pair, load_set, make_set, write_set
+import pedmujoco.views.gl as G
+from data.canonical.load import Pair, load_set, make_set, write_set
 from fitting import demo_replay
-from pedmujoco.geometry import SiteGeometry
-from pedmujoco.params import Population
-from pedmujoco.scene import CrossingScene
-from training.config import TrainConfig
+from pedmujoco.humans.params import Population
+from pedmujoco.world.geometry import SiteGeometry
+from pedmujoco.world.scene import CrossingScene
 from training.demo import DEMO_VIEWS, render_demo_episode
-from training.sac import train
+from training.sac.run import train
+from training.settings.config import TrainConfig
 
 TINY = dict(n_envs=4, net_arch=(8,), batch_size=16, buffer_size=1_000, learning_starts=32,
             gradient_steps=1, eval_every=10_000, eval_episodes=4, log_every=64, checkpoint_every=10_000,

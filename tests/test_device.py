@@ -1,4 +1,4 @@
-"""--device cpu|cuda|auto: TrainConfig checks it, training.agents resolves it for SB3's SAC.
+"""--device cpu|cuda|auto: TrainConfig checks it, training.runfolder.agents resolves it for SB3's SAC.
 The GPU test runs only where torch sees a CUDA device (none on the development machine)."""
 
 from __future__ import annotations
@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 import torch
 
-from pedmujoco.env import PED
-from pedmujoco.sim import SimConfig
-from training.agents import agent_spaces, make_model, resolve_device
-from training.config import TrainConfig, parse
+from pedmujoco.envs.env import PED
+from pedmujoco.sim.batch import SimConfig
+from training.runfolder.agents import agent_spaces, make_model, resolve_device
+from training.settings.config import TrainConfig, parse
 
 CUDA = torch.cuda.is_available()
 

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pedmujoco.draw_streams import EpisodeStreams
-from pedmujoco.params import PARAM_FLOORS, Population
-from pedmujoco.sim_config import draw_episode
-from pedmujoco.start_states import EmbeddedStartSampler
+from pedmujoco.humans.params import PARAM_FLOORS, Population
+from pedmujoco.sim.config import draw_episode
+from pedmujoco.sim.draw_streams import EpisodeStreams
+from pedmujoco.world.start_states import EmbeddedStartSampler
 
 
 def _reference(seeds, n_steps, pop, starts):  # type: ignore[no-untyped-def]

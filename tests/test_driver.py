@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pedmujoco.driver import integrate_vehicle, lowpass_accel
+from pedmujoco.humans.driver import integrate_vehicle, lowpass_accel
 
 
 def test_lowpass_hand_value() -> None:

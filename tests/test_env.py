@@ -9,13 +9,13 @@ import pytest
 from pettingzoo.test import parallel_api_test
 
 from pedmujoco import CrossingEnv, Population, StartState, get_variant
-from pedmujoco.geometry import AgentDims
-from pedmujoco.params import PARAM_NAMES
-from pedmujoco.policy import RandomPolicy
-from pedmujoco.sim import BatchSim, SimConfig, draw_episode
-from pedmujoco.start_states import EmbeddedStartSampler
-from pedmujoco.variants import VARIANTS
-from pedmujoco.vision import position_noise_sd
+from pedmujoco.envs.policy import RandomPolicy
+from pedmujoco.humans.params import PARAM_NAMES
+from pedmujoco.humans.vision import position_noise_sd
+from pedmujoco.sim.batch import BatchSim, SimConfig, draw_episode
+from pedmujoco.task.variants import VARIANTS
+from pedmujoco.world.geometry import AgentDims
+from pedmujoco.world.start_states import EmbeddedStartSampler
 
 PED, VEH = "pedestrian", "vehicle"
 

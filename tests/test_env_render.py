@@ -9,12 +9,12 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from pedmujoco.camera import segment_centroid
-from pedmujoco.env import PED, VEH, CrossingEnv
-from pedmujoco.gl import GLUnavailable, make_renderer
-from pedmujoco.scene import CrossingScene
-from pedmujoco.sim import SimConfig
-from pedmujoco.start_states import StartState
+from pedmujoco.envs.env import PED, VEH, CrossingEnv
+from pedmujoco.sim.batch import SimConfig
+from pedmujoco.views.camera import segment_centroid
+from pedmujoco.views.gl import GLUnavailable, make_renderer
+from pedmujoco.world.scene import CrossingScene
+from pedmujoco.world.start_states import StartState
 
 W, H = 160, 120  # px
 

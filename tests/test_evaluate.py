@@ -9,10 +9,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from data.canonical import Pair, make_set, write_set
+from data.canonical.load import Pair, make_set, write_set
 from fitting.evaluate import main
-from fitting.features import FEATURES
-from pedmujoco.geometry import SiteGeometry
+from fitting.measures.features import FEATURES
+from pedmujoco.world.geometry import SiteGeometry
 
 
 def _pair(pid: str, ped_x0: float, veh_x0: float, veh_v: float, veh_a: float, dt: float) -> Pair:
@@ -78,7 +78,7 @@ def test_dt_mismatch_names_the_pair(tmp_path: Path, capsys: pytest.CaptureFixtur
 
 def test_run_folder_of_another_variant_is_refused(tmp_path: Path,
                                                   capsys: pytest.CaptureFixture[str]) -> None:
-    from training.run_dir import RUN_FORMAT
+    from training.runfolder.run_dir import RUN_FORMAT
 
     run = tmp_path / "run_mc"
     run.mkdir()

@@ -11,16 +11,16 @@ from typing import Any
 import numpy as np
 import pytest
 
-from fitting import experiments as cli
-from fitting.experiments_lib import PedestrianStart, Trajectories, grid, split_inside
-from fitting.experiments_measures import first_time, per_episode, wilson
-from fitting.experiments_run import encounter, gap_acceptance
-from pedmujoco.extent import EXTENT_PRESETS
-from pedmujoco.geometry import AgentDims, SiteGeometry
-from pedmujoco.observations import Normaliser, pedestrian_features
-from pedmujoco.policy import ConstantPolicy
-from pedmujoco.sim import SimConfig
-from pedmujoco.variants import get_variant
+from fitting.experiments import command as cli
+from fitting.experiments.grid import PedestrianStart, Trajectories, grid, split_inside
+from fitting.experiments.measures import first_time, per_episode, wilson
+from fitting.experiments.run import encounter, gap_acceptance
+from pedmujoco.envs.policy import ConstantPolicy
+from pedmujoco.sim.batch import SimConfig
+from pedmujoco.task.observations import Normaliser, pedestrian_features
+from pedmujoco.task.variants import get_variant
+from pedmujoco.world.extent import EXTENT_PRESETS
+from pedmujoco.world.geometry import AgentDims, SiteGeometry
 
 NC = get_variant("NC")
 LEEDS = dataclasses.replace(SimConfig(), extent=EXTENT_PRESETS["leeds"], max_time=25.0)
@@ -122,8 +122,8 @@ ROOT = Path(__file__).resolve().parents[1]
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A tiny NC run in the leeds extent without right of way (seconds to train)."""
-    from training.config import TrainConfig
-    from training.sac import train
+    from training.sac.run import train
+    from training.settings.config import TrainConfig
 
     cfg = TrainConfig(**{**TINY, "variant": "NC", "steps": 240, "extent": "leeds", "right_of_way": "none"})
     return train(cfg, tmp_path_factory.mktemp("exp") / "run")

@@ -13,15 +13,15 @@ import numpy as np
 import pytest
 import torch
 
-from pedmujoco.env import PED, VEH, action_spaces
-from pedmujoco.observations import Normaliser, pedestrian_features, vehicle_features
-from pedmujoco.params import Population
-from pedmujoco.sim import SimConfig
-from pedmujoco.variants import get_variant
-from training.config import TrainConfig
+from pedmujoco.envs.env import PED, VEH, action_spaces
+from pedmujoco.humans.params import Population
+from pedmujoco.sim.batch import SimConfig
+from pedmujoco.task.observations import Normaliser, pedestrian_features, vehicle_features
+from pedmujoco.task.variants import get_variant
 from training.export import ExportError, export_run, main
-from training.policy import load_run
-from training.sac import train
+from training.loader import load_run
+from training.sac.run import train
+from training.settings.config import TrainConfig
 
 TINY = dict(n_envs=8, net_arch=(16, 16), batch_size=32, buffer_size=5_000, learning_starts=96,
             train_every=1, gradient_steps=1, eval_every=160, eval_episodes=8, log_every=80,

@@ -13,19 +13,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from data.canonical import Pair, load_set, make_set, write_set
-from data.extent import extent_from_states, extent_warning, outside_extent, start_states
-from data.kde import PhysicalBounds, StartStateKDE
-from data.sim_config import sim_config_for
-from fitting.evaluate import policy_extent_warning
-from pedmujoco.env import PED, VEH, CrossingEnv
-from pedmujoco.extent import DEFAULT_EXTENT, ScenarioExtent
-from pedmujoco.geometry import SiteGeometry
-from pedmujoco.sim import SimConfig
-from pedmujoco.start_states import EmbeddedStartSampler, StartState
-from training.config import TrainConfig
-from training.policy import load_run
-from training.sac import main, start_run
+from data.canonical.load import Pair, load_set, make_set, write_set
+from data.derived.kde import PhysicalBounds, StartStateKDE
+from data.derived.pair_sim import sim_config_for
+from data.derived.start_extent import extent_from_states, extent_warning, outside_extent, start_states
+from fitting.evaluation.models import policy_extent_warning
+from pedmujoco.envs.env import PED, VEH, CrossingEnv
+from pedmujoco.sim.batch import SimConfig
+from pedmujoco.world.extent import DEFAULT_EXTENT, ScenarioExtent
+from pedmujoco.world.geometry import SiteGeometry
+from pedmujoco.world.start_states import EmbeddedStartSampler, StartState
+from training.loader import load_run
+from training.sac.run import main, start_run
+from training.settings.config import TrainConfig
 
 TINY = dict(n_envs=8, net_arch=(16, 16), batch_size=32, buffer_size=5_000, learning_starts=48,
             train_every=1, gradient_steps=1, eval_every=10_000, eval_episodes=8, log_every=48,
@@ -201,7 +201,7 @@ def test_default_extent_is_the_paper_s_setting(tmp_path: Path) -> None:
 def test_a_resumed_run_keeps_its_saved_extent(data_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
     """A run saved in the paper's extent (e.g. before extents existed) resumes with its start
     states in that extent, with the data outside it warned about, not refused or re-derived."""
-    from training.site import training_site
+    from training.runfolder.site import training_site
 
     site = training_site(TrainConfig(**TINY, data=str(data_path)), resumed=DEFAULT_EXTENT)
     assert site.sim_cfg.extent == DEFAULT_EXTENT
@@ -228,9 +228,9 @@ def test_a_run_is_evaluated_in_its_whole_saved_simulation(data_path: Path, tmp_p
     ``base`` (fitting.evaluate's --initial-belief) still keeps the run's extent."""
     from dataclasses import replace
 
-    from pedmujoco.rewards import RewardConfig
+    from pedmujoco.task.rewards import RewardConfig
 
-    class Run:  # what training.policy.load_run gives: a policy with its saved SimConfig
+    class Run:  # what training.loader.load_run gives: a policy with its saved SimConfig
         sim_config = SimConfig(reward=RewardConfig(arrive_base=55.0), initial_belief="paper",
                                extent=ScenarioExtent(approach_length=100.0))
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fitting.features import PET_CLIP_S, States, compute_features, projected_pet, time_derivative
+from fitting.measures.features import PET_CLIP_S, States, compute_features, projected_pet, time_derivative
 
 DT = 0.1  # s
 

@@ -10,14 +10,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from data.canonical import Pair, make_set, write_set
-from fitting.bo import BOSettings, CheckpointMismatch, minimise
-from fitting.fit import FitError, default_bounds, fit_one, main, make_objective, parse_bound
-from fitting.rollout import full_segments, rollout
-from pedmujoco.geometry import SiteGeometry
-from pedmujoco.observations import pedestrian_features, vehicle_features
-from pedmujoco.params import PARAM_RANGES, Population
-from pedmujoco.variants import get_variant
+from data.canonical.load import Pair, make_set, write_set
+from fitting.evaluation.rollout import full_segments, rollout
+from fitting.fit import main
+from fitting.optimise.bo import BOSettings, CheckpointMismatch, minimise
+from fitting.optimise.folds import fit_one
+from fitting.optimise.setup import FitError, default_bounds, make_objective, parse_bound
+from pedmujoco.humans.params import PARAM_RANGES, Population
+from pedmujoco.task.observations import pedestrian_features, vehicle_features
+from pedmujoco.task.variants import get_variant
+from pedmujoco.world.geometry import SiteGeometry
 
 DT = 0.1  # s
 META = {"clip": "c", "ped_track_id": 1, "veh_track_id": 2, "time_offset_s": 0.0,

@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from fitting.evaluate import EvaluationError, load_population
-from pedmujoco.params import Population
+from fitting.evaluation.models import EvaluationError, load_population
+from pedmujoco.humans.params import Population
 from training.export import ExportError, read_population
 
 

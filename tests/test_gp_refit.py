@@ -1,4 +1,4 @@
-"""fitting.gp_refit: skopt's GP with the kernel hyper-parameters optimised every k-th fit,
+"""fitting.optimise.gp_refit: skopt's GP with the kernel hyper-parameters optimised every k-th fit,
 and minimise() with that schedule (quality on a known bowl, bit-identical resume)."""
 
 from __future__ import annotations
@@ -12,8 +12,8 @@ from sklearn.base import clone
 from skopt.learning import GaussianProcessRegressor
 from skopt.utils import cook_estimator, normalize_dimensions
 
-from fitting.bo import BOSettings, minimise
-from fitting.gp_refit import RefitSchedule, ScheduledGP
+from fitting.optimise.bo import BOSettings, minimise
+from fitting.optimise.gp_refit import RefitSchedule, ScheduledGP
 
 DIMS = [(-2.0, 2.0), (-1.0, 3.0), (0.0, 1.0)]
 

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from pedmujoco.params import Population
-from pedmujoco.sim import BatchSim, SimConfig, draw_episode
-from pedmujoco.start_states import EmbeddedStartSampler, StartState
-from pedmujoco.variants import get_variant
+from pedmujoco.humans.params import Population
+from pedmujoco.sim.batch import BatchSim, SimConfig, draw_episode
+from pedmujoco.task.variants import get_variant
+from pedmujoco.world.start_states import EmbeddedStartSampler, StartState
 
 START = StartState(ped_x=0.5, ped_y=-3.0, ped_speed=1.3, ped_heading=0.0, veh_x=30.0, veh_speed=9.0)
 

@@ -1,4 +1,4 @@
-"""Learners in their own process (training.learners, issue 16): the same run bit for bit as
+"""Learners in their own process (training.sac.learners, issue 16): the same run bit for bit as
 one process, SIGTERMs while the child trains resume to it, a dead child is an error that
 says so, a killed trainer leaves no orphan, and runs saved before keep how they trained."""
 
@@ -15,11 +15,11 @@ import numpy as np
 import pytest
 import torch
 
-from pedmujoco.env import PED, VEH
+from pedmujoco.envs.env import PED, VEH
 from tests.test_reliability_training import assert_same_models, cli_args, launch, tiny, wait_for
-from training.config import BEFORE_ISSUE_16, LEGACY, TrainConfig
-from training.learners import ProcessLearner, global_rng, learner_stream
-from training.sac import RunError, resume_run, start_run
+from training.sac.learners import ProcessLearner, global_rng, learner_stream
+from training.sac.run import RunError, resume_run, start_run
+from training.settings.config import BEFORE_ISSUE_16, LEGACY, TrainConfig
 
 
 def _same_buffers(a, b) -> None:  # type: ignore[no-untyped-def]
@@ -65,7 +65,7 @@ def test_sigterm_while_the_child_trains_then_resume_is_the_one_process_run(tmp_p
     simulator step; each time a resume; the end equals the uninterrupted one-process run."""
     if threading.current_thread() is not threading.main_thread():
         pytest.skip("signal handlers need the main thread")
-    from pedmujoco.sim import BatchSim
+    from pedmujoco.sim.batch import BatchSim
 
     cfg = tiny(steps=800, seed=6, checkpoint_every=240, learner_processes=2)
     full = start_run(TrainConfig(**{**cfg.to_dict(), "net_arch": cfg.net_arch, "learner_processes": 1}),

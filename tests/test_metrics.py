@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fitting.features import FEATURES, States, compute_features
-from fitting.metrics import (
+from fitting.measures.features import FEATURES, States, compute_features
+from fitting.measures.metrics import (
     FeatureKDE,
     RealReference,
     classify_outcomes,

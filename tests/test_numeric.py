@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pedmujoco.numeric import any_true, const
+from pedmujoco.tools.numeric import any_true, const
 
 
 def test_const_arithmetic_is_bit_identical_to_python_floats() -> None:

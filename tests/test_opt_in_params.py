@@ -6,14 +6,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fitting.fit import default_bounds
+from fitting.optimise.setup import default_bounds
 from pedmujoco import CrossingEnv
-from pedmujoco.observations import pedestrian_features, vehicle_features
-from pedmujoco.params import EXTRA_DEFAULTS, PARAM_NAMES, Population
-from pedmujoco.rewards import RewardConfig, comfort_cost, pedestrian_terms, vehicle_terms
-from pedmujoco.sim import draw_episode
-from pedmujoco.start_states import EmbeddedStartSampler, StartState
-from pedmujoco.variants import PAPER_VARIANTS, VARIANTS
+from pedmujoco.humans.params import EXTRA_DEFAULTS, PARAM_NAMES, Population
+from pedmujoco.sim.batch import draw_episode
+from pedmujoco.task.observations import pedestrian_features, vehicle_features
+from pedmujoco.task.rewards import RewardConfig, comfort_cost, pedestrian_terms, vehicle_terms
+from pedmujoco.task.variants import PAPER_VARIANTS, VARIANTS
+from pedmujoco.world.start_states import EmbeddedStartSampler, StartState
 
 PED, VEH = "pedestrian", "vehicle"
 EXTRA = ("c_time_ped", "c_time_veh", "c_comfort_veh")

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from pedmujoco.geometry import AgentDims, SiteGeometry
-from pedmujoco.outcome import detect_events, reward_terms, terminate
-from pedmujoco.rewards import RewardConfig
+from pedmujoco.task.outcome import detect_events, reward_terms, terminate
+from pedmujoco.task.rewards import RewardConfig
+from pedmujoco.world.geometry import AgentDims, SiteGeometry
 
 G, D = SiteGeometry(), AgentDims()
 T, F = np.array([True]), np.array([False])

@@ -1,5 +1,5 @@
-"""What pace a trained run chooses (fitting.pace_probe) against its objective's optimum
-(training.optimal_pace), on the committed undiscounted VMC run (models/pace, issue 27)."""
+"""What pace a trained run chooses (fitting.measures.pace_probe) against its objective's optimum
+(training.settings.optimal_pace), on the committed undiscounted VMC run (models/pace, issue 27)."""
 
 from __future__ import annotations
 
@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fitting.pace_probe import crossing_speeds, free_acceleration, free_walking_speed, population_at
-from training.optimal_pace import pedestrian_optimum
-from training.policy import load_run
+from fitting.measures.pace_probe import crossing_speeds, free_acceleration, free_walking_speed, population_at
+from training.loader import load_run
+from training.settings.optimal_pace import pedestrian_optimum
 
 RUN = Path(__file__).resolve().parents[1] / "models" / "pace" / "VMC-undiscounted"
 

@@ -18,7 +18,7 @@ def test_non_editable_install_ships_the_scene(tmp_path: Path) -> None:
         check=True, capture_output=True, cwd=tmp_path,
     )
     code = (
-        "import pedmujoco.scene as s, mujoco; p = s.scene_xml_path(); "
+        "import pedmujoco.world.scene as s, mujoco; p = s.scene_xml_path(); "
         "m = s.CrossingScene().model; print(p); print(m.ncam)"
     )
     env = dict(os.environ, PYTHONPATH=str(target))

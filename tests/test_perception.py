@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pedmujoco.perception import (
+from pedmujoco.humans.perception import (
     BatchKalman,
     KalmanBelief,
     cv_process_noise,
 )
-from pedmujoco.vision import acuity_noise_factor, position_noise_sd
+from pedmujoco.humans.vision import acuity_noise_factor, position_noise_sd
 
 DT = 0.1  # s
 

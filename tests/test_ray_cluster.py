@@ -21,7 +21,7 @@ from pathlib import Path
 
 import pytest
 
-from fitting import study
+from fitting.study import run as study
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
 import ray_cluster  # noqa: E402

@@ -15,12 +15,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import pedmujoco.gl as G
-from pedmujoco.policy import ConstantPolicy, RandomPolicy
-from pedmujoco.record import record_rollouts, rollout_name
-from pedmujoco.scene import CrossingScene
-from pedmujoco.sim import SimConfig
-from pedmujoco.trace import run_episode
+import pedmujoco.views.gl as G
+from pedmujoco.envs.episode import run_episode
+from pedmujoco.envs.policy import ConstantPolicy, RandomPolicy
+from pedmujoco.sim.batch import SimConfig
+from pedmujoco.views.record import record_rollouts, rollout_name
+from pedmujoco.world.scene import CrossingScene
 
 _CHUNK = re.compile(r"with (\d+) rows .*? - (/\S+) - ")
 
@@ -122,7 +122,7 @@ def test_no_gl_still_writes_the_recording_and_warns_once(traces, tmp_path, monke
 def test_trace_rewards_are_the_env_rewards_and_nc_beliefs_are_the_truth():
     """The trace is the env's episode: its reward terms add up to what CrossingEnv.step
     returned to each agent, and without noise (NC) the beliefs are the true states."""
-    from pedmujoco.env import PED, VEH, CrossingEnv
+    from pedmujoco.envs.env import PED, VEH, CrossingEnv
 
     policy = RandomPolicy("NC", seed=7)
     tr = run_episode(policy, seed=7)

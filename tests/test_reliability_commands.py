@@ -16,12 +16,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import pedmujoco.destinations as dest
+import pedmujoco.tools.destinations as dest
 from fitting import bc_eval, evaluate, fit
-from pedmujoco.gl import GLUnavailable
-from pedmujoco.image_io import write_pngs
-from training import bc, views
-from training.run_dir import RUN_FORMAT
+from pedmujoco.views.gl import GLUnavailable
+from pedmujoco.views.image_io import write_pngs
+from training import views
+from training.bc import pipeline as bc
+from training.runfolder.run_dir import RUN_FORMAT
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -115,7 +116,7 @@ COMMANDS: dict[str, Callable[[Path, Path], int]] = {
     "training.views render --out": lambda ro, data: views.main(
         ["render", "--demo-policy", "constant", "--out", str(ro / "e.mp4")]),
     "data.plot": _plot,
-    "training.bc": lambda ro, data: bc.main(["--data", str(data), "--out", str(ro / "bc")]),
+    "training.bc.pipeline": lambda ro, data: bc.main(["--data", str(data), "--out", str(ro / "bc")]),
     "fitting.evaluate": lambda ro, data: evaluate.main(
         ["--data", str(data), "--model", "NC=constant:NC", "--out", str(ro / "ev")]),
     "fitting.fit": lambda ro, data: fit.main(
@@ -144,12 +145,12 @@ def _sac_run(folder: Path) -> dict[str, bytes]:
     return files
 
 
-@pytest.mark.parametrize("command", ["training.bc", "fitting.evaluate", "fitting.bc_eval"])
+@pytest.mark.parametrize("command", ["training.bc.pipeline", "fitting.evaluate", "fitting.bc_eval"])
 def test_bc_and_evaluate_refuse_a_sac_run_folder(tmp_path: Path, capsys, command: str) -> None:  # type: ignore[no-untyped-def]
     run = tmp_path / "run"
     files = _sac_run(run)
     data = str(tmp_path / "no_such.csv")
-    rc = {"training.bc": lambda: bc.main(["--data", data, "--out", str(run)]),
+    rc = {"training.bc.pipeline": lambda: bc.main(["--data", data, "--out", str(run)]),
           "fitting.evaluate": lambda: evaluate.main(["--data", data, "--model", "NC=constant:NC",
                                                      "--out", str(run)]),
           "fitting.bc_eval": lambda: bc_eval.main(["--data", data, "--bc", str(run)])}[command]()
@@ -158,11 +159,11 @@ def test_bc_and_evaluate_refuse_a_sac_run_folder(tmp_path: Path, capsys, command
     assert sorted(p.name for p in run.iterdir()) == sorted(files)
 
 
-@pytest.mark.parametrize("command", ["training.bc", "fitting.evaluate"])
+@pytest.mark.parametrize("command", ["training.bc.pipeline", "fitting.evaluate"])
 def test_bc_out_holding_files_is_refused(tmp_path: Path, capsys, command: str) -> None:  # type: ignore[no-untyped-def]
     files = holding_files(tmp_path / "o")
     data, out = str(tmp_path / "x.csv"), str(tmp_path / "o")
-    rc = (bc.main(["--data", data, "--out", out]) if command == "training.bc" else
+    rc = (bc.main(["--data", data, "--out", out]) if command == "training.bc.pipeline" else
           evaluate.main(["--data", data, "--model", "NC=constant:NC", "--out", out]))
     assert rc == 2
     assert "not empty" in capsys.readouterr().err

@@ -15,10 +15,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from data import dut
-from data.canonical import DataFormatError, load_set, make_set, meta_path, write_set
+from data.canonical.load import DataFormatError, load_set, make_set, meta_path, write_set
 from data.extract import extract_pairs, main
-from pedmujoco import atomic
+from data.readers import dut
+from pedmujoco.tools import atomic
 from tests.test_data_canonical import synthetic_pair, synthetic_set
 
 try:
@@ -325,7 +325,7 @@ def test_clip_without_offset_or_background_is_a_clear_error(tmp_path: Path) -> N
 
 
 def test_unwritable_out_is_refused_before_any_work(tmp_path: Path, capsys, monkeypatch) -> None:  # type: ignore[no-untyped-def]
-    import data.canonical as canonical
+    import data.canonical.load as canonical
 
     ro = tmp_path / "ro"
     ro.mkdir()

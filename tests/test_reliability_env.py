@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from pedmujoco.env import PED, VEH, CrossingEnv
-from pedmujoco.start_states import StartState
+from pedmujoco.envs.env import PED, VEH, CrossingEnv
+from pedmujoco.world.start_states import StartState
 
 GOOD = StartState(0.0, -4.0, 1.2, 0.0, 25.0, 8.0)
 

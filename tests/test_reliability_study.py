@@ -25,9 +25,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from data.canonical import make_set, write_set
-from fitting import study
-from fitting.study import main
+from data.canonical.load import make_set, write_set
+from fitting.study import run as study
+from fitting.study.run import main
 from tests.test_study import _pair  # the study tests' synthetic pair
 
 pytestmark = pytest.mark.xdist_group("ray_study")  # one worker: the runs share 2 cores
@@ -100,7 +100,7 @@ def test_a_changed_meta_json_is_refused_naming_it(data: Path, finished: Path, tm
                                                   capsys: pytest.CaptureFixture[str]) -> None:
     """The issue's case: fits, evaluations and scores removed, the site's lane width
     changed in the meta.json: the train tasks (made at the old width) must not be mixed
-    with new fits; refused naming the file, as ``training.sac --resume`` does."""
+    with new fits; refused naming the file, as ``training.sac.run --resume`` does."""
     s = _copy(finished, tmp_path / "S")
     for d in (s / "tasks").iterdir():
         if d.name.split("-")[0] in ("fit", "evaluate", "cv"):
@@ -328,8 +328,9 @@ def test_attempts_of_a_train_task_count_every_start(data: Path, tmp_path: Path,
                                                     monkeypatch: pytest.MonkeyPatch) -> None:
     """A training that fails after the task cleared its folder, then succeeds: attempts
     1 while it failed, 2 in task.json (the task's wipe used to reset the count)."""
-    from fitting import study_store, study_tasks
-    from fitting.study_profiles import profile_defaults
+    from fitting.study import store as study_store
+    from fitting.study import tasks as study_tasks
+    from fitting.study.profiles import profile_defaults
 
     class Fake:
         env_steps = 600

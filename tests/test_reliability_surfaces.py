@@ -18,20 +18,20 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from data import cqut
-from data.canonical import DataFormatError, Pair, load_set, make_set, write_set
-from data.extent import extent_from_states, extent_warning
+from data.canonical.load import DataFormatError, Pair, load_set, make_set, write_set
+from data.derived.start_extent import extent_from_states, extent_warning
+from data.readers import cqut
 from fitting import fit
-from pedmujoco.env import PED, VEH, CrossingEnv
-from pedmujoco.extent import DEFAULT_EXTENT, ScenarioExtent
-from pedmujoco.geometry import SiteGeometry
-from pedmujoco.start_states import START_LIMITS, StartState, check_start_state
-from pedmujoco.wrappers import single_agent
+from pedmujoco.envs.env import PED, VEH, CrossingEnv
+from pedmujoco.envs.wrappers import single_agent
+from pedmujoco.world.extent import DEFAULT_EXTENT, ScenarioExtent
+from pedmujoco.world.geometry import SiteGeometry
+from pedmujoco.world.start_states import START_LIMITS, StartState, check_start_state
 from training import export
-from training import sac as sac_cli
-from training.config import TrainConfig
-from training.sac import train
-from training.site import parse_extent
+from training.runfolder.site import parse_extent
+from training.sac import run as sac_cli
+from training.sac.run import train
+from training.settings.config import TrainConfig
 
 GOOD = StartState(0.0, -4.0, 1.2, 0.0, 25.0, 8.0)
 ACTIONS = {PED: np.array([1.2, 0.0, 0.0]), VEH: np.array([0.0])}
@@ -121,7 +121,7 @@ def test_extent_limits_and_start_state_limits_are_one_table() -> None:
 
 
 def _cfg(extent: ScenarioExtent):  # type: ignore[no-untyped-def]
-    from pedmujoco.sim import SimConfig
+    from pedmujoco.sim.batch import SimConfig
 
     return SimConfig(extent=extent)
 
@@ -264,7 +264,7 @@ def test_export_out_dot_and_unwritable_parent_are_error_lines(run_dir: Path, tmp
     ro = tmp_path / "ro"
     ro.mkdir()
     real = os.access
-    monkeypatch.setattr("pedmujoco.destinations.os.access",
+    monkeypatch.setattr("pedmujoco.tools.destinations.os.access",
                         lambda p, m: False if Path(p) == ro else real(p, m))
     assert export.main([str(run_dir), "--out", str(ro / "x")]) == 2
     err = capsys.readouterr().err

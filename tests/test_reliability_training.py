@@ -22,10 +22,10 @@ import numpy as np
 import pytest
 import torch
 
-from pedmujoco.env import PED, VEH
-from training.checkpoint import STATE_FILE
-from training.config import TrainConfig
-from training.sac import RunError, main, resume_run, start_run
+from pedmujoco.envs.env import PED, VEH
+from training.runfolder.checkpoint import STATE_FILE
+from training.sac.run import RunError, main, resume_run, start_run
+from training.settings.config import TrainConfig
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = dict(n_envs=8, net_arch=(16, 16), batch_size=32, buffer_size=5_000, learning_starts=96,
@@ -93,8 +93,8 @@ def arm(monkeypatch, tr, moment: str, after: int) -> None:  # type: ignore[no-un
     Patched on the classes (never on the models, whose attributes a checkpoint saves)."""
     from stable_baselines3 import SAC
 
-    from pedmujoco.sim import BatchSim
-    from training.trainer import Trainer
+    from pedmujoco.sim.batch import BatchSim
+    from training.sac.trainer import Trainer
 
     cls, name, target = {
         MOMENTS[0]: (BatchSim, "step", tr.sim),
@@ -136,7 +136,7 @@ def test_sigterm_at_random_moments_then_resume_is_bit_identical(tmp_path: Path, 
     order = [MOMENTS[i] for i in rng.permutation(len(MOMENTS))]
     tr = start_run(cfg, tmp_path / "run")
     stopped_at = []
-    # Outside run() the handler training.sac used to install (raise KeyboardInterrupt where the
+    # Outside run() the handler training.sac.run used to install (raise KeyboardInterrupt where the
     # signal lands): run() must replace it by its deferring one, and restore it afterwards.
     prev = signal.signal(signal.SIGTERM, raise_keyboard_interrupt)
     try:
@@ -202,7 +202,7 @@ def test_sigterm_then_sigkill_of_a_real_process(tmp_path: Path) -> None:
 
 
 def test_wall_clock_schedule_fires_after_its_interval() -> None:
-    from training.schedules import EveryMinutes
+    from training.sac.schedules import EveryMinutes
 
     now = {"t": 0.0}
     fired: list[float] = []
@@ -287,7 +287,7 @@ def test_negative_seed_names_seed_and_leaves_no_folder(tmp_path: Path, capsys) -
 
 
 def test_resume_refuses_a_changed_meta_json(tmp_path: Path) -> None:
-    from pedmujoco.geometry import SiteGeometry
+    from pedmujoco.world.geometry import SiteGeometry
     from tests.test_training import _write_data_set
 
     path = tmp_path / "set.csv"
@@ -302,7 +302,7 @@ def test_resume_refuses_a_changed_meta_json(tmp_path: Path) -> None:
 
 
 def test_unwritable_out_is_refused_before_any_work(tmp_path: Path, capsys, monkeypatch) -> None:  # type: ignore[no-untyped-def]
-    import pedmujoco.destinations as dest
+    import pedmujoco.tools.destinations as dest
 
     ro = tmp_path / "ro"
     ro.mkdir()

@@ -10,14 +10,14 @@ import mujoco
 import numpy as np
 import pytest
 
-import pedmujoco.camera as C
-import pedmujoco.gl as G
-import pedmujoco.render as R
-from pedmujoco.policy import ConstantPolicy, RandomPolicy
-from pedmujoco.scene import CrossingScene
-from pedmujoco.start_states import StartState
-from pedmujoco.trace import run_episode
-from pedmujoco.vision import eccentricity_deg
+import pedmujoco.views.camera as C
+import pedmujoco.views.gl as G
+import pedmujoco.views.render as R
+from pedmujoco.envs.episode import run_episode
+from pedmujoco.envs.policy import ConstantPolicy, RandomPolicy
+from pedmujoco.humans.vision import eccentricity_deg
+from pedmujoco.world.scene import CrossingScene
+from pedmujoco.world.start_states import StartState
 
 W, H = 320, 240  # px
 

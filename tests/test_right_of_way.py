@@ -14,7 +14,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from fitting.experiments_lib import (
+from fitting.experiments.grid import (
     ENCOUNTER_SPEED_KMH,
     GAP_SPEEDS_MPH,
     GAPS_S,
@@ -25,15 +25,15 @@ from fitting.experiments_lib import (
     grid,
     split_inside,
 )
-from pedmujoco.extent import EXTENT_PRESETS
-from pedmujoco.scene import CrossingScene
-from pedmujoco.sim import BatchSim, SimConfig, draw_episode
-from pedmujoco.sim_config import RIGHTS_OF_WAY
-from pedmujoco.start_states import EmbeddedStartSampler, StartState
-from pedmujoco.variants import VARIANTS, get_variant
-from training.config import parse
-from training.run_dir import read_run_config, sim_config_from_run
-from training.site import RunError, parse_extent, training_site
+from pedmujoco.sim.batch import BatchSim, SimConfig, draw_episode
+from pedmujoco.sim.config import RIGHTS_OF_WAY
+from pedmujoco.task.variants import VARIANTS, get_variant
+from pedmujoco.world.extent import EXTENT_PRESETS
+from pedmujoco.world.scene import CrossingScene
+from pedmujoco.world.start_states import EmbeddedStartSampler, StartState
+from training.runfolder.run_dir import read_run_config, sim_config_from_run
+from training.runfolder.site import RunError, parse_extent, training_site
+from training.settings.config import parse
 
 ROOT = Path(__file__).resolve().parents[1]
 

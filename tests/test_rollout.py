@@ -6,15 +6,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from data.canonical import Pair, make_set
-from data.sim_config import sim_config_for
-from fitting.objective import Objective
-from fitting.rollout import full_segments, rollout, split_segments
-from pedmujoco.env import PED, VEH, CrossingEnv
-from pedmujoco.geometry import SiteGeometry
-from pedmujoco.params import Population
-from pedmujoco.policy import ConstantPolicy
-from pedmujoco.variants import get_variant
+from data.canonical.load import Pair, make_set
+from data.derived.pair_sim import sim_config_for
+from fitting.evaluation.objective import Objective
+from fitting.evaluation.rollout import full_segments, rollout, split_segments
+from pedmujoco.envs.env import PED, VEH, CrossingEnv
+from pedmujoco.envs.policy import ConstantPolicy
+from pedmujoco.humans.params import Population
+from pedmujoco.task.variants import get_variant
+from pedmujoco.world.geometry import SiteGeometry
 
 DT = 0.1  # s
 
@@ -203,7 +203,7 @@ def test_segments_of_a_pair_share_the_individual_of_each_repeat(monkeypatch: pyt
     """Paper, fitting: the three 2 s segments of a 6 s pair use shared non-policy parameter
     values. Per (pair, repeat) every segment gets the same drawn individual; other repeats
     and other pairs draw their own; each segment keeps its own observation noise."""
-    import fitting.rollout as rollout_module
+    import fitting.evaluation.rollout as rollout_module
 
     seen: list = []
     orig = rollout_module.reset_many
@@ -235,7 +235,7 @@ def test_segments_of_a_pair_share_the_individual_of_each_repeat(monkeypatch: pyt
 def test_after_its_last_live_sample_an_agent_moves_on_at_its_last_velocity() -> None:
     """``_continue_at_constant_velocity``: the samples after an agent left (and not frozen)
     continue along its last heading at its last speed; live and frozen samples are kept."""
-    from fitting.rollout import _continue_at_constant_velocity
+    from fitting.evaluation.rollout import _continue_at_constant_velocity
 
     g = np.random.default_rng(0)
     m, t, dt = 40, 21, 0.1

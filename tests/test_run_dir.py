@@ -9,13 +9,13 @@ from pathlib import Path
 
 import pytest
 
-from pedmujoco.geometry import AgentDims, SiteGeometry
-from pedmujoco.rewards import RewardConfig
-from pedmujoco.sim import SimConfig
-from training.config import TrainConfig
-from training.policy import load_run
-from training.run_dir import RunError, read_run_config, sim_config_from_run
-from training.sac import resume_run, train
+from pedmujoco.sim.batch import SimConfig
+from pedmujoco.task.rewards import RewardConfig
+from pedmujoco.world.geometry import AgentDims, SiteGeometry
+from training.loader import load_run
+from training.runfolder.run_dir import RunError, read_run_config, sim_config_from_run
+from training.sac.run import resume_run, train
+from training.settings.config import TrainConfig
 
 TINY = TrainConfig(variant="VMC", steps=96, n_envs=8, net_arch=(8,), batch_size=16, buffer_size=1_000,
                    learning_starts=48, gradient_steps=1, eval_every=10_000, eval_episodes=4,

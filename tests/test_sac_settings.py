@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 import torch
 
-from pedmujoco.env import PED
-from pedmujoco.sim import SimConfig
-from training.agents import agent_spaces, make_model
-from training.config import TrainConfig
+from pedmujoco.envs.env import PED
+from pedmujoco.sim.batch import SimConfig
+from training.runfolder.agents import agent_spaces, make_model
+from training.settings.config import TrainConfig
 
 
 @pytest.mark.parametrize("tau", [TrainConfig().tau, 0.3])  # 0.3: not SB3's default either

@@ -6,8 +6,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from pedmujoco.geometry import AgentDims, SiteGeometry
-from pedmujoco.scene import CrossingScene, scene_xml_path
+from pedmujoco.world.geometry import AgentDims, SiteGeometry
+from pedmujoco.world.scene import CrossingScene, scene_xml_path
 
 OBJS = {
     "body": (mujoco.mjtObj.mjOBJ_BODY, "nbody"),

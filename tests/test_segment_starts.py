@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 from test_data_canonical import synthetic_pair
 
-from data.canonical import make_set, write_set
-from data.kde import StartStateKDE
-from data.splits import segments
-from training.config import TrainConfig
-from training.site import SEGMENT_S, training_site
+from data.canonical.load import make_set, write_set
+from data.derived.kde import StartStateKDE
+from data.derived.splits import segments
+from training.runfolder.site import SEGMENT_S, training_site
+from training.settings.config import TrainConfig
 
 
 def braking_set():  # type: ignore[no-untyped-def]

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pedmujoco.policy import RandomPolicy
-from pedmujoco.sim import BatchSim, draw_episode
-from pedmujoco.start_states import EmbeddedStartSampler
-from pedmujoco.variants import get_variant
+from pedmujoco.envs.policy import RandomPolicy
+from pedmujoco.sim.batch import BatchSim, draw_episode
+from pedmujoco.task.variants import get_variant
+from pedmujoco.world.start_states import EmbeddedStartSampler
 
 
 def _stepped(variant: str, n: int = 4, steps: int = 15) -> BatchSim:

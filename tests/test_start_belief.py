@@ -9,12 +9,12 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from data.sim_config import sim_config_for, speed_belief_sds
-from pedmujoco.params import PARAM_NAMES, Population
-from pedmujoco.sim import BatchSim, SimConfig, draw_episode
-from pedmujoco.start_states import EmbeddedStartSampler, StartState
-from pedmujoco.variants import get_variant
-from pedmujoco.vision import acuity_noise_factor, eccentricity_deg, position_noise_sd
+from data.derived.pair_sim import sim_config_for, speed_belief_sds
+from pedmujoco.humans.params import PARAM_NAMES, Population
+from pedmujoco.humans.vision import acuity_noise_factor, eccentricity_deg, position_noise_sd
+from pedmujoco.sim.batch import BatchSim, SimConfig, draw_episode
+from pedmujoco.task.variants import get_variant
+from pedmujoco.world.start_states import EmbeddedStartSampler, StartState
 
 NU_PED = 0.05  # rad
 
@@ -100,8 +100,8 @@ def test_the_initial_speed_sd_is_the_datas_speed_variability() -> None:
 
 
 def test_training_takes_the_initial_belief_and_saves_it_with_the_runs_simulation() -> None:
-    from training.config import TrainConfig, build_parser, config_from_args
-    from training.site import training_site
+    from training.runfolder.site import training_site
+    from training.settings.config import TrainConfig, build_parser, config_from_args
 
     cfg = config_from_args(build_parser().parse_args(["--initial-belief", "paper"]))
     assert cfg.initial_belief == "paper"
@@ -113,9 +113,10 @@ def test_training_takes_the_initial_belief_and_saves_it_with_the_runs_simulation
 
 @pytest.mark.parametrize("trained", ["paper", "fixation"])
 def test_evaluation_starts_a_run_from_its_own_initial_belief_unless_told(tmp_path, trained: str) -> None:
-    from data.canonical import load_set
-    from fitting.evaluate import ModelSpec, evaluate
-    from pedmujoco.policy import ConstantPolicy
+    from data.canonical.load import load_set
+    from fitting.evaluation.models import ModelSpec
+    from fitting.evaluation.report import evaluate
+    from pedmujoco.envs.policy import ConstantPolicy
     from tests.test_evaluate import _write
 
     data = load_set(_write(tmp_path))

@@ -16,9 +16,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from data.canonical import Pair, make_set, write_set
-from fitting.study import main
-from pedmujoco.geometry import SiteGeometry
+from data.canonical.load import Pair, make_set, write_set
+from fitting.study.run import main
+from pedmujoco.world.geometry import SiteGeometry
 
 DT = 0.1  # s
 META = {"clip": "c", "ped_track_id": 1, "veh_track_id": 2, "time_offset_s": 0.0, "n_others_within_10m": 0}
@@ -185,7 +185,7 @@ def test_a_failing_task_is_retried_reported_and_its_dependants_skipped(head_node
     """Data sampled at 0.2 s: training (start states only) and BC (at the data's dt) work,
     but no 0.1 s policy can be fitted to it: each fit fails on every attempt, the
     evaluation and the scoring that need the fits are skipped, the rest finishes."""
-    from fitting.study import TASK_RETRIES
+    from fitting.study.run import TASK_RETRIES
 
     coarse = _write(tmp_path / "coarse.csv", 8, 2, dt=0.2)
     out = tmp_path / "fail"
@@ -244,8 +244,8 @@ def test_plan_counts_the_tasks_of_each_profile(data, tmp_path: Path, capsys) -> 
 
 
 def test_a_changed_setting_is_refused_by_name(data, tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
-    from fitting.study import FORMAT, build_parser, settings_from_args
-    from pedmujoco.atomic import atomic_write_json
+    from fitting.study.run import FORMAT, build_parser, settings_from_args
+    from pedmujoco.tools.atomic import atomic_write_json
 
     out = tmp_path / "o"
     argv = _args(data, out)[3:]
@@ -258,9 +258,9 @@ def test_a_changed_setting_is_refused_by_name(data, tmp_path: Path, capsys) -> N
 
 
 def test_the_initial_belief_reaches_every_training_run_of_the_study(data) -> None:  # type: ignore[no-untyped-def]
-    from fitting.study import build_parser, settings_from_args
-    from fitting.study_plan import plan
-    from fitting.study_tasks import train_config
+    from fitting.study.plan import plan
+    from fitting.study.run import build_parser, settings_from_args
+    from fitting.study.tasks import train_config
 
     argv = [*_args(data, Path("unused"))[3:], "--initial-belief", "paper"]
     trains = [t for t in plan(settings_from_args(build_parser().parse_args(argv)), Path("tasks"))
@@ -276,11 +276,11 @@ def test_the_training_schedule_is_a_setting_of_the_study(data, tmp_path: Path, c
     ones is refused by name instead of mixing runs of both; with --train-batch-size 512
     --train-gradient-steps 2 --train-tau 0.02 a study builds the runs of the DUT study
     made with issue 16's schedule."""
-    from fitting.study import FORMAT, build_parser, settings_from_args
-    from fitting.study_plan import plan
-    from fitting.study_tasks import train_config
-    from pedmujoco.atomic import atomic_write_json
-    from training.config import TrainConfig
+    from fitting.study.plan import plan
+    from fitting.study.run import FORMAT, build_parser, settings_from_args
+    from fitting.study.tasks import train_config
+    from pedmujoco.tools.atomic import atomic_write_json
+    from training.settings.config import TrainConfig
 
     def run_cfg(argv: list[str]) -> TrainConfig:
         t = next(t for t in plan(settings_from_args(build_parser().parse_args(argv)), Path("tasks"))
@@ -313,9 +313,9 @@ def test_bc_fold_never_trains_on_a_validation_pair(tmp_path: Path) -> None:
     training pair does not (so the comparison can fail)."""
     import torch
 
-    from data.canonical import load_set
-    from data.splits import kfold_pairs
-    from fitting.study_tasks import bc_task
+    from data.canonical.load import load_set
+    from data.derived.splits import kfold_pairs
+    from fitting.study.tasks import bc_task
 
     path = _write(tmp_path / "d.csv", 6, 3)
     s = load_set(path)
@@ -351,11 +351,11 @@ def test_bc_fold_never_trains_on_a_validation_pair(tmp_path: Path) -> None:
 
 
 def test_published_models_reproduce_the_study_evaluation(data, local_run: Path, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
-    """fitting.study_publish copies the models the report was made from; loading them with
+    """fitting.study.publish copies the models the report was made from; loading them with
     ``fitting.evaluate --model VMC=... --fit VMC=.../result.json`` gives the study's numbers
     (same seed and repeats), and no replay buffer is published."""
     from fitting.evaluate import main as evaluate_main
-    from fitting.study_publish import main as publish_main
+    from fitting.study.publish import main as publish_main
 
     rep, mod = tmp_path / "docs" / "results" / "x", tmp_path / "models" / "x"
     assert publish_main([str(local_run), "--report", str(rep), "--models", str(mod)]) == 0
@@ -385,7 +385,7 @@ def test_published_models_reproduce_the_study_evaluation(data, local_run: Path, 
 def test_publishing_an_unfinished_study_names_the_task(local_run: Path, tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
     import shutil as _sh
 
-    from fitting.study_publish import main as publish_main
+    from fitting.study.publish import main as publish_main
     broken = tmp_path / "study"
     _sh.copytree(local_run, broken)
     st = json.loads((broken / "study.json").read_text())
@@ -422,7 +422,7 @@ def test_the_report_shows_every_training_runs_final_success(local_run: Path) -> 
     REPORT.md marks each run below 0.9 as unconverged (the smoke runs are: 600 steps)."""
     import csv
 
-    from fitting.study_report import CONVERGED
+    from fitting.study.report import CONVERGED
 
     res = json.loads((local_run / "results.json").read_text())
     report = (local_run / "REPORT.md").read_text()
@@ -441,9 +441,9 @@ def test_the_report_shows_every_training_runs_final_success(local_run: Path) -> 
 def test_the_objective_and_the_stop_rule_are_settings_of_the_study(data, tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
     """The quick profile spells the time preference and the stop at 95 % success out, so a
     study folder made before issue 27 is refused by name; the options rebuild its runs."""
-    from fitting.study import FORMAT, build_parser, settings_from_args
-    from fitting.study_plan import plan, train_config
-    from pedmujoco.atomic import atomic_write_json
+    from fitting.study.plan import plan, train_config
+    from fitting.study.run import FORMAT, build_parser, settings_from_args
+    from pedmujoco.tools.atomic import atomic_write_json
 
     def run_cfg(argv: list[str]):  # type: ignore[no-untyped-def]
         t = next(t for t in plan(settings_from_args(build_parser().parse_args(argv)), Path("tasks"))

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-from training.config import TrainConfig, parse
-from training.sac import train
+from training.sac.run import train
+from training.settings.config import TrainConfig, parse
 
 # Few parallel episodes so that some of them end (200 steps at most) within a short run;
 # gradient steps only in the last 400 steps (they, not simulation, cost the time).
@@ -86,7 +86,7 @@ def test_no_tensorboard_writes_no_event_files(tmp_path: Path) -> None:
 
 def test_missing_tensorboard_package_is_a_clear_error(tmp_path: Path,
                                                       monkeypatch: pytest.MonkeyPatch) -> None:
-    import training.tb_log as T
+    import training.sac.tb_log as T
 
     monkeypatch.setattr(T, "find_spec", lambda name: None)
     with pytest.raises(RuntimeError, match="--no-tensorboard"):

@@ -1,5 +1,5 @@
-"""The learners' time preference (training.time_preference) and the analytic pace optimum
-(training.optimal_pace): what each objective makes the discounted return of an episode."""
+"""The learners' time preference (training.settings.time_preference) and the analytic pace optimum
+(training.settings.optimal_pace): what each objective makes the discounted return of an episode."""
 
 from __future__ import annotations
 
@@ -8,18 +8,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pedmujoco.rewards import RewardConfig
-from training.config import PRESETS, TrainConfig
-from training.optimal_pace import (
+from pedmujoco.task.rewards import RewardConfig
+from training.runfolder.site import training_site
+from training.sac.trainer import Trainer
+from training.settings.config import PRESETS, TrainConfig
+from training.settings.optimal_pace import (
     driver_optimum,
     driver_rewards,
     learner_return,
     pedestrian_optimum,
     pedestrian_rewards,
 )
-from training.site import training_site
-from training.time_preference import learner_rewards, step_index
-from training.trainer import Trainer
+from training.settings.time_preference import learner_rewards, step_index
 
 R = RewardConfig()
 WIDTH = 6.1  # m, DUT's median start to goal

@@ -14,13 +14,13 @@ import numpy as np
 import pytest
 import torch
 
-from pedmujoco.env import PED, VEH, action_spaces
-from pedmujoco.sim import BatchSim, SimConfig, draw_episode
-from pedmujoco.start_states import EmbeddedStartSampler
-from pedmujoco.variants import PAPER_VARIANTS, get_variant
-from training.config import TrainConfig, parse
-from training.policy import load_run
-from training.sac import RunError, Trainer, main, resume_run, start_run, train
+from pedmujoco.envs.env import PED, VEH, action_spaces
+from pedmujoco.sim.batch import BatchSim, SimConfig, draw_episode
+from pedmujoco.task.variants import PAPER_VARIANTS, get_variant
+from pedmujoco.world.start_states import EmbeddedStartSampler
+from training.loader import load_run
+from training.sac.run import RunError, Trainer, main, resume_run, start_run, train
+from training.settings.config import TrainConfig, parse
 
 TINY = dict(n_envs=8, net_arch=(16, 16), batch_size=32, buffer_size=5_000, learning_starts=96,
             train_every=1, gradient_steps=1, eval_every=160, eval_episodes=8, log_every=80,
@@ -188,7 +188,7 @@ def test_paper_preset_and_cli_settings() -> None:
 
 
 def _write_data_set(path: Path, site) -> None:  # type: ignore[no-untyped-def]
-    from data.canonical import Pair, make_set, write_set
+    from data.canonical.load import Pair, make_set, write_set
 
     rng = np.random.default_rng(0)
     pairs = []
@@ -210,7 +210,7 @@ def _write_data_set(path: Path, site) -> None:  # type: ignore[no-untyped-def]
 def test_data_set_gives_its_site_and_start_states(tmp_path: Path) -> None:
     """With --data the scene takes the data set's site (here a 6 m lane) and training
     episodes start where the data's episodes start (vehicle 12-25 m out, below 10 m/s)."""
-    from pedmujoco.geometry import SiteGeometry
+    from pedmujoco.world.geometry import SiteGeometry
 
     site = SiteGeometry(lane_width=6.0, crossing_width=4.0, kerb_near_y=-3.0, kerb_far_y=3.0)
     path = tmp_path / "set.csv"

@@ -5,13 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pedmujoco.geometry import DRIVER_EYE_HEIGHT, PED_EYE_HEIGHT
-from pedmujoco.vision import (
+from pedmujoco.humans.vision import (
     acuity_noise_factor,
     eccentricity_deg,
     position_noise_sd,
     watson_relative_acuity,
 )
+from pedmujoco.world.geometry import DRIVER_EYE_HEIGHT, PED_EYE_HEIGHT
 
 
 def test_eye_heights_are_the_papers() -> None:

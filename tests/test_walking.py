@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from pedmujoco.walking import (
+from pedmujoco.humans.walking import (
     BallisticGait,
     leg_angle,
     step_duration,

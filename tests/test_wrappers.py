@@ -12,17 +12,17 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import pedmujoco  # noqa: F401  # registers the ids
-import pedmujoco.render as R
-from pedmujoco.env import PED, VEH
-from pedmujoco.policy import ConstantPolicy, RandomPolicy
-from pedmujoco.registration import env_ids
-from pedmujoco.scene import CrossingScene
-from pedmujoco.scripted import STOP_MARGIN, CrossingPedestrian, YieldingDriver
-from pedmujoco.sim import SimConfig
-from pedmujoco.start_states import StartState
-from pedmujoco.variants import VARIANTS
-from pedmujoco.wrappers import SingleAgentCrossingEnv, env_id, single_agent
-from pedmujoco.zones import ped_at_goal
+import pedmujoco.views.render as R
+from pedmujoco.envs.env import PED, VEH
+from pedmujoco.envs.policy import ConstantPolicy, RandomPolicy
+from pedmujoco.envs.registration import env_ids
+from pedmujoco.envs.scripted import STOP_MARGIN, CrossingPedestrian, YieldingDriver
+from pedmujoco.envs.wrappers import SingleAgentCrossingEnv, env_id, single_agent
+from pedmujoco.sim.batch import SimConfig
+from pedmujoco.task.variants import VARIANTS
+from pedmujoco.world.scene import CrossingScene
+from pedmujoco.world.start_states import StartState
+from pedmujoco.world.zones import ped_at_goal
 
 
 def _gl_available() -> bool:

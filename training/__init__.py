@@ -1,1 +1,1 @@
-"""SAC training of both agents (``python -m training.sac``) and the run loader (``training.policy``)."""
+"""SAC training of both agents (``python -m training.sac``) and the run loader (``training.loader``)."""

@@ -3,7 +3,7 @@
 Four minutes of wall-clock stop short of a trained model (VMC reaches 95 % success in
 about 5-6 min on 2 idle cores, docs/training.md, and later on a loaded or slower machine);
 the point is to show the whole path: training writes a run
-folder, ``training.policy.load_run`` loads it, and the batched evaluator scores it on
+folder, ``training.loader.load_run`` loads it, and the batched evaluator scores it on
 start states that neither training nor its periodic evaluations used. It ends by
 rendering one episode of the trained pair (top and pedestrian-gaze views) to
 ``demo/episode.mp4`` so there is something to watch.
@@ -18,15 +18,15 @@ from pathlib import Path
 
 import numpy as np
 
-from pedmujoco.gl import GLUnavailable
-from pedmujoco.render import render_episode
-from pedmujoco.sim import BatchSim, draw_episode
-from pedmujoco.trace import run_episode
-from training.config import TrainConfig
-from training.evaluator import evaluate_policy_batch
-from training.policy import load_run
-from training.sac import start_run
-from training.site import training_site
+from pedmujoco.envs.episode import run_episode
+from pedmujoco.sim.batch import BatchSim, draw_episode
+from pedmujoco.views.gl import GLUnavailable
+from pedmujoco.views.render import render_episode
+from training.loader import load_run
+from training.runfolder.site import training_site
+from training.sac.evaluation import evaluate_policy_batch
+from training.sac.run import start_run
+from training.settings.config import TrainConfig
 
 
 def score_on_fresh_states(run_dir: Path, episodes: int, seed: int) -> dict[str, float]:

@@ -44,14 +44,15 @@ from stable_baselines3 import SAC
 from stable_baselines3.common.torch_layers import FlattenExtractor
 from torch import nn
 
-from pedmujoco.atomic import current_umask
-from pedmujoco.destinations import DestinationError, check_out_folder
-from pedmujoco.env import PED, VEH, action_spaces
-from pedmujoco.observations import Feature, pedestrian_features, vehicle_features
-from pedmujoco.params import ALL_PARAM_NAMES, PARAM_RANGES, Population
-from pedmujoco.variants import Variant
-from training.policy import SACJointPolicy, load_run
-from training.sac import RunError
+from pedmujoco.envs.env import PED, VEH, action_spaces
+from pedmujoco.humans.params import ALL_PARAM_NAMES, PARAM_RANGES, Population
+from pedmujoco.task.observations import Feature, pedestrian_features, vehicle_features
+from pedmujoco.task.scoring import scoring_population
+from pedmujoco.task.variants import Variant, get_variant
+from pedmujoco.tools.atomic import current_umask
+from pedmujoco.tools.destinations import DestinationError, check_out_folder
+from training.loader import SACJointPolicy, load_run
+from training.sac.run import RunError
 
 EXPORT_FORMAT = "pedmujoco-exported-actor"
 EXPORT_FORMAT_VERSION = 1
@@ -178,7 +179,7 @@ def sidecar(agent: str, variant: Variant, policy: SACJointPolicy, population: Po
              "high": float(space.high[i])}
             for i, (n, u, m) in enumerate(actions)],
         "deterministic": "tanh of the Gaussian mean rescaled to the action bounds: SB3's "
-                         "predict(deterministic=True), training.policy's act(deterministic=True)",
+                         "predict(deterministic=True), training.loader's act(deterministic=True)",
         "dt_s": policy.dt,
         "frame": FRAME,
         "site_geometry": policy.sim_config.geometry.to_dict(),
@@ -232,8 +233,9 @@ def export_run(run_dir: str | Path, out: str | Path, population: Population | No
         raise ExportError(f"{run_dir}: its policies cannot be loaded ({type(e).__name__}: {e}); "
                           "nothing was written") from e
     if population is None:
-        population, population_source = Population.midpoint(), "midpoint of the paper's ranges (no fit given)"
-    source = population_source or "given"
+        population, source = scoring_population(get_variant(policy.variant))
+    else:
+        source = population_source or "given"
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".tmp_{out.name}_"))
     try:

@@ -1,10 +1,10 @@
 """``python -m training.views render|record``: load a run (or a demo policy), simulate, render or record.
 
 Why here and not in ``pedmujoco``: loading a trained run is training's business
-(:func:`training.policy.load_run`), and the simulator may not import the layers above
+(:func:`training.loader.load_run`), and the simulator may not import the layers above
 it (docs/architecture.md). The library functions stay in the core and take a
-``JointPolicy``-driven :class:`~pedmujoco.trace.EpisodeTrace`:
-:func:`pedmujoco.render.render_episode` and :func:`pedmujoco.record.record_rollouts`.
+``JointPolicy``-driven :class:`~pedmujoco.envs.episode.EpisodeTrace`:
+:func:`pedmujoco.views.render.render_episode` and :func:`pedmujoco.views.record.record_rollouts`.
 
 CLI::
 
@@ -22,25 +22,25 @@ from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
 
-from data.canonical import load_set
-from pedmujoco.destinations import DestinationError, check_new_or_empty_dir, check_writable
-from pedmujoco.geometry import SiteGeometry
-from pedmujoco.gl import DEFAULT_HEIGHT, DEFAULT_WIDTH, GLUnavailable, make_renderer
-from pedmujoco.image_io import write_png
-from pedmujoco.policy import JointPolicy
-from pedmujoco.record import record_rollouts
-from pedmujoco.render import VIEWS, EpisodeRenderer, parse_views, render_episode
-from pedmujoco.scene import CrossingScene
-from pedmujoco.sim import SimConfig
-from pedmujoco.start_states import StartState
-from pedmujoco.trace import EpisodeTrace, run_episode
-from training.policy import load_policy
+from data.canonical.load import load_set
+from pedmujoco.envs.episode import EpisodeTrace, run_episode
+from pedmujoco.envs.policy import JointPolicy
+from pedmujoco.sim.batch import SimConfig
+from pedmujoco.tools.destinations import DestinationError, check_new_or_empty_dir, check_writable
+from pedmujoco.views.gl import DEFAULT_HEIGHT, DEFAULT_WIDTH, GLUnavailable, make_renderer
+from pedmujoco.views.image_io import write_png
+from pedmujoco.views.record import record_rollouts
+from pedmujoco.views.render import VIEWS, EpisodeRenderer, parse_views, render_episode
+from pedmujoco.world.geometry import SiteGeometry
+from pedmujoco.world.scene import CrossingScene
+from pedmujoco.world.start_states import StartState
+from training.loader import load_policy
 
 
 def add_episode_arguments(p: argparse.ArgumentParser) -> None:
     """Arguments that choose the policy and the episode (shared by render and record)."""
     src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--run", type=Path, help="training run folder (loaded by training.policy.load_run)")
+    src.add_argument("--run", type=Path, help="training run folder (loaded by training.loader.load_run)")
     src.add_argument("--demo-policy", choices=("constant", "random"),
                      help="no trained run: a ConstantPolicy (walk straight, keep speed) or RandomPolicy")
     p.add_argument("--variant", default=None, help="variant for --demo-policy (default VMC)")

@@ -1,0 +1,311 @@
+"""Batched rollout evaluator: every rollout of every real pair (or 2 s segment) in lockstep.
+
+API (stable; ``fitting/fit.py`` builds on it)
+---------------------------------------------
+- ``full_segments(data) -> list[Segment]``: one segment per real pair, whole length
+  (the paper's evaluation).
+- ``split_segments(data, seg_s=2.0) -> list[Segment]``: each pair cut into
+  consecutive ``seg_s`` segments (the paper's fitting: a 6 s pair gives three 2 s
+  segments); a segment starts from the real state at its first sample.
+- ``rollout(policy, variant, population, segments, repeats=5, seed=0, ...) -> Rollouts``:
+  simulate ``repeats`` rollouts per segment with the population fixed, all in one
+  :class:`pedmujoco.sim.batch.BatchSim`, with one batched ``policy.act`` per step.
+- ``replay(segments, repeats)``: the real data as if it were a model (ADE = FDE = 0).
+- ``fitting.evaluation.objective.Objective(policy, data, repeats=5, seed=0, seg_s=2.0)``:
+  ``objective(population)``
+  (a Population or flat ``{"mu_nu_ped": ..}``) returns the composite NLL on the 2 s
+  segments; ``objective.details(population)`` returns the per-feature scores too.
+  The KDEs of the real data and the seeds are built once, so one call is one
+  batched rollout plus scoring (see bench/eval_speed.py).
+
+Seeding contract: rollout ``m`` (segment ``m // repeats``, repeat ``m % repeats``) is
+started from ``draw_episode(np.random.default_rng(seeds[m]), ..., population, start)``,
+which is exactly what ``CrossingEnv.reset(seed=seeds[m], options={"start_state": ...,
+"population": ...})`` does, so the batch reproduces single episodes (tests/test_rollout.py).
+One exception, the paper's: the segments of one pair share the individual (the drawn
+non-policy parameter values) of the same repeat, the one drawn for the pair's first
+segment in ``segments``. Full-length segments (one per pair) are unaffected.
+``seeds`` derive from ``seed`` alone, so an objective compares populations under
+common random numbers (the same belief and observation noise for every candidate).
+
+Each rollout starts from its observed state: positions, speeds, heading and the
+vehicle's acceleration from the data (``Pair.start_state``), a belief drawn around
+the truth and a fresh ballistic step (both done by ``pedmujoco.sim.batch_reset.reset_many``,
+which equals ``BatchSim.reset_one`` per episode, in one call). The simulated site is the
+data set's geometry (``InteractionSet.site``).
+
+After an agent reaches its goal the simulator stops moving it; the real agent keeps
+going. So that both cover the real horizon, a finished agent is continued at its
+last velocity (``continue_after_goal``); a collision freezes both. The flags
+``ped_live``/``veh_live`` say which samples were simulated.
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from data.derived.pair_sim import sim_config_for
+from data.derived.splits import Segment, whole_pairs
+from data.derived.splits import segments as data_segments
+from fitting.measures.features import States, states_from_pairs
+from pedmujoco.envs.policy import JointPolicy
+from pedmujoco.humans.params import Population
+from pedmujoco.sim.batch import BatchSim, SimConfig
+from pedmujoco.sim.batch_reset import reset_many
+from pedmujoco.sim.draw_streams import EpisodeStreams
+from pedmujoco.task.variants import Variant, get_variant
+
+_DT_TOL = 1e-9  # s
+
+
+def full_segments(data: Any) -> list[Segment]:
+    """One full-length segment per pair of an ``InteractionSet`` (or a list of pairs)."""
+    return whole_pairs(data)
+
+
+def split_segments(data: Any, seg_s: float = 2.0) -> list[Segment]:
+    """``data.derived.splits.segments``: consecutive ``seg_s`` segments of every pair sharing
+    their boundary samples (a 6 s pair at 0.1 s = samples 0..60 -> 0..20, 20..40,
+    40..60), a shorter tail dropped; the start acceleration is the whole pair's central
+    difference."""
+    out = data_segments(data, seg_s)
+    if not out:
+        raise ValueError(f"split_segments: no pair is at least {seg_s} s long")
+    return out
+
+
+@dataclass(frozen=True)
+class Rollouts:
+    """Simulated (or replayed) trajectories, row m = segment ``segment[m]``, repeat ``repeat[m]``."""
+
+    states: States  # (M, T) trajectories, NaN past each row's length
+    segment: np.ndarray  # (M,) int, index into ``segments``
+    repeat: np.ndarray  # (M,) int
+    segments: list[Segment]
+    gaze: np.ndarray  # (M, T) rad, relative to the body (0 without acuity)
+    veh_target: np.ndarray  # (M, T) m/s^2, the driver's target acceleration
+    veh_accel_sim: np.ndarray  # (M, T) m/s^2, the vehicle's actual acceleration
+    ped_live: np.ndarray  # (M, T) bool, the pedestrian was simulated (not yet at goal)
+    veh_live: np.ndarray  # (M, T) bool
+    collided: np.ndarray  # (M,) bool
+    seeds: np.ndarray  # (M,) episode seeds (replay: -1)
+    population: Population | None
+    variant: str
+
+    @property
+    def n(self) -> int:
+        return len(self.segment)
+
+    def real_states(self) -> States:
+        """The real trajectories, one row per segment."""
+        return states_from_pairs(self.segments)
+
+
+_STREAMS: OrderedDict[tuple[bytes, int], EpisodeStreams] = OrderedDict()
+_STREAMS_KEPT = 4  # objectives in use at once (a fit's, a fold's validation, ...): ~1 MB each
+
+
+def _streams(seeds: np.ndarray, n_steps: int) -> EpisodeStreams:
+    """The episode streams of these seeds, drawn once and kept for the next calls."""
+    key = (seeds.tobytes(), int(n_steps))
+    if key in _STREAMS:
+        _STREAMS.move_to_end(key)
+        return _STREAMS[key]
+    st = _STREAMS[key] = EpisodeStreams(seeds, n_steps)
+    while len(_STREAMS) > _STREAMS_KEPT:
+        _STREAMS.popitem(last=False)
+    return st
+
+
+def episode_seeds(seed: int, n: int) -> np.ndarray:
+    """``n`` independent 32-bit episode seeds derived from one seed."""
+    return np.random.SeedSequence(seed).generate_state(n).astype(np.int64)
+
+
+def check_dt(policy: JointPolicy, segments: Sequence[Segment], what: str = "policy") -> float:
+    """The pairs' sampling step must equal the policy's control step; raise otherwise."""
+    dt = float(policy.dt)
+    for s in segments:
+        if abs(float(s.dt) - dt) > _DT_TOL:
+            raise ValueError(
+                f"pair {s.pair_id}: dt {s.dt} s differs from the {what}'s control step "
+                f"{dt} s; resample the data or use a policy trained at this dt")
+    return dt
+
+
+def _continue_at_constant_velocity(x: np.ndarray, y: np.ndarray, speed: np.ndarray,
+                                   heading: np.ndarray | None, live: np.ndarray, frozen: np.ndarray,
+                                   dt: float) -> None:
+    """In place: samples after the agent's last live sample move at its last velocity.
+
+    ``heading=None`` means the agent moves along -x (the vehicle)."""
+    m, t = x.shape
+    done = ~live & ~frozen
+    rows = np.nonzero(done.any(axis=1))[0]
+    if not len(rows):
+        return
+    # All rows at once, each element's arithmetic as a row-by-row loop would do it (the
+    # trigonometry per row, as scalars: numpy's vector sin may round differently).
+    k0 = np.maximum(np.argmax(~live[rows], axis=1) - 1, 0)  # last live sample of each row
+    d = done[rows]
+    tau = (np.arange(t)[None, :] - k0[:, None]) * dt
+    s0 = speed[rows, k0]
+    if heading is None:
+        x[rows] = np.where(d, x[rows, k0][:, None] - s0[:, None] * tau, x[rows])
+    else:
+        h0 = heading[rows, k0]
+        sin = np.array([np.sin(h) for h in h0.tolist()])
+        cos = np.array([np.cos(h) for h in h0.tolist()])
+        x[rows] = np.where(d, x[rows, k0][:, None] + (s0 * sin)[:, None] * tau, x[rows])
+        y[rows] = np.where(d, y[rows, k0][:, None] + (s0 * cos)[:, None] * tau, y[rows])
+        heading[rows] = np.where(d, h0[:, None], heading[rows])
+    speed[rows] = np.where(d, s0[:, None], speed[rows])
+
+
+@contextmanager
+def seeded_policy_sampling(seed: int) -> Iterator[None]:
+    """SB3 samples stochastic actions from torch's global generator. Fork it, seed the
+    fork from the rollout's seed, and restore the caller's state afterwards, so that a
+    stochastic evaluation is repeatable and leaves no trace in global state.
+
+    Also one torch thread meanwhile (the caller's count restored): the actors' matrices
+    are small (episodes x 64), and on 2 loaded cores torch's 2 intra-op threads spun in
+    them; one fitting objective on the 89 DUT pairs took 4.0 s instead of 0.35 s
+    (docs/fitting.md "Speed")."""
+    import torch  # deferred: ~1 s to import, and only SB3 (stochastic) policies need it
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(int(seed))
+            yield
+    finally:
+        torch.set_num_threads(threads)
+
+
+def rollout(
+    policy: JointPolicy,
+    variant: str | Variant,
+    population: Population,
+    segments: Sequence[Segment],
+    repeats: int = 5,
+    seed: int = 0,
+    config: SimConfig | None = None,
+    data: Any = None,
+    deterministic: bool = False,
+    continue_after_goal: bool = True,
+) -> Rollouts:
+    """Simulate ``repeats`` rollouts of every segment in lockstep; see the module doc.
+
+    Args:
+        policy: any :class:`pedmujoco.envs.policy.JointPolicy`; its ``variant`` must be ``variant``.
+        population: the fixed (mu, sigma) every rollout draws its individuals from.
+        segments: from :func:`full_segments` or :func:`split_segments`.
+        config: simulation settings; default = SimConfig at ``data.site`` and the policy's dt.
+        data: the InteractionSet (for its site) when ``config`` is not given.
+        deterministic: passed to ``policy.act``; False samples the policy, as the paper does.
+    """
+    v = get_variant(variant)
+    pv = get_variant(policy.variant)
+    if pv.name != v.name:
+        raise ValueError(f"policy is variant {pv.name!r} but the rollout was asked for {v.name!r}")
+    if repeats < 1:
+        raise ValueError(f"repeats must be >= 1, got {repeats}")
+    if not segments:
+        raise ValueError("rollout: no segments given")
+    dt = check_dt(policy, segments)
+    n_steps = np.array([s.n_steps for s in segments], dtype=np.int64)
+    horizon = int(n_steps.max())
+    cfg = config or sim_config_for(data, dt, horizon, policy=policy)
+    if abs(cfg.dt - dt) > _DT_TOL:
+        raise ValueError(f"config dt {cfg.dt} s differs from the policy's control step {dt} s")
+    if cfg.max_steps < horizon:
+        raise ValueError(f"config max_time {cfg.max_time} s is shorter than the longest segment "
+                         f"({horizon * dt:.2f} s)")
+
+    m = len(segments) * repeats
+    seg_idx = np.repeat(np.arange(len(segments)), repeats)
+    rep_idx = np.tile(np.arange(repeats), len(segments))
+    seeds = episode_seeds(seed, m)
+    sim = BatchSim(m, v, cfg)
+    # = draw_episode(default_rng(seed_i), ..., population, start_i) for each, bit for bit; the
+    # streams of a (seed, episodes, steps) are drawn once (a fit's every point reuses them).
+    starts = [segments[k].start_state() for k in seg_idx.tolist()]
+    episodes = _streams(seeds, cfg.max_steps).draws(population, starts)
+    # The paper: the 2 s segments of a pair share the drawn non-policy parameter values.
+    # Repeat r of every segment of a pair takes the individual drawn for repeat r of the
+    # pair's first segment here; its own noise and belief draws are kept.
+    individual: dict[tuple[str, int], dict[str, float]] = {}
+    draws = []
+    for i, d in enumerate(episodes):
+        key = (segments[seg_idx[i]].pair_id, int(rep_idx[i]))
+        draws.append(d._replace(individual=individual.setdefault(key, d.individual)))
+    reset_many(sim, np.arange(m), draws)  # = reset_one for each, bit for bit, in one call
+
+    t = horizon + 1
+    rec = {k: np.empty((m, t)) for k in ("ped_x", "ped_y", "ped_speed", "ped_heading", "veh_x", "veh_y",
+                                         "veh_speed", "gaze", "veh_target", "veh_accel")}
+    ped_live = np.empty((m, t), dtype=bool)
+    veh_live = np.empty((m, t), dtype=bool)
+
+    def record(k: int) -> None:
+        for name, arr in (("ped_x", sim.ped_x), ("ped_y", sim.ped_y), ("ped_speed", sim.gait.speed),
+                          ("ped_heading", sim.ped_heading), ("veh_x", sim.veh_x), ("veh_y", sim.veh_y),
+                          ("veh_speed", sim.veh_speed), ("gaze", sim.gaze),
+                          ("veh_target", sim.veh_target), ("veh_accel", sim.veh_accel)):
+            rec[name][:, k] = arr
+
+    record(0)
+    ped_live[:, 0] = True
+    veh_live[:, 0] = True
+    with seeded_policy_sampling(seed):
+        for k in range(1, t):
+            # Sample k of an agent is simulated when the agent was still moving during step k.
+            ped_live[:, k] = ~(sim.ped_done | sim.ended)
+            veh_live[:, k] = ~(sim.veh_done | sim.ended)
+            obs_ped, obs_veh = sim.observe()
+            # float32, as CrossingEnv hands them out (and as the networks compute).
+            a_ped, a_veh = policy.act(obs_ped.astype(np.float32), obs_veh.astype(np.float32),
+                                      deterministic)
+            sim.step(np.asarray(a_ped, dtype=float), np.asarray(a_veh, dtype=float))
+            record(k)
+
+    collided = sim.collided.copy()
+    if continue_after_goal:
+        frozen = np.broadcast_to(collided[:, None], (m, t))
+        _continue_at_constant_velocity(rec["ped_x"], rec["ped_y"], rec["ped_speed"], rec["ped_heading"],
+                                       ped_live, frozen, dt)
+        _continue_at_constant_velocity(rec["veh_x"], rec["veh_y"], rec["veh_speed"], None,
+                                       veh_live, frozen, dt)
+    length = n_steps[seg_idx] + 1
+    pad = np.arange(t)[None, :] >= length[:, None]
+    for a in rec.values():
+        a[pad] = np.nan
+    states = States(dt, length, rec["ped_x"], rec["ped_y"], rec["ped_speed"], rec["ped_heading"],
+                    rec["veh_x"], rec["veh_y"], rec["veh_speed"])
+    return Rollouts(states, seg_idx, rep_idx, list(segments), rec["gaze"], rec["veh_target"],
+                    rec["veh_accel"], ped_live & ~pad, veh_live & ~pad, collided, seeds, population, v.name)
+
+
+def replay(segments: Sequence[Segment], repeats: int = 5) -> Rollouts:
+    """The real data as a model: every repeat is the real trajectory (the best possible
+    scores: ADE = FDE = 0, the reverse view at its maximum)."""
+    real = states_from_pairs(segments)
+    m = len(segments) * repeats
+    seg_idx = np.repeat(np.arange(len(segments)), repeats)
+    rep_idx = np.tile(np.arange(repeats), len(segments))
+    st = real.take(seg_idx)
+    nan = np.full(st.shape, np.nan)
+    valid = st.valid()
+    accel = np.full(st.shape, np.nan)
+    for i, s in enumerate(segments):
+        accel[seg_idx == i, : len(s.t)] = s.veh_accel
+    return Rollouts(st, seg_idx, rep_idx, list(segments), nan.copy(), nan.copy(), accel, valid, valid,
+                    np.zeros(m, dtype=bool), np.full(m, -1, dtype=np.int64), None, "human")

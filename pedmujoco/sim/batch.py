@@ -1,0 +1,398 @@
+"""Batched simulator core: N independent crossing episodes stepped in lockstep.
+
+``CrossingEnv`` is this core with N = 1, and the batched rollout evaluator is the
+same core with N = rollouts, so both give the same trajectories by construction.
+All randomness of an episode is drawn at reset, from that episode's own
+generator, by :func:`draw_episode` (population, individual parameters, start
+state, initial-belief and observation noise), so stepping draws nothing.
+
+``step()`` is a fixed pipeline: actuate -> move -> collide -> perceive -> reward ->
+terminate.
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from pedmujoco.humans.driver import integrate_vehicle, lowpass_accel
+from pedmujoco.humans.perception import BatchKalman
+from pedmujoco.humans.vision import acuity_noise_factor, eccentricity_deg, fixation_gaze, position_noise_sd
+from pedmujoco.humans.walking import BallisticGait
+from pedmujoco.sim.config import ActionBounds, EpisodeDraws, SimConfig, action_bounds, draw_episode
+from pedmujoco.task.observations import Normaliser, observation_plan, pedestrian_features, vehicle_features
+from pedmujoco.task.outcome import detect_events, episode_costs, reward_terms, terminate
+from pedmujoco.task.rewards import total
+from pedmujoco.task.variants import Variant
+from pedmujoco.tools.numeric import ONE, PI, TWO_PI, ZERO, any_true, clip, const
+from pedmujoco.tools.state_dict import get_arrays, set_arrays
+from pedmujoco.world import zones
+from pedmujoco.world.scene import CrossingScene
+
+# Re-exported from pedmujoco.sim.config: every caller of the simulator needs them with it.
+__all__ = ["ActionBounds", "BatchSim", "EpisodeDraws", "Percept", "SimConfig", "StepInfo", "action_bounds",
+           "draw_episode"]
+
+_MIN_SD = const(1e-3)  # m, floor on the observation noise so the Kalman update stays regular
+
+PERCEIVED = ("veh_x", "ped_x", "ped_y")
+"""The coordinates each agent tracks of the other, the columns of a :class:`Percept`:
+the pedestrian tracks the vehicle's x; the driver tracks the pedestrian's x and y."""
+
+
+# Rows of the raw feature matrix that observe() builds each step, physical units.
+_STATE_ROWS = ("t", "ped_x", "ped_y", "ped_speed", "ped_heading", "gaze", "step_time_left",
+               "veh_x", "veh_speed", "veh_accel", "veh_target_accel")
+_PERCEPT_ROWS = ("veh_x_est", "ped_x_est", "ped_y_est",  # Percept.pos, columns as PERCEIVED
+                 "veh_speed_est", "ped_vx_est", "ped_vy_est",  # .vel (vehicle speed = -vel)
+                 "veh_x_var", "ped_x_var", "ped_y_var",  # .pos_var
+                 "veh_speed_var", "ped_vx_var", "ped_vy_var")  # .vel_var
+EPISODE_ROWS = ("nu_ped", "nu_veh",  # constant over an episode; eq. (1) reads nu_ped..nu_veh by name
+                "w_ped", "w_veh",
+                "mu_nu_ped", "sigma_nu_ped", "mu_w_ped", "sigma_w_ped",
+                "mu_nu_veh", "sigma_nu_veh", "mu_w_veh", "sigma_w_veh",
+                "c_time_ped", "c_time_veh", "c_comfort_veh",  # opt-in (pedmujoco.humans.params)
+                "mu_c_time_ped", "sigma_c_time_ped", "mu_c_time_veh", "sigma_c_time_veh",
+                "mu_c_comfort_veh", "sigma_c_comfort_veh")
+"""The per-episode values (individual parameters, population statistics), each stored once,
+as one row of ``BatchSim.episode``; read them with ``BatchSim.episode_value(name)``."""
+RAW_ROWS = _STATE_ROWS + _PERCEPT_ROWS + EPISODE_ROWS
+_EPISODE_ROW = {name: r for r, name in enumerate(EPISODE_ROWS)}
+
+
+def _row_span(first: str, last: str) -> slice:
+    """Rows ``first``..``last`` of ``EPISODE_ROWS`` as a slice (a view, no copy per step)."""
+    a, b = _EPISODE_ROW[first], _EPISODE_ROW[last]
+    if b != a + 1:
+        raise ValueError(f"EPISODE_ROWS must hold {first} and {last} next to each other")
+    return slice(a, b + 1)
+
+
+_NU_ROWS = _row_span("nu_ped", "nu_veh")  # eq. (1): rows (observer pedestrian, observer driver)
+SIM_STATE_VERSION = 2  # 2: the opt-in parameters' rows in ``episode``
+"""Version of :meth:`BatchSim.state_dict`'s layout; bump it when the named arrays change."""
+_SIM_ARRAYS = ("t", "ped_x", "ped_y", "ped_heading", "gaze", "veh_x", "veh_y", "veh_speed", "veh_accel",
+               "veh_target", "steps", "ped_done", "veh_done", "ended", "collided", "nonyield_given",
+               "veh_in_zone", "noise_z", "episode")
+_RAW_SIGN = np.array([-1.0 if name == "veh_speed_est" else 1.0 for name in RAW_ROWS])[:, None]
+
+
+class Percept(NamedTuple):
+    """What the agents currently perceive of each other, columns as in ``PERCEIVED``.
+
+    Without visual noise it is the truth (variances 0); with noise alone, the raw
+    observation, its variance, and the true velocity; with Kalman perception, the
+    beliefs' means and variances.
+    """
+
+    pos: np.ndarray  # (N, 3) m
+    vel: np.ndarray  # (N, 3) m/s, along +x / +y (an approaching vehicle has vel < 0)
+    pos_var: np.ndarray  # (N, 3) m^2
+    vel_var: np.ndarray  # (N, 3) (m/s)^2
+
+
+class StepInfo(NamedTuple):
+    ped_reward: np.ndarray
+    veh_reward: np.ndarray
+    ped_terms: dict[str, np.ndarray]
+    veh_terms: dict[str, np.ndarray]
+    ped_done: np.ndarray  # the pedestrian left this step (goal or episode end)
+    veh_done: np.ndarray
+    collided: np.ndarray
+    truncated: np.ndarray
+    ended: np.ndarray
+
+
+class BatchSim:
+    """State of N episodes as arrays of shape (N,); one variant for the whole batch."""
+
+    def __init__(self, n: int, variant: Variant, config: SimConfig | None = None,
+                 scene: CrossingScene | None = None) -> None:
+        self.n = n
+        self.variant = variant
+        self.cfg = config or SimConfig()
+        c = self.cfg
+        self.scene = scene or CrossingScene(c.geometry, c.dims)
+        self.ped_norm = Normaliser(pedestrian_features(variant, c.extent))
+        self.veh_norm = Normaliser(vehicle_features(variant, c.extent))
+        self._obs_scale, self._obs_offset, self._ped_rows, self._veh_rows = observation_plan(
+            RAW_ROWS, _RAW_SIGN[:, 0], self.ped_norm, self.veh_norm)
+        self.gait = BallisticGait(n, dt=c.dt)
+        # Per-step constants as arrays (pedmujoco.tools.numeric): action bounds, dt.
+        self.action_bounds = action_bounds(variant, c)
+        self._dt = const(c.dt)
+        self._reward = c.reward_in_force()  # the right of way's terms (SimConfig.right_of_way)
+        # Both agents' beliefs in one bank, one axis per PERCEIVED coordinate.
+        self.belief = BatchKalman(n, len(PERCEIVED), c.dt,
+                                  (c.veh_accel_sd, c.ped_accel_sd, c.ped_accel_sd))
+        # m, (observer, 1): the heights the scene's eye cameras sit at, so eq. (1) and the
+        # rendered views agree when AgentDims changes.
+        self._eye_height = np.array([[c.dims.ped_eye_height], [c.dims.driver_eye_height]])
+        self._ballistic = np.full(n, variant.ped_ballistic)
+        self._rows = np.arange(n)
+        z = lambda: np.zeros(n)  # noqa: E731
+        self.t, self.ped_x, self.ped_y, self.ped_heading, self.gaze = z(), z(), z(), z(), z()
+        self.veh_x, self.veh_y, self.veh_speed, self.veh_accel, self.veh_target = z(), z(), z(), z(), z()
+        self.steps = np.zeros(n, dtype=np.int64)
+        b = lambda: np.zeros(n, dtype=bool)  # noqa: E731
+        self.ped_done, self.veh_done, self.ended, self.collided = b(), b(), b(), b()
+        self.nonyield_given, self.veh_in_zone = b(), b()
+        self.noise_z = np.zeros((n, c.max_steps + 1, len(PERCEIVED)))
+        # The per-episode values, rows as EPISODE_ROWS: the one copy eq. (1), the effort and
+        # low-pass weights, the observations and the traces all read (by name).
+        self.episode = np.zeros((len(EPISODE_ROWS), n))
+        zeros3 = np.zeros((n, len(PERCEIVED)))
+        self.percept = Percept(zeros3, zeros3, zeros3, zeros3)  # set by _perceive
+
+    # --- reset ---------------------------------------------------------------------
+    def reset_one(self, i: int, d: EpisodeDraws) -> None:
+        """Start episode ``i`` from its draws."""
+        s = d.start
+        self.t[i] = 0.0
+        self.steps[i] = 0
+        self.ped_x[i], self.ped_y[i], self.ped_heading[i] = s.ped_x, s.ped_y, s.ped_heading
+        self.veh_x[i], self.veh_y[i] = s.veh_x, 0.0
+        # The gaze at reset: a look at the vehicle, or straight ahead (SimConfig.initial_belief).
+        look = self.variant.acuity and self.cfg.initial_belief == "fixation"
+        self.gaze[i] = fixation_gaze(s.ped_x, s.ped_y, s.ped_heading, s.veh_x, 0.0, self.cfg.gaze_max) \
+            if look else 0.0
+        self.veh_speed[i], self.veh_accel[i], self.veh_target[i] = s.veh_speed, s.veh_accel, s.veh_accel
+        for a in (self.ped_done, self.veh_done, self.ended, self.collided, self.nonyield_given):
+            a[i] = False
+        self.veh_in_zone[i] = bool(zones.veh_in_nonyield_zone(s.veh_x, self.cfg.geometry, self.cfg.dims))
+        self.episode[:, i] = [d.value(name) for name in EPISODE_ROWS]
+        self.noise_z[i] = d.noise_z
+        self.gait.reset(np.array([i]), np.array([s.ped_speed]))
+        if self.variant.kalman:
+            self._reset_belief(i, d.belief_z)
+        else:  # the percept is a function of the state (and of noise_z[i, 0] at step 0)
+            self._perceive()
+
+    def _reset_belief(self, i: int, bz: np.ndarray) -> None:
+        """Initial beliefs drawn around the truth (paper, "Bayesian visual perception"):
+        position sd that of the first observation, speed sd from SimConfig."""
+        c = self.cfg
+        pos_sd = self._observation_sd()[i]
+        vel_sd = np.array([c.veh_speed_belief_sd, c.ped_speed_belief_sd, c.ped_speed_belief_sd])
+        # bz order: vehicle x, vehicle speed, pedestrian x, y, vx, vy
+        z_pos, z_vel = bz[[0, 2, 3]], bz[[1, 4, 5]]
+        mean = np.concatenate([self._true_positions()[i] + pos_sd * z_pos,
+                               self._true_velocities()[i] + vel_sd * z_vel])
+        cov = np.diag(np.concatenate([pos_sd, vel_sd]) ** 2)
+        self.belief.reset(np.array([i]), mean[None], cov[None])
+        self.percept = self._belief_percept()
+
+    # --- the step pipeline ------------------------------------------------------------
+    def step(self, ped_action: np.ndarray, veh_action: np.ndarray) -> StepInfo:
+        """Advance all live episodes by one control step. Actions are physical and
+        already validated; they are clipped to their ranges here."""
+        live = ~self.ended
+        ped_live = live & ~self.ped_done
+        veh_live = live & ~self.veh_done
+        effort = self._actuate_pedestrian(ped_action, ped_live)
+        self._actuate_vehicle(veh_action, veh_live)
+        dy = self._move(ped_live, veh_live, live)
+        collided = self._collide(live)
+        self._perceive()
+        return self._reward_and_terminate(live, ped_live, veh_live, dy, effort, collided)
+
+    def _actuate_pedestrian(self, a: np.ndarray, ped_live: np.ndarray) -> np.ndarray:
+        """Speed command through the gait, heading change, gaze; returns the weighted effort."""
+        v = self.variant
+        b = self.action_bounds
+        a = clip(a, b.ped_low, b.ped_high)
+        v_target = np.where(ped_live, a[:, 0], self.gait.speed)
+        new_step, effort_u = self.gait.command(v_target, self._ballistic, with_effort=v.ped_effort)
+        new_step = new_step & ped_live
+        # Heading is chosen at each decision: every step without ballistic gait,
+        # at the onset of each walking step with it.
+        decides = new_step if v.ped_ballistic else ped_live
+        if any_true(decides):
+            turn_now = np.where(decides, a[:, 1], ZERO)
+            self.ped_heading = (self.ped_heading + turn_now + PI) % TWO_PI - PI
+        if v.acuity:
+            self.gaze = np.where(ped_live, a[:, 2], self.gaze)
+        if not v.ped_effort:
+            return np.zeros(self.n)
+        return self.episode[_EPISODE_ROW["w_ped"]] * np.where(new_step, effort_u, ZERO)
+
+    def _actuate_vehicle(self, a: np.ndarray, veh_live: np.ndarray) -> None:
+        b = self.action_bounds
+        target = clip(a[:, 0], b.veh_low, b.veh_high)
+        self.veh_target = np.where(veh_live, target, self.veh_target)
+        if self.variant.veh_lowpass:
+            new = lowpass_accel(self.veh_accel, self.veh_target, self.episode[_EPISODE_ROW["w_veh"]])
+        else:
+            new = self.veh_target
+        self.veh_accel = np.where(veh_live, new, self.veh_accel)
+
+    def _move(self, ped_live: np.ndarray, veh_live: np.ndarray, live: np.ndarray) -> np.ndarray:
+        dt = self._dt
+        dist = self.gait.advance(self.cfg.dt) * ped_live
+        dx, dy = dist * np.sin(self.ped_heading), dist * np.cos(self.ped_heading)
+        self.ped_x = self.ped_x + dx
+        self.ped_y = self.ped_y + dy
+        x_new, v_new = integrate_vehicle(self.veh_x, self.veh_speed, self.veh_accel, dt)
+        self.veh_x = np.where(veh_live, x_new, self.veh_x)
+        self.veh_speed = np.where(veh_live, v_new, self.veh_speed)
+        self.t = np.where(live, self.t + dt, self.t)
+        self.steps = self.steps + live
+        return dy
+
+    def _collide(self, live: np.ndarray) -> np.ndarray:
+        """MuJoCo decides: a contact between the two agent bodies."""
+        return self.scene.collides(self.ped_x, self.ped_y, self.veh_x, self.veh_y) & live
+
+    # --- perception ---------------------------------------------------------------
+    def _true_positions(self) -> np.ndarray:
+        """(N, 3) m, columns as PERCEIVED."""
+        return np.array((self.veh_x, self.ped_x, self.ped_y)).T
+
+    def _true_velocities(self) -> np.ndarray:
+        """(N, 3) m/s, columns as PERCEIVED (the vehicle moves towards -x)."""
+        s, h = self.gait.speed, self.ped_heading
+        return np.array((-self.veh_speed, s * np.sin(h), s * np.cos(h))).T
+
+    def _observation_sd(self) -> np.ndarray:
+        """Eq. (1) [x eq. (2) for the pedestrian]: sd (m) of each observed coordinate, (N, 3).
+
+        Both observers in one call, as rows (pedestrian, driver): the pedestrian sees the
+        vehicle's distance to the crossing point along x, the driver the pedestrian's
+        along y, and the driver's sd applies to both of the pedestrian's coordinates.
+        """
+        d = np.hypot(self.ped_x - self.veh_x, self.ped_y - self.veh_y)
+        d_long = np.abs(np.array((self.veh_x, self.ped_y)))
+        nu = self.episode[_NU_ROWS]  # rad, rows nu_ped, nu_veh: (observer, N)
+        sd = position_noise_sd(d_long, d, self._eye_height, nu)  # (observer, N)
+        sd_ped, sd_drv = sd
+        if self.variant.acuity:
+            ecc = eccentricity_deg(self.ped_x, self.ped_y, self.ped_heading + self.gaze,
+                                   self.veh_x, self.veh_y)
+            sd_ped = sd_ped * acuity_noise_factor(ecc)
+        return np.maximum(np.array((sd_ped, sd_drv, sd_drv)).T, _MIN_SD)
+
+    def _perceive(self) -> None:
+        """Set the percept of every env: truth, raw observation or Kalman belief."""
+        v = self.variant
+        if not v.noise:
+            zeros = np.zeros((self.n, len(PERCEIVED)))
+            self.percept = Percept(self._true_positions(), self._true_velocities(), zeros, zeros)
+            return
+        sd = self._observation_sd()
+        # steps <= max_steps always (episodes end there), and noise_z has max_steps + 1 rows.
+        z = self._true_positions() + sd * self.noise_z[self._rows, self.steps]
+        if v.kalman:
+            self.belief.predict_update(z, sd)
+            self.percept = self._belief_percept()
+        else:  # noise only: the raw observation, its variance, and the true velocity
+            self.percept = Percept(z, self._true_velocities(), sd * sd, np.zeros_like(sd))
+
+    def _belief_percept(self) -> Percept:
+        b = self.belief
+        return Percept(b.pos, b.vel, b.pos_var, b.vel_var)
+
+    # Views of the percept by agent (traces, tests and views read these).
+    @property
+    def veh_x_est(self) -> np.ndarray:
+        """(N,) m: the pedestrian's belief of the vehicle's x."""
+        return self.percept.pos[:, 0]
+
+    @property
+    def veh_speed_est(self) -> np.ndarray:
+        """(N,) m/s, >= 0 when approaching: the pedestrian's belief of the vehicle's speed
+        (the feature ``veh_speed_est``; the percept holds the velocity along +x)."""
+        return -self.percept.vel[:, 0]
+
+    @property
+    def veh_x_var(self) -> np.ndarray:
+        return self.percept.pos_var[:, 0]
+
+    @property
+    def veh_speed_var(self) -> np.ndarray:
+        """(N,) (m/s)^2: the variance of ``veh_speed_est``."""
+        return self.percept.vel_var[:, 0]
+
+    @property
+    def ped_est(self) -> np.ndarray:
+        """(N, 4): the driver's belief of the pedestrian's x, y (m), vx, vy (m/s)."""
+        p = self.percept
+        return np.concatenate([p.pos[:, 1:], p.vel[:, 1:]], axis=1)
+
+    @property
+    def ped_var(self) -> np.ndarray:
+        """(N, 4): the variances of ``ped_est`` (m^2, (m/s)^2)."""
+        p = self.percept
+        return np.concatenate([p.pos_var[:, 1:], p.vel_var[:, 1:]], axis=1)
+
+    # --- reward and termination -----------------------------------------------------
+    def _reward_and_terminate(self, live: np.ndarray, ped_live: np.ndarray, veh_live: np.ndarray,
+                              dy: np.ndarray, effort: np.ndarray, collided: np.ndarray) -> StepInfo:
+        """Events -> reward terms -> termination (pedmujoco.task.outcome), then the latches."""
+        c = self.cfg
+        ev = detect_events(c.geometry, c.dims, self.ped_x, self.ped_y, self.veh_x, collided, ped_live,
+                           veh_live, self.ped_done, self.veh_in_zone, self.nonyield_given)
+        costs = episode_costs(self.variant, self.episode_value, self.veh_accel, c.dt, veh_live)
+        ped_terms, veh_terms = reward_terms(self._reward, self.t, ev, dy, effort, ped_live, veh_live, costs)
+        end = terminate(ev, live, ped_live, veh_live, self.steps, c.max_steps, self.ped_done,
+                        self.veh_done, self.collided, self.ended)
+        self.veh_in_zone, self.nonyield_given = ev.veh_in_zone, ev.nonyield_given
+        self.ped_done, self.veh_done, self.collided, self.ended = end.ped_done, end.veh_done, \
+            end.collided, end.ended
+        return StepInfo(
+            ped_reward=total(ped_terms), veh_reward=total(veh_terms),
+            ped_terms=ped_terms, veh_terms=veh_terms, ped_done=end.ped_left_now,
+            veh_done=end.veh_left_now, collided=collided, truncated=end.truncated, ended=end.ended_now,
+        )
+
+    # --- observations -------------------------------------------------------------
+    def episode_value(self, name: str) -> np.ndarray:
+        """(N,) a parameter (``nu_ped``) or a population statistic (``mu_nu_ped``), by name."""
+        try:
+            return self.episode[_EPISODE_ROW[name]]
+        except KeyError:
+            raise KeyError(f"unknown per-episode value {name!r}; known: {', '.join(EPISODE_ROWS)}") from None
+
+    # --- checkpoints ---------------------------------------------------------------
+    def state_dict(self) -> dict[str, object]:
+        """Everything that changes while stepping, by name (copies): what a checkpoint saves.
+
+        Construction inputs (variant, config, scene) are not state: the loader builds the
+        sim from the run's saved settings and then loads this into it."""
+        p = self.percept
+        return {"version": SIM_STATE_VERSION, "n": self.n, "variant": self.variant.name,
+                "arrays": get_arrays(self, _SIM_ARRAYS),
+                "percept": {k: np.array(v, copy=True) for k, v in p._asdict().items()},
+                "gait": self.gait.state_dict(), "belief": self.belief.state_dict()}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Inverse of :meth:`state_dict`; a state of another version, size or variant is refused."""
+        if state.get("version") != SIM_STATE_VERSION:
+            raise ValueError(f"BatchSim state version {state.get('version')!r}, this code reads "
+                             f"{SIM_STATE_VERSION}")
+        if state.get("n") != self.n or state.get("variant") != self.variant.name:
+            raise ValueError(f"BatchSim state of {state.get('n')} {state.get('variant')} episodes, "
+                             f"this sim has {self.n} {self.variant.name}")
+        set_arrays(self, _SIM_ARRAYS, state["arrays"], "BatchSim")
+        self.percept = Percept(**{k: np.array(v, dtype=float) for k, v in state["percept"].items()})
+        self.gait.load_state_dict(state["gait"])
+        self.belief.load_state_dict(state["belief"])
+
+    def _raw_matrix(self) -> np.ndarray:
+        """(len(RAW_ROWS), N): every observable quantity, rows as RAW_ROWS."""
+        p = self.percept
+        state = np.array((self.t, self.ped_x, self.ped_y, self.gait.speed, self.ped_heading,
+                          self.gaze, self.gait.step_time_left, self.veh_x, self.veh_speed,
+                          self.veh_accel, self.veh_target))
+        return np.concatenate((state, p.pos.T, p.vel.T, p.pos_var.T, p.vel_var.T, self.episode))
+
+    def raw_features(self) -> dict[str, np.ndarray]:
+        """Every observable feature of both agents by name, physical units, (N,) each."""
+        return dict(zip(RAW_ROWS, self._raw_matrix() * _RAW_SIGN, strict=True))
+
+    def observe(self) -> tuple[np.ndarray, np.ndarray]:
+        """Normalised observations (N, k_ped), (N, k_veh), columns as ``ped_norm`` and
+        ``veh_norm`` name them, clipped to [0, 1]."""
+        x = self._raw_matrix() * self._obs_scale + self._obs_offset
+        x = clip(x, ZERO, ONE)
+        return np.ascontiguousarray(x[self._ped_rows].T), np.ascontiguousarray(x[self._veh_rows].T)

@@ -1,0 +1,111 @@
+"""What one step's motion means: events -> reward terms -> termination, each a pure function.
+
+Why split: detecting events (goals, the non-yield penalty, off-crossing), turning them
+into the paper's reward terms, and deciding who has left and whether the episode ended
+are three questions; as pure functions of arrays each can be tested on its own and none
+changes the simulator's state (``BatchSim`` applies the results), in the spirit of
+highway-env's ``_rewards`` / ``_is_terminated`` / ``_is_truncated``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import NamedTuple
+
+import numpy as np
+
+from pedmujoco.task.rewards import RewardConfig, comfort_cost, pedestrian_terms, vehicle_terms
+from pedmujoco.task.variants import Variant
+from pedmujoco.tools.numeric import any_true
+from pedmujoco.world import zones
+from pedmujoco.world.geometry import AgentDims, SiteGeometry
+
+
+class Events(NamedTuple):
+    """What happened this step, (N,) bool each."""
+
+    ped_arrived: np.ndarray  # a live pedestrian reached the goal without a collision
+    veh_arrived: np.ndarray
+    nonyield: np.ndarray  # the vehicle entered the zone while a pedestrian was near (once)
+    off_crossing: np.ndarray  # a live pedestrian on the road outside the zebra
+    collided: np.ndarray  # contact this step (live episodes only)
+    veh_in_zone: np.ndarray  # latch: the vehicle is in the non-yield zone now
+    nonyield_given: np.ndarray  # latch: the non-yield penalty has been given in this episode
+
+
+class Termination(NamedTuple):
+    ped_done: np.ndarray  # latch: the pedestrian has left (goal)
+    veh_done: np.ndarray
+    collided: np.ndarray  # latch: the episode had a collision
+    ended: np.ndarray  # latch: the episode is over
+    ped_left_now: np.ndarray  # the pedestrian left this step (goal or episode end)
+    veh_left_now: np.ndarray
+    truncated: np.ndarray  # ended this step by the time limit
+    ended_now: np.ndarray
+
+
+def detect_events(g: SiteGeometry, dims: AgentDims, ped_x: np.ndarray, ped_y: np.ndarray,
+                  veh_x: np.ndarray, collided: np.ndarray, ped_live: np.ndarray, veh_live: np.ndarray,
+                  ped_done: np.ndarray, veh_in_zone: np.ndarray, nonyield_given: np.ndarray) -> Events:
+    """Events of a step from the new positions (m) and the previous latches."""
+    no_collision = ~collided
+    ped_arrived = ped_live & zones.ped_at_goal(ped_y, g) & no_collision
+    veh_arrived = veh_live & zones.veh_at_goal(veh_x, g, dims) & no_collision
+    in_zone = zones.veh_in_nonyield_zone(veh_x, g, dims)
+    entering = in_zone & ~veh_in_zone & veh_live & ~nonyield_given
+    if any_true(entering):  # rare: only the step the vehicle enters the zone
+        nonyield = entering & zones.ped_near_crossing(ped_x, ped_y, g) & ~ped_done
+    else:
+        nonyield = entering
+    off = ped_live & zones.ped_on_road_off_crossing(ped_x, ped_y, g)
+    return Events(ped_arrived, veh_arrived, nonyield, off, collided, in_zone, nonyield_given | nonyield)
+
+
+class EpisodeCosts(NamedTuple):
+    """The opt-in reward coefficients of a step, (N,) each, or None where the variant keeps the
+    paper's fixed reward (``RewardConfig.arrive_time_cost``, no comfort term)."""
+
+    ped_time: np.ndarray | None = None  # 1/s
+    veh_time: np.ndarray | None = None  # 1/s
+    veh_comfort: np.ndarray | None = None  # the step's comfort cost (reward units)
+
+
+_NO_COSTS = EpisodeCosts()
+
+
+def episode_costs(v: Variant, value: Callable[[str], np.ndarray], veh_accel: np.ndarray, dt: float,
+                  veh_live: np.ndarray) -> EpisodeCosts:
+    """The coefficients the variant draws per episode, read by name (``BatchSim.episode_value``)."""
+    if not (v.time_cost or v.veh_comfort):
+        return _NO_COSTS  # the paper's variants: nothing drawn, nothing built each step
+    comfort = comfort_cost(veh_accel, value("c_comfort_veh"), dt, veh_live) if v.veh_comfort else None
+    if v.time_cost:
+        return EpisodeCosts(value("c_time_ped"), value("c_time_veh"), comfort)
+    return EpisodeCosts(veh_comfort=comfort)
+
+
+def reward_terms(cfg: RewardConfig, t: np.ndarray, ev: Events, dy: np.ndarray, effort: np.ndarray,
+                 ped_live: np.ndarray, veh_live: np.ndarray, costs: EpisodeCosts = _NO_COSTS
+                 ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """Both agents' named reward terms. ``dy`` (m) and ``effort`` (J/kg, weighted) are
+    already 0 for a pedestrian who has left; ``costs``: the opt-in coefficients."""
+    ped = pedestrian_terms(cfg, t, ev.ped_arrived, dy, effort, ev.off_crossing, ev.collided & ped_live,
+                           costs.ped_time)
+    veh = vehicle_terms(cfg, t, ev.veh_arrived, ev.nonyield, ev.collided & veh_live, costs.veh_time,
+                        costs.veh_comfort)
+    return ped, veh
+
+
+def terminate(ev: Events, live: np.ndarray, ped_live: np.ndarray, veh_live: np.ndarray,
+              steps: np.ndarray, max_steps: int, ped_done: np.ndarray, veh_done: np.ndarray,
+              collided: np.ndarray, ended: np.ndarray) -> Termination:
+    """New done/ended latches: a collision ends the episode, both at their goals end it,
+    and the time limit truncates it."""
+    ped_done = ped_done | ev.ped_arrived
+    veh_done = veh_done | ev.veh_arrived
+    both_done = ped_done & veh_done
+    truncated = live & ~ev.collided & (steps >= max_steps) & ~both_done
+    ended_now = live & (ev.collided | truncated | both_done)
+    return Termination(ped_done, veh_done, collided | ev.collided, ended | ended_now,
+                       ped_live & (ev.ped_arrived | ended_now), veh_live & (ev.veh_arrived | ended_now),
+                       truncated, ended_now)

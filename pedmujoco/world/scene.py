@@ -1,0 +1,198 @@
+"""The MuJoCo crossing scene: build it from the site geometry, and read/write it by name.
+
+Why MuJoCo at all for two kinematic bodies: its contact detection decides collisions
+(capsule vs box, exact), and its renderer gives the agents' egocentric views. The
+environment never calls ``mj_step``: it writes both free joints' ``qpos`` and runs
+``mj_kinematics`` + ``mj_collision`` (docs/design.md "Contacts": mocap-mocap contacts are
+dropped by MuJoCo, free joints are not). Nothing outside this module indexes
+``qpos`` by number.
+"""
+
+from __future__ import annotations
+
+import math
+from importlib import resources
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from pedmujoco.tools.numeric import any_true, const
+from pedmujoco.world.geometry import AgentDims, SiteGeometry
+
+_KERB_WIDTH = 0.2  # m, across the road
+_KERB_HEIGHT = 0.15  # m
+_LINE_WIDTH = 0.1  # m, painted lane edge
+_BROADPHASE_MARGIN = 0.5  # m, added to the bodies' half extents before asking MuJoCo
+
+
+def scene_xml_path() -> Path:
+    """Path of ``crossing.xml``: from the installed package, else from the source tree."""
+    try:
+        p = Path(str(resources.files("pedmujoco.assets") / "xml" / "crossing.xml"))
+        if p.is_file():
+            return p
+    except ModuleNotFoundError:
+        pass
+    p = Path(__file__).resolve().parents[2] / "assets" / "xml" / "crossing.xml"
+    if not p.is_file():
+        raise FileNotFoundError(f"crossing.xml not found (looked in the package and at {p})")
+    return p
+
+
+def build_spec(
+    geometry: SiteGeometry | None = None, dims: AgentDims | None = None, stripes: bool = True
+) -> mujoco.MjSpec:
+    """Load the MJCF and rewrite every dimension from ``geometry`` and ``dims``. ``stripes``
+    False: a plain road without zebra stripes (``SimConfig.right_of_way == "none"``); the
+    stripes have no contacts, so only the picture changes."""
+    g = geometry or SiteGeometry()
+    a = dims or AgentDims()
+    spec = mujoco.MjSpec.from_file(str(scene_xml_path()))
+    half_len = g.road_length / 2
+    road_half_w = (g.kerb_far_y - g.kerb_near_y) / 2
+    road_mid = (g.kerb_far_y + g.kerb_near_y) / 2
+
+    def box(name: str, y: float, half_w: float, half_h: float, z: float) -> None:
+        geom = spec.geom(name)
+        geom.size = [half_len, half_w, half_h]
+        geom.pos = [0.0, y, z]
+
+    spec.geom("ground").size = [half_len + g.pavement_width, half_len + g.pavement_width, 0.1]
+    box("road", road_mid, road_half_w, 0.005, -0.005)
+    box("lane_edge_near", g.lane_near_y, _LINE_WIDTH / 2, 0.001, 0.001)
+    box("lane_edge_far", g.lane_far_y, _LINE_WIDTH / 2, 0.001, 0.001)
+    box("kerb_near", g.kerb_near_y - _KERB_WIDTH / 2, _KERB_WIDTH / 2, _KERB_HEIGHT / 2,
+        _KERB_HEIGHT / 2)
+    box("kerb_far", g.kerb_far_y + _KERB_WIDTH / 2, _KERB_WIDTH / 2, _KERB_HEIGHT / 2,
+        _KERB_HEIGHT / 2)
+    box("pavement_near", g.kerb_near_y - _KERB_WIDTH - g.pavement_width / 2,
+        g.pavement_width / 2, _KERB_HEIGHT / 2, _KERB_HEIGHT / 2)
+    box("pavement_far", g.kerb_far_y + _KERB_WIDTH + g.pavement_width / 2,
+        g.pavement_width / 2, _KERB_HEIGHT / 2, _KERB_HEIGHT / 2)
+
+    # Zebra stripes: bars parallel to the traffic, alternating across the road.
+    template = spec.geom("zebra_stripe_0")
+    material = template.material
+    for geom in [gm for gm in spec.geoms if gm.name.startswith("zebra_stripe_")]:
+        spec.delete(geom)
+    n_stripes = max(1, int((g.kerb_far_y - g.kerb_near_y) // (2 * g.stripe_width))) if stripes else 0
+    world = spec.worldbody
+    for i in range(n_stripes):
+        y = g.kerb_near_y + (2 * i + 0.5) * g.stripe_width + g.stripe_width / 2
+        world.add_geom(
+            name=f"zebra_stripe_{i}", type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=[g.crossing_width / 2, g.stripe_width / 2, 0.002], pos=[0.0, y, 0.002],
+            contype=0, conaffinity=0, material=material,
+        )
+
+    ped = spec.geom("pedestrian_body")
+    ped.size = [a.ped_radius, a.ped_height / 2 - a.ped_radius, 0.0]
+    ped.pos = [0.0, 0.0, a.ped_height / 2]
+    spec.body("pedestrian_head").pos = [0.0, 0.0, a.ped_eye_height]
+    eye_fwd = a.ped_radius + 0.05
+    spec.camera("pedestrian_eye").pos = [0.0, eye_fwd, 0.0]
+    spec.site("pedestrian_gaze").pos = [0.0, eye_fwd, 0.0]
+    spec.geom("pedestrian_nose").pos = [0.0, a.ped_radius - 0.03, 0.0]
+
+    veh = spec.geom("vehicle_body")
+    veh.size = [a.veh_length / 2, a.veh_width / 2, a.veh_height / 2]
+    veh.pos = [0.0, 0.0, a.veh_height / 2]
+    spec.site("vehicle_front").pos = [-a.veh_length / 2, 0.0, a.veh_height / 3]
+    spec.camera("driver_eye").pos = [-a.veh_length / 2 - 0.05, 0.0, a.driver_eye_height]
+    return spec
+
+
+def _yaw_quat(yaw: float) -> tuple[float, float, float, float]:
+    return (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
+
+
+class CrossingScene:
+    """Compiled scene plus named accessors (dm_control style): positions in, contacts out.
+
+    Heading convention: from +y, positive towards +x; MuJoCo yaw = -heading.
+    """
+
+    def __init__(self, geometry: SiteGeometry | None = None, dims: AgentDims | None = None,
+                 stripes: bool = True):
+        self.geometry = geometry or SiteGeometry()
+        self.dims = dims or AgentDims()
+        self.spec = build_spec(self.geometry, self.dims, stripes)
+        self.model = self.spec.compile()
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        jid = lambda n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n)  # noqa: E731
+        self._ped_adr = int(m.jnt_qposadr[jid("pedestrian_root")])
+        self._gaze_adr = int(m.jnt_qposadr[jid("gaze_yaw")])
+        self._veh_adr = int(m.jnt_qposadr[jid("vehicle_root")])
+        gid = lambda n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, n)  # noqa: E731
+        self.ped_geom = gid("pedestrian_body")
+        self.veh_geom = gid("vehicle_body")
+        # Broad phase: only ask MuJoCo when the bodies' padded footprints overlap.
+        self._reach_x = const(self.dims.veh_length / 2 + self.dims.ped_radius + _BROADPHASE_MARGIN)
+        self._reach_y = const(self.dims.veh_width / 2 + self.dims.ped_radius + _BROADPHASE_MARGIN)
+        self.set_pedestrian(0.0, -5.0, 0.0)
+        self.set_vehicle(20.0, 0.0)
+        mujoco.mj_kinematics(self.model, self.data)
+
+    # --- writers -------------------------------------------------------------------
+    def set_pedestrian(self, x: float, y: float, heading: float, gaze: float = 0.0) -> None:
+        """Place the pedestrian (m) facing ``heading`` (rad) with gaze ``gaze`` (rad, rel. body)."""
+        q = self.data.qpos
+        a = self._ped_adr
+        q[a : a + 3] = (x, y, 0.0)
+        q[a + 3 : a + 7] = _yaw_quat(-heading)
+        q[self._gaze_adr] = -gaze
+
+    def set_vehicle(self, x: float, y: float = 0.0) -> None:
+        """Place the vehicle centre at (x, y) m, facing -x."""
+        q = self.data.qpos
+        a = self._veh_adr
+        q[a : a + 3] = (x, y, 0.0)
+        q[a + 3 : a + 7] = (1.0, 0.0, 0.0, 0.0)
+
+    # --- readers -------------------------------------------------------------------
+    def pedestrian_position(self) -> np.ndarray:
+        """(x, y) of the pedestrian, m."""
+        return np.array(self.data.qpos[self._ped_adr : self._ped_adr + 2])
+
+    def vehicle_position(self) -> np.ndarray:
+        """(x, y) of the vehicle centre, m."""
+        return np.array(self.data.qpos[self._veh_adr : self._veh_adr + 2])
+
+    def forward(self) -> None:
+        """Recompute poses (and contacts) from qpos."""
+        mujoco.mj_kinematics(self.model, self.data)
+        mujoco.mj_collision(self.model, self.data)
+
+    def agents_in_contact(self) -> bool:
+        """True if MuJoCo reports a contact between the pedestrian and the vehicle bodies."""
+        self.forward()
+        d = self.data
+        for i in range(d.ncon):
+            g1, g2 = int(d.contact.geom1[i]), int(d.contact.geom2[i])
+            if {g1, g2} == {self.ped_geom, self.veh_geom} and d.contact.dist[i] <= 0.0:
+                return True
+        return False
+
+    def collides(
+        self, ped_x: np.ndarray, ped_y: np.ndarray, veh_x: np.ndarray, veh_y: np.ndarray
+    ) -> np.ndarray:
+        """Batched collision test: bool array, one per environment.
+
+        A cheap numpy broad phase keeps MuJoCo's narrow phase (the decision) for the
+        few environments where the bodies are close.
+        """
+        args = (ped_x, ped_y, veh_x, veh_y)
+        shapes = {getattr(a, "shape", None) for a in args}
+        if len(shapes) != 1 or None in shapes:  # scalars, lists or mixed shapes
+            ped_x, ped_y, veh_x, veh_y = np.broadcast_arrays(*(np.asarray(a, float) for a in args))
+        out = np.zeros(ped_x.shape, dtype=bool)
+        near = (np.abs(ped_x - veh_x) < self._reach_x) & (np.abs(ped_y - veh_y) < self._reach_y)
+        if not any_true(near):  # the common case: the bodies are metres apart
+            return out
+        for i in np.flatnonzero(near):
+            self.set_pedestrian(float(ped_x.flat[i]), float(ped_y.flat[i]), 0.0)
+            self.set_vehicle(float(veh_x.flat[i]), float(veh_y.flat[i]))
+            out.flat[i] = self.agents_in_contact()
+        return out
