@@ -104,8 +104,8 @@ def one_step(s: InteractionSet, samples: BCSamples, ped_a: np.ndarray, veh_a: np
     sim = _new_sim(len(starts), starts, cfg)
     sim.step(ped_a, veh_a)
     nx = np.asarray(nxt)
-    return {"ped_pos_err_m": float(np.mean(np.hypot(sim.ped_x - nx[:, 0], sim.ped_y - nx[:, 1]))),
-            "veh_pos_err_m": float(np.mean(np.abs(sim.veh_x - nx[:, 2])))}
+    return {"ped_pos_err_m": float(np.mean(np.hypot(sim.ped.x - nx[:, 0], sim.ped.y - nx[:, 1]))),
+            "veh_pos_err_m": float(np.mean(np.abs(sim.veh.x - nx[:, 2])))}
 
 
 def action_errors(samples: BCSamples, ped_a: np.ndarray, veh_a: np.ndarray) -> dict[str, float]:

@@ -27,9 +27,9 @@ def episode_summary(variant: str, seed: int) -> str:
             {a: (a_ped[0] if a == "pedestrian" else a_veh[0]) for a in env.agents})
         info.update(info_step)
         s = env.sim
-        if t_ped is None and s.ped_y[0] >= 0.0:
+        if t_ped is None and s.ped.y[0] >= 0.0:
             t_ped = float(s.t[0])
-        if t_veh is None and s.veh_x[0] <= 0.0:
+        if t_veh is None and s.veh.x[0] <= 0.0:
             t_veh = float(s.t[0])
     any_info = next(iter(info.values()))
     if any_info["collision"]:

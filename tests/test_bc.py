@@ -67,14 +67,15 @@ def synthetic_set(n_pairs: int = 24, n_steps: int = 40, seed: int = 1):
     lo, hi = np.array([0.0, -cfg.ped_turn_max]), np.array([cfg.ped_speed_max, cfg.ped_turn_max])
     for _ in range(n_steps + 1):
         for c in cols:
-            cols[c].append((sim.gait.speed if c == "ped_speed" else getattr(sim, c)).copy())
+            agent = sim.ped if c.startswith("ped_") else sim.veh  # "ped_x" is sim.ped.x
+            cols[c].append((sim.gait.speed if c == "ped_speed" else getattr(agent, c[4:])).copy())
         length += alive
         ap, av = pol.act(*sim.observe())
         assert np.all((ap[alive] > lo) & (ap[alive] < hi)), "generator left the pedestrian Box"
         assert np.all((av[alive] > cfg.veh_accel_min) & (av[alive] < cfg.veh_accel_max))
-        assert np.all(sim.veh_speed[alive] + av[alive, 0] * cfg.dt > 0.1), "a vehicle would stop"
+        assert np.all(sim.veh.speed[alive] + av[alive, 0] * cfg.dt > 0.1), "a vehicle would stop"
         sim.step(ap, av)
-        alive &= ~(sim.ped_done | sim.veh_done | sim.ended)
+        alive &= ~(sim.ped.done | sim.veh.done | sim.ended)
     arr = {c: np.array(v).T for c, v in cols.items()}
     pairs = []
     for i in range(n_pairs):

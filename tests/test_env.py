@@ -72,11 +72,11 @@ def test_observe_is_the_feature_tables_applied_to_the_raw_features(variant: str)
         np.testing.assert_allclose(o_veh, ref_veh, rtol=0, atol=1e-12)
     raw = sim.raw_features()
     # Each row holds the quantity its name says (the matrix is built positionally).
-    named = {"t": sim.t, "ped_x": sim.ped_x, "ped_y": sim.ped_y, "ped_speed": sim.gait.speed,
-             "ped_heading": sim.ped_heading, "gaze": sim.gaze,
-             "step_time_left": sim.gait.step_time_left, "veh_x": sim.veh_x,
-             "veh_speed": sim.veh_speed, "veh_accel": sim.veh_accel,
-             "veh_target_accel": sim.veh_target, "veh_x_est": sim.veh_x_est,
+    named = {"t": sim.t, "ped_x": sim.ped.x, "ped_y": sim.ped.y, "ped_speed": sim.gait.speed,
+             "ped_heading": sim.ped.heading, "gaze": sim.ped.gaze,
+             "step_time_left": sim.gait.step_time_left, "veh_x": sim.veh.x,
+             "veh_speed": sim.veh.speed, "veh_accel": sim.veh.accel,
+             "veh_target_accel": sim.veh.target, "veh_x_est": sim.veh_x_est,
              "veh_x_var": sim.veh_x_var, "veh_speed_var": sim.veh_speed_var,
              "veh_speed_est": sim.veh_speed_est,
              "ped_x_est": sim.ped_est[:, 0], "ped_y_est": sim.ped_est[:, 1],
@@ -92,7 +92,7 @@ def test_observe_is_the_feature_tables_applied_to_the_raw_features(variant: str)
         np.testing.assert_array_equal(raw[name], value, err_msg=name)
     np.testing.assert_array_equal(raw["veh_speed_est"], -sim.percept.vel[:, 0])  # a speed, not a velocity
     if not get_variant(variant).noise:
-        np.testing.assert_array_equal(raw["veh_speed_est"], sim.veh_speed)
+        np.testing.assert_array_equal(raw["veh_speed_est"], sim.veh.speed)
     np.testing.assert_array_equal(raw["nu_ped"], [d.individual["nu_ped"] for d in draws])
     np.testing.assert_array_equal(raw["sigma_w_veh"], [d.population.sigma["w_veh"] for d in draws])
     for name in ("nu_ped", "mu_w_veh"):
@@ -128,7 +128,7 @@ def test_vehicle_through_standing_pedestrian_is_a_collision() -> None:
     assert info[VEH]["reward_terms"]["collision"] == -40.0
     assert env.agents == []
     # front bumper (x - 2.25) met the pedestrian's edge (0.25): x_centre <= 2.5 m
-    assert env.sim.veh_x[0] <= 2.5 + 1e-9 and env.sim.veh_x[0] > 2.5 - 10.0 * 0.1 - 1e-9
+    assert env.sim.veh.x[0] <= 2.5 + 1e-9 and env.sim.veh.x[0] > 2.5 - 10.0 * 0.1 - 1e-9
 
 
 def test_pass_with_0p3m_clearance_is_no_collision() -> None:
@@ -172,15 +172,15 @@ def test_lowpass_covers_its_share_of_a_step_after_n_steps(w: float) -> None:
     for n in range(1, 8):
         run(env, ped_action(env, 0.0), np.array([-4.0]), 1)
         expected = -4.0 * (1.0 - (1.0 - 1.0 / w) ** n)
-        assert env.sim.veh_accel[0] == pytest.approx(expected, rel=1e-12, abs=1e-12)
+        assert env.sim.veh.accel[0] == pytest.approx(expected, rel=1e-12, abs=1e-12)
 
 
 def test_without_lowpass_acceleration_is_instant() -> None:
     env = CrossingEnv("NC")
     env.reset(seed=2, options={"start_state": StartState(-8.0, -6.0, 0.0, 0.0, 35.0, 12.0)})
     run(env, ped_action(env, 0.0), np.array([-4.0]), 1)
-    assert env.sim.veh_accel[0] == -4.0
-    assert env.sim.veh_speed[0] == pytest.approx(12.0 - 0.4)
+    assert env.sim.veh.accel[0] == -4.0
+    assert env.sim.veh.speed[0] == pytest.approx(12.0 - 0.4)
 
 
 def test_walking_effort_is_charged_once_per_step_in_motor_variants() -> None:
@@ -220,8 +220,8 @@ def test_eq1_uses_the_scenes_eye_height(eye_height: float) -> None:
     env = CrossingEnv("VC_noise", config=cfg)  # noise alone: veh_x_var is the eq. (1) variance
     env.reset(seed=3, options={"start_state": StartState(0.0, -4.0, 1.2, 0.0, 30.0, 10.0)})
     s = env.sim
-    d = math.hypot(s.ped_x[0] - s.veh_x[0], s.ped_y[0] - s.veh_y[0])
-    sd = position_noise_sd(abs(s.veh_x[0]), d, eye_height, s.episode_value("nu_ped")[0])
+    d = math.hypot(s.ped.x[0] - s.veh.x[0], s.ped.y[0] - s.veh.y[0])
+    sd = position_noise_sd(abs(s.veh.x[0]), d, eye_height, s.episode_value("nu_ped")[0])
     assert s.veh_x_var[0] == pytest.approx(max(sd, 1e-3) ** 2, rel=1e-12)
     assert env.sim.scene.model.body("pedestrian_head").pos[2] == pytest.approx(eye_height)
 
@@ -230,7 +230,7 @@ def test_without_noise_the_vehicle_is_seen_exactly() -> None:
     env = CrossingEnv("NC")
     env.reset(seed=0)
     run(env, ped_action(env, 1.0), np.array([0.5]), 5)
-    assert env.sim.veh_x_est[0] == env.sim.veh_x[0]
+    assert env.sim.veh_x_est[0] == env.sim.veh.x[0]
     assert env.sim.veh_x_var[0] == 0.0
 
 
@@ -326,8 +326,8 @@ def test_out_of_range_actions_are_clipped() -> None:
     env.reset(seed=0, options={"start_state": StartState(0.0, -6.0, 1.0, 0.0, 30.0, 10.0)})
     env.step({PED: np.array([10.0, 3.0]), VEH: np.array([-50.0])})
     assert env.sim.gait.speed[0] == pytest.approx(2.5)
-    assert env.sim.ped_heading[0] == pytest.approx(math.radians(30))
-    assert env.sim.veh_accel[0] == pytest.approx(-5.0)
+    assert env.sim.ped.heading[0] == pytest.approx(math.radians(30))
+    assert env.sim.veh.accel[0] == pytest.approx(-5.0)
 
 
 # --- numerical health --------------------------------------------------------------------------

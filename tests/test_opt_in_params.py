@@ -92,7 +92,7 @@ def test_the_comfort_cost_is_zero_at_constant_speed_and_grows_with_acceleration(
         for _ in range(10):
             _, _, _, _, info = env.step({PED: np.array([0.0, 0.0, 0.0]), VEH: np.array([a])})
             terms.append(info[VEH]["reward_terms"]["comfort"])
-            assert terms[-1] == pytest.approx(-0.2 * float(env.sim.veh_accel[0]) ** 2 * 0.1)
+            assert terms[-1] == pytest.approx(-0.2 * float(env.sim.veh.accel[0]) ** 2 * 0.1)
         costs[a] = -sum(terms)
     assert costs[0.0] == 0.0 < costs[-1.0] < costs[-3.0]
     # The paper's driver pays none.

@@ -45,7 +45,7 @@ def test_the_initial_belief_is_that_of_a_look_at_the_vehicle(heading_deg: float)
     sim = _reset(start, cfg)
     bearing = math.degrees(math.atan2(25.0, 5.0))
     ecc = max(bearing - heading_deg - 90.0, 0.0)
-    got_ecc = float(eccentricity_deg(0.0, -5.0, sim.ped_heading[0] + sim.gaze[0], 25.0, 0.0))
+    got_ecc = float(eccentricity_deg(0.0, -5.0, sim.ped.heading[0] + sim.ped.gaze[0], 25.0, 0.0))
     assert got_ecc == pytest.approx(ecc, abs=1e-9)
     sd = math.sqrt(float(sim.veh_x_var[0]))
     assert sd == pytest.approx(_expected_sd(start, cfg, ecc), rel=1e-9)
@@ -55,7 +55,7 @@ def test_the_papers_reading_looks_straight_ahead_and_knows_much_less() -> None:
     start = StartState(0.0, -5.0, 1.2, 0.0, 25.0, 8.0)
     paper = _reset(start, SimConfig(initial_belief="paper"))
     look = _reset(start, SimConfig())
-    assert paper.gaze[0] == 0.0
+    assert paper.ped.gaze[0] == 0.0
     ecc = math.degrees(math.atan2(25.0, 5.0))  # the vehicle's bearing from straight ahead
     sd_paper = math.sqrt(float(paper.veh_x_var[0]))
     assert sd_paper == pytest.approx(_expected_sd(start, SimConfig(), ecc), rel=1e-9)

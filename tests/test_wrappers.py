@@ -83,11 +83,11 @@ def _drive(var: str, start: StartState, seed: int = 3) -> tuple[SingleAgentCross
     env = single_agent(var, "pedestrian", "idm")
     env.reset(seed=seed, options={"start_state": start})
     sim, dims = env.env.sim, env.env.config.dims
-    fronts = [float(sim.veh_x[0]) - dims.veh_length / 2]
+    fronts = [float(sim.veh.x[0]) - dims.veh_length / 2]
     stand = np.zeros(env.action_space.shape)
     while True:
         _, _, term, trunc, info = env.step(stand)
-        fronts.append(float(sim.veh_x[0]) - dims.veh_length / 2)
+        fronts.append(float(sim.veh.x[0]) - dims.veh_length / 2)
         if term or trunc:
             return env, fronts, info
 
@@ -105,7 +105,7 @@ def test_idm_driver_stops_before_the_zebra_for_a_pedestrian_standing_on_it(
     assert not info["collision"]
     assert min(fronts) > half_zebra  # never entered the zebra
     assert min(fronts) < half_zebra + STOP_MARGIN + 1.0  # but drove up to the stop line
-    assert env.env.sim.veh_speed[0] < 0.05  # m/s: at rest
+    assert env.env.sim.veh.speed[0] < 0.05  # m/s: at rest
     assert info["t"] == pytest.approx(env.env.config.max_time)  # waited to the time limit
 
 
@@ -128,11 +128,11 @@ def test_idm_driver_drives_on_once_the_pedestrian_has_crossed() -> None:
     while True:
         _, a_veh = idm.act(last[PED][None], last[VEH][None])
         obs, _, term, trunc, info = env.step(a_veh[0])
-        min_speed = min(min_speed, float(env.env.sim.veh_speed[0]))
+        min_speed = min(min_speed, float(env.env.sim.veh.speed[0]))
         if term or trunc:
             break
     assert info["veh_at_goal"] and not info["collision"]
-    assert bool(ped_at_goal(env.env.sim.ped_y, env.env.config.geometry)[0])
+    assert bool(ped_at_goal(env.env.sim.ped.y, env.env.config.geometry)[0])
     assert min_speed < 3.0  # m/s: it slowed down for the pedestrian
 
 
@@ -145,11 +145,11 @@ def test_crossing_pedestrian_walks_to_the_zebra_and_across() -> None:
     crossed_at = None
     for _ in range(200):
         _, _, term, trunc, _ = env.step(np.array([-5.0]))  # the vehicle brakes and stays away
-        if crossed_at is None and sim.ped_y[0] >= 0.0:
-            crossed_at = float(sim.ped_x[0])
-        if term or trunc or sim.ped_done[0]:
+        if crossed_at is None and sim.ped.y[0] >= 0.0:
+            crossed_at = float(sim.ped.x[0])
+        if term or trunc or sim.ped.done[0]:
             break
-    assert sim.ped_done[0] and not sim.collided[0]
+    assert sim.ped.done[0] and not sim.collided[0]
     assert crossed_at is not None and abs(crossed_at) <= g.crossing_width / 2
 
 

@@ -256,10 +256,10 @@ def rollout(
     veh_live = np.empty((m, t), dtype=bool)
 
     def record(k: int) -> None:
-        for name, arr in (("ped_x", sim.ped_x), ("ped_y", sim.ped_y), ("ped_speed", sim.gait.speed),
-                          ("ped_heading", sim.ped_heading), ("veh_x", sim.veh_x), ("veh_y", sim.veh_y),
-                          ("veh_speed", sim.veh_speed), ("gaze", sim.gaze),
-                          ("veh_target", sim.veh_target), ("veh_accel", sim.veh_accel)):
+        for name, arr in (("ped_x", sim.ped.x), ("ped_y", sim.ped.y), ("ped_speed", sim.gait.speed),
+                          ("ped_heading", sim.ped.heading), ("veh_x", sim.veh.x), ("veh_y", sim.veh.y),
+                          ("veh_speed", sim.veh.speed), ("gaze", sim.ped.gaze),
+                          ("veh_target", sim.veh.target), ("veh_accel", sim.veh.accel)):
             rec[name][:, k] = arr
 
     record(0)
@@ -268,8 +268,8 @@ def rollout(
     with seeded_policy_sampling(seed):
         for k in range(1, t):
             # Sample k of an agent is simulated when the agent was still moving during step k.
-            ped_live[:, k] = ~(sim.ped_done | sim.ended)
-            veh_live[:, k] = ~(sim.veh_done | sim.ended)
+            ped_live[:, k] = ~(sim.ped.done | sim.ended)
+            veh_live[:, k] = ~(sim.veh.done | sim.ended)
             obs_ped, obs_veh = sim.observe()
             # float32, as CrossingEnv hands them out (and as the networks compute).
             a_ped, a_veh = policy.act(obs_ped.astype(np.float32), obs_veh.astype(np.float32),

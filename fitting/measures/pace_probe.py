@@ -67,10 +67,10 @@ def _rollout(policy: JointPolicy, cfg: SimConfig, pop: Population, start: StartS
     rows: dict[str, list[np.ndarray]] = {k: [] for k in names}
     torch.manual_seed(seed)
     while not sim.ended.all():
-        for k, live in (("ped_live", ~sim.ended & ~sim.ped_done), ("veh_live", ~sim.ended & ~sim.veh_done)):
+        for k, live in (("ped_live", ~sim.ended & ~sim.ped.done), ("veh_live", ~sim.ended & ~sim.veh.done)):
             rows[k].append(live)
-        rows["ped_x"].append(sim.ped_x.copy())
-        rows["ped_y"].append(sim.ped_y.copy())
+        rows["ped_x"].append(sim.ped.x.copy())
+        rows["ped_y"].append(sim.ped.y.copy())
         o_ped, o_veh = sim.observe()
         a_ped, a_veh = policy.act(o_ped, o_veh, deterministic=False)
         if hold == "veh":
@@ -78,9 +78,9 @@ def _rollout(policy: JointPolicy, cfg: SimConfig, pop: Population, start: StartS
         elif hold == "ped":
             a_ped = np.zeros_like(a_ped)
         sim.step(a_ped, a_veh)
-        rows["veh_accel"].append(sim.veh_accel.copy())
-    rows["ped_x"].append(sim.ped_x.copy())
-    rows["ped_y"].append(sim.ped_y.copy())
+        rows["veh_accel"].append(sim.veh.accel.copy())
+    rows["ped_x"].append(sim.ped.x.copy())
+    rows["ped_y"].append(sim.ped.y.copy())
     return {k: np.stack(v, axis=1) for k, v in rows.items()}
 
 

@@ -229,8 +229,8 @@ class CrossingEnv(ParallelEnv):
         common = {
             "t": float(s.t[0]),
             "collision": bool(s.collided[0]),
-            "ped_at_goal": bool(s.ped_done[0] and not s.collided[0]),
-            "veh_at_goal": bool(s.veh_done[0] and not s.collided[0]),
+            "ped_at_goal": bool(s.ped.done[0] and not s.collided[0]),
+            "veh_at_goal": bool(s.veh.done[0] and not s.collided[0]),
         }
         ped = dict(common, params=dict(self._params[PED]))
         veh = dict(common, params=dict(self._params[VEH]))
@@ -241,8 +241,8 @@ class CrossingEnv(ParallelEnv):
 
     def state(self) -> np.ndarray:
         s = self.sim
-        return np.array([s.ped_x[0], s.ped_y[0], s.gait.speed[0], s.ped_heading[0], s.gaze[0],
-                         s.veh_x[0], s.veh_y[0], s.veh_speed[0], s.veh_accel[0], s.t[0]])
+        return np.array([s.ped.x[0], s.ped.y[0], s.gait.speed[0], s.ped.heading[0], s.ped.gaze[0],
+                         s.veh.x[0], s.veh.y[0], s.veh.speed[0], s.veh.accel[0], s.t[0]])
 
     def render(self) -> np.ndarray | None:
         """The current state from ``render_view`` as an RGB uint8 array, or None when

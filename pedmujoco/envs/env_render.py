@@ -67,7 +67,8 @@ class _SimState:
     taken from the simulator's (N,) arrays (index 0 is the env's one episode)."""
 
     def __init__(self, sim: BatchSim) -> None:
-        self.ped_x, self.ped_y, self.ped_heading, self.gaze = sim.ped_x, sim.ped_y, sim.ped_heading, sim.gaze
-        self.veh_x, self.veh_y = sim.veh_x, sim.veh_y
+        ped, veh = sim.ped, sim.veh
+        self.ped_x, self.ped_y, self.ped_heading, self.gaze = ped.x, ped.y, ped.heading, ped.gaze
+        self.veh_x, self.veh_y = veh.x, veh.y
         self.veh_x_est, self.veh_x_var = sim.veh_x_est, sim.veh_x_var
         self.ped_est, self.ped_var = sim.ped_est, sim.ped_var

@@ -29,9 +29,9 @@ from pedmujoco.world.start_states import StartState
 def _snapshot(env: CrossingEnv) -> tuple[dict[str, float], np.ndarray, np.ndarray]:
     s = env.sim
     row = {
-        "t": s.t[0], "ped_x": s.ped_x[0], "ped_y": s.ped_y[0], "ped_speed": s.gait.speed[0],
-        "ped_heading": s.ped_heading[0], "gaze": s.gaze[0], "veh_x": s.veh_x[0],
-        "veh_y": s.veh_y[0], "veh_speed": s.veh_speed[0], "veh_accel": s.veh_accel[0],
+        "t": s.t[0], "ped_x": s.ped.x[0], "ped_y": s.ped.y[0], "ped_speed": s.gait.speed[0],
+        "ped_heading": s.ped.heading[0], "gaze": s.ped.gaze[0], "veh_x": s.veh.x[0],
+        "veh_y": s.veh.y[0], "veh_speed": s.veh.speed[0], "veh_accel": s.veh.accel[0],
         "veh_x_est": s.veh_x_est[0], "veh_x_var": s.veh_x_var[0],
         "veh_speed_est": s.veh_speed_est[0], "veh_speed_var": s.veh_speed_var[0],
     }
@@ -121,8 +121,8 @@ def run_episode(
         population_sigma={p: float(s.episode_value(f"sigma_{p}")[0]) for p in PARAM_NAMES},
         outcome={
             "collision": bool(s.collided[0]),
-            "ped_at_goal": bool(s.ped_done[0] and not s.collided[0]),
-            "veh_at_goal": bool(s.veh_done[0] and not s.collided[0]),
+            "ped_at_goal": bool(s.ped.done[0] and not s.collided[0]),
+            "veh_at_goal": bool(s.veh.done[0] and not s.collided[0]),
             "truncated": bool(truncated),
         },
     )

@@ -29,10 +29,11 @@ from pedmujoco.tools.numeric import ONE, PI, TWO_PI, ZERO, any_true, clip, const
 from pedmujoco.tools.state_dict import get_arrays, set_arrays
 from pedmujoco.world import zones
 from pedmujoco.world.scene import CrossingScene
+from pedmujoco.world.state import Live, PedState, VehState
 
 # Re-exported from pedmujoco.sim.config: every caller of the simulator needs them with it.
-__all__ = ["ActionBounds", "BatchSim", "EpisodeDraws", "Percept", "SimConfig", "StepInfo", "action_bounds",
-           "draw_episode"]
+__all__ = ["ActionBounds", "BatchSim", "EpisodeDraws", "Percept", "PedState", "SimConfig", "StepInfo",
+           "VehState", "action_bounds", "draw_episode"]
 
 _MIN_SD = const(1e-3)  # m, floor on the observation noise so the Kalman update stays regular
 
@@ -72,9 +73,12 @@ def _row_span(first: str, last: str) -> slice:
 _NU_ROWS = _row_span("nu_ped", "nu_veh")  # eq. (1): rows (observer pedestrian, observer driver)
 SIM_STATE_VERSION = 2  # 2: the opt-in parameters' rows in ``episode``
 """Version of :meth:`BatchSim.state_dict`'s layout; bump it when the named arrays change."""
-_SIM_ARRAYS = ("t", "ped_x", "ped_y", "ped_heading", "gaze", "veh_x", "veh_y", "veh_speed", "veh_accel",
-               "veh_target", "steps", "ped_done", "veh_done", "ended", "collided", "nonyield_given",
-               "veh_in_zone", "noise_z", "episode")
+_SIM_ARRAYS = {"t": "t", "ped_x": "ped.x", "ped_y": "ped.y", "ped_heading": "ped.heading", "gaze": "ped.gaze",
+               "veh_x": "veh.x", "veh_y": "veh.y", "veh_speed": "veh.speed", "veh_accel": "veh.accel",
+               "veh_target": "veh.target", "steps": "steps", "ped_done": "ped.done", "veh_done": "veh.done",
+               "ended": "ended", "collided": "collided", "nonyield_given": "veh.nonyield_given",
+               "veh_in_zone": "veh.in_zone", "noise_z": "noise_z", "episode": "episode"}
+"""The checkpoint's key of each state array -> where it lives (the keys of before the records)."""
 _RAW_SIGN = np.array([-1.0 if name == "veh_speed_est" else 1.0 for name in RAW_ROWS])[:, None]
 
 
@@ -105,7 +109,10 @@ class StepInfo(NamedTuple):
 
 
 class BatchSim:
-    """State of N episodes as arrays of shape (N,); one variant for the whole batch."""
+    """State of N episodes as arrays of shape (N,); one variant for the whole batch.
+
+    Each agent's arrays are a record (``sim.ped``: :class:`PedState`, ``sim.veh``:
+    :class:`VehState`); the episode's own (``t``, ``steps``, ``collided``, ``ended``) are here."""
 
     def __init__(self, n: int, variant: Variant, config: SimConfig | None = None,
                  scene: CrossingScene | None = None) -> None:
@@ -131,13 +138,10 @@ class BatchSim:
         self._eye_height = np.array([[c.dims.ped_eye_height], [c.dims.driver_eye_height]])
         self._ballistic = np.full(n, variant.ped_ballistic)
         self._rows = np.arange(n)
-        z = lambda: np.zeros(n)  # noqa: E731
-        self.t, self.ped_x, self.ped_y, self.ped_heading, self.gaze = z(), z(), z(), z(), z()
-        self.veh_x, self.veh_y, self.veh_speed, self.veh_accel, self.veh_target = z(), z(), z(), z(), z()
+        self.ped, self.veh = PedState.zeros(n), VehState.zeros(n)  # each agent's arrays (world/state.py)
+        self.t = np.zeros(n)  # s; the episode's own: time, steps, collision and end latches
         self.steps = np.zeros(n, dtype=np.int64)
-        b = lambda: np.zeros(n, dtype=bool)  # noqa: E731
-        self.ped_done, self.veh_done, self.ended, self.collided = b(), b(), b(), b()
-        self.nonyield_given, self.veh_in_zone = b(), b()
+        self.ended, self.collided = np.zeros(n, dtype=bool), np.zeros(n, dtype=bool)
         self.noise_z = np.zeros((n, c.max_steps + 1, len(PERCEIVED)))
         # The per-episode values, rows as EPISODE_ROWS: the one copy eq. (1), the effort and
         # low-pass weights, the observations and the traces all read (by name).
@@ -148,19 +152,19 @@ class BatchSim:
     # --- reset ---------------------------------------------------------------------
     def reset_one(self, i: int, d: EpisodeDraws) -> None:
         """Start episode ``i`` from its draws."""
-        s = d.start
+        s, ped, veh = d.start, self.ped, self.veh
         self.t[i] = 0.0
         self.steps[i] = 0
-        self.ped_x[i], self.ped_y[i], self.ped_heading[i] = s.ped_x, s.ped_y, s.ped_heading
-        self.veh_x[i], self.veh_y[i] = s.veh_x, 0.0
+        ped.x[i], ped.y[i], ped.heading[i] = s.ped_x, s.ped_y, s.ped_heading
+        veh.x[i], veh.y[i] = s.veh_x, 0.0
         # The gaze at reset: a look at the vehicle, or straight ahead (SimConfig.initial_belief).
         look = self.variant.acuity and self.cfg.initial_belief == "fixation"
-        self.gaze[i] = fixation_gaze(s.ped_x, s.ped_y, s.ped_heading, s.veh_x, 0.0, self.cfg.gaze_max) \
+        ped.gaze[i] = fixation_gaze(s.ped_x, s.ped_y, s.ped_heading, s.veh_x, 0.0, self.cfg.gaze_max) \
             if look else 0.0
-        self.veh_speed[i], self.veh_accel[i], self.veh_target[i] = s.veh_speed, s.veh_accel, s.veh_accel
-        for a in (self.ped_done, self.veh_done, self.ended, self.collided, self.nonyield_given):
+        veh.speed[i], veh.accel[i], veh.target[i] = s.veh_speed, s.veh_accel, s.veh_accel
+        for a in (ped.done, veh.done, self.ended, self.collided, veh.nonyield_given):
             a[i] = False
-        self.veh_in_zone[i] = bool(zones.veh_in_nonyield_zone(s.veh_x, self.cfg.geometry, self.cfg.dims))
+        veh.in_zone[i] = bool(zones.veh_in_nonyield_zone(s.veh_x, self.cfg.geometry, self.cfg.dims))
         self.episode[:, i] = [d.value(name) for name in EPISODE_ROWS]
         self.noise_z[i] = d.noise_z
         self.gait.reset(np.array([i]), np.array([s.ped_speed]))
@@ -187,19 +191,18 @@ class BatchSim:
     def step(self, ped_action: np.ndarray, veh_action: np.ndarray) -> StepInfo:
         """Advance all live episodes by one control step. Actions are physical and
         already validated; they are clipped to their ranges here."""
-        live = ~self.ended
-        ped_live = live & ~self.ped_done
-        veh_live = live & ~self.veh_done
-        effort = self._actuate_pedestrian(ped_action, ped_live)
-        self._actuate_vehicle(veh_action, veh_live)
-        dy = self._move(ped_live, veh_live, live)
-        collided = self._collide(live)
+        episode = ~self.ended
+        live = Live(episode, episode & ~self.ped.done, episode & ~self.veh.done)
+        effort = self._actuate_pedestrian(ped_action, live.ped)
+        self._actuate_vehicle(veh_action, live.veh)
+        dy = self._move(live)
+        collided = self._collide(episode)
         self._perceive()
-        return self._reward_and_terminate(live, ped_live, veh_live, dy, effort, collided)
+        return self._reward_and_terminate(live, dy, effort, collided)
 
     def _actuate_pedestrian(self, a: np.ndarray, ped_live: np.ndarray) -> np.ndarray:
         """Speed command through the gait, heading change, gaze; returns the weighted effort."""
-        v = self.variant
+        v, ped = self.variant, self.ped
         b = self.action_bounds
         a = clip(a, b.ped_low, b.ped_high)
         v_target = np.where(ped_live, a[:, 0], self.gait.speed)
@@ -210,49 +213,49 @@ class BatchSim:
         decides = new_step if v.ped_ballistic else ped_live
         if any_true(decides):
             turn_now = np.where(decides, a[:, 1], ZERO)
-            self.ped_heading = (self.ped_heading + turn_now + PI) % TWO_PI - PI
+            ped.heading = (ped.heading + turn_now + PI) % TWO_PI - PI
         if v.acuity:
-            self.gaze = np.where(ped_live, a[:, 2], self.gaze)
+            ped.gaze = np.where(ped_live, a[:, 2], ped.gaze)
         if not v.ped_effort:
             return np.zeros(self.n)
         return self.episode[_EPISODE_ROW["w_ped"]] * np.where(new_step, effort_u, ZERO)
 
     def _actuate_vehicle(self, a: np.ndarray, veh_live: np.ndarray) -> None:
-        b = self.action_bounds
+        b, veh = self.action_bounds, self.veh
         target = clip(a[:, 0], b.veh_low, b.veh_high)
-        self.veh_target = np.where(veh_live, target, self.veh_target)
+        veh.target = np.where(veh_live, target, veh.target)
         if self.variant.veh_lowpass:
-            new = lowpass_accel(self.veh_accel, self.veh_target, self.episode[_EPISODE_ROW["w_veh"]])
+            new = lowpass_accel(veh.accel, veh.target, self.episode[_EPISODE_ROW["w_veh"]])
         else:
-            new = self.veh_target
-        self.veh_accel = np.where(veh_live, new, self.veh_accel)
+            new = veh.target
+        veh.accel = np.where(veh_live, new, veh.accel)
 
-    def _move(self, ped_live: np.ndarray, veh_live: np.ndarray, live: np.ndarray) -> np.ndarray:
-        dt = self._dt
-        dist = self.gait.advance(self.cfg.dt) * ped_live
-        dx, dy = dist * np.sin(self.ped_heading), dist * np.cos(self.ped_heading)
-        self.ped_x = self.ped_x + dx
-        self.ped_y = self.ped_y + dy
-        x_new, v_new = integrate_vehicle(self.veh_x, self.veh_speed, self.veh_accel, dt)
-        self.veh_x = np.where(veh_live, x_new, self.veh_x)
-        self.veh_speed = np.where(veh_live, v_new, self.veh_speed)
-        self.t = np.where(live, self.t + dt, self.t)
-        self.steps = self.steps + live
+    def _move(self, live: Live) -> np.ndarray:
+        dt, ped, veh = self._dt, self.ped, self.veh
+        dist = self.gait.advance(self.cfg.dt) * live.ped
+        dx, dy = dist * np.sin(ped.heading), dist * np.cos(ped.heading)
+        ped.x = ped.x + dx
+        ped.y = ped.y + dy
+        x_new, v_new = integrate_vehicle(veh.x, veh.speed, veh.accel, dt)
+        veh.x = np.where(live.veh, x_new, veh.x)
+        veh.speed = np.where(live.veh, v_new, veh.speed)
+        self.t = np.where(live.episode, self.t + dt, self.t)
+        self.steps = self.steps + live.episode
         return dy
 
     def _collide(self, live: np.ndarray) -> np.ndarray:
         """MuJoCo decides: a contact between the two agent bodies."""
-        return self.scene.collides(self.ped_x, self.ped_y, self.veh_x, self.veh_y) & live
+        return self.scene.collides(self.ped.x, self.ped.y, self.veh.x, self.veh.y) & live
 
     # --- perception ---------------------------------------------------------------
     def _true_positions(self) -> np.ndarray:
         """(N, 3) m, columns as PERCEIVED."""
-        return np.array((self.veh_x, self.ped_x, self.ped_y)).T
+        return np.array((self.veh.x, self.ped.x, self.ped.y)).T
 
     def _true_velocities(self) -> np.ndarray:
         """(N, 3) m/s, columns as PERCEIVED (the vehicle moves towards -x)."""
-        s, h = self.gait.speed, self.ped_heading
-        return np.array((-self.veh_speed, s * np.sin(h), s * np.cos(h))).T
+        s, h = self.gait.speed, self.ped.heading
+        return np.array((-self.veh.speed, s * np.sin(h), s * np.cos(h))).T
 
     def _observation_sd(self) -> np.ndarray:
         """Eq. (1) [x eq. (2) for the pedestrian]: sd (m) of each observed coordinate, (N, 3).
@@ -261,14 +264,14 @@ class BatchSim:
         vehicle's distance to the crossing point along x, the driver the pedestrian's
         along y, and the driver's sd applies to both of the pedestrian's coordinates.
         """
-        d = np.hypot(self.ped_x - self.veh_x, self.ped_y - self.veh_y)
-        d_long = np.abs(np.array((self.veh_x, self.ped_y)))
+        ped, veh = self.ped, self.veh
+        d = np.hypot(ped.x - veh.x, ped.y - veh.y)
+        d_long = np.abs(np.array((veh.x, ped.y)))
         nu = self.episode[_NU_ROWS]  # rad, rows nu_ped, nu_veh: (observer, N)
         sd = position_noise_sd(d_long, d, self._eye_height, nu)  # (observer, N)
         sd_ped, sd_drv = sd
         if self.variant.acuity:
-            ecc = eccentricity_deg(self.ped_x, self.ped_y, self.ped_heading + self.gaze,
-                                   self.veh_x, self.veh_y)
+            ecc = eccentricity_deg(ped.x, ped.y, ped.heading + ped.gaze, veh.x, veh.y)
             sd_ped = sd_ped * acuity_noise_factor(ecc)
         return np.maximum(np.array((sd_ped, sd_drv, sd_drv)).T, _MIN_SD)
 
@@ -326,19 +329,16 @@ class BatchSim:
         return np.concatenate([p.pos_var[:, 1:], p.vel_var[:, 1:]], axis=1)
 
     # --- reward and termination -----------------------------------------------------
-    def _reward_and_terminate(self, live: np.ndarray, ped_live: np.ndarray, veh_live: np.ndarray,
-                              dy: np.ndarray, effort: np.ndarray, collided: np.ndarray) -> StepInfo:
+    def _reward_and_terminate(self, live: Live, dy: np.ndarray, effort: np.ndarray,
+                              collided: np.ndarray) -> StepInfo:
         """Events -> reward terms -> termination (pedmujoco.task.outcome), then the latches."""
-        c = self.cfg
-        ev = detect_events(c.geometry, c.dims, self.ped_x, self.ped_y, self.veh_x, collided, ped_live,
-                           veh_live, self.ped_done, self.veh_in_zone, self.nonyield_given)
-        costs = episode_costs(self.variant, self.episode_value, self.veh_accel, c.dt, veh_live)
-        ped_terms, veh_terms = reward_terms(self._reward, self.t, ev, dy, effort, ped_live, veh_live, costs)
-        end = terminate(ev, live, ped_live, veh_live, self.steps, c.max_steps, self.ped_done,
-                        self.veh_done, self.collided, self.ended)
-        self.veh_in_zone, self.nonyield_given = ev.veh_in_zone, ev.nonyield_given
-        self.ped_done, self.veh_done, self.collided, self.ended = end.ped_done, end.veh_done, \
-            end.collided, end.ended
+        c, ped, veh = self.cfg, self.ped, self.veh
+        ev = detect_events(c.geometry, c.dims, ped, veh, collided, live)
+        costs = episode_costs(self.variant, self.episode_value, veh.accel, c.dt, live.veh)
+        ped_terms, veh_terms = reward_terms(self._reward, self.t, ev, dy, effort, live, costs)
+        end = terminate(ev, live, ped, veh, self.steps, c.max_steps, self.collided, self.ended)
+        veh.in_zone, veh.nonyield_given = ev.veh_in_zone, ev.nonyield_given
+        ped.done, veh.done, self.collided, self.ended = end.ped_done, end.veh_done, end.collided, end.ended
         return StepInfo(
             ped_reward=total(ped_terms), veh_reward=total(veh_terms),
             ped_terms=ped_terms, veh_terms=veh_terms, ped_done=end.ped_left_now,
@@ -381,9 +381,9 @@ class BatchSim:
     def _raw_matrix(self) -> np.ndarray:
         """(len(RAW_ROWS), N): every observable quantity, rows as RAW_ROWS."""
         p = self.percept
-        state = np.array((self.t, self.ped_x, self.ped_y, self.gait.speed, self.ped_heading,
-                          self.gaze, self.gait.step_time_left, self.veh_x, self.veh_speed,
-                          self.veh_accel, self.veh_target))
+        ped, veh = self.ped, self.veh
+        state = np.array((self.t, ped.x, ped.y, self.gait.speed, ped.heading, ped.gaze,
+                          self.gait.step_time_left, veh.x, veh.speed, veh.accel, veh.target))
         return np.concatenate((state, p.pos.T, p.vel.T, p.pos_var.T, p.vel_var.T, self.episode))
 
     def raw_features(self) -> dict[str, np.ndarray]:

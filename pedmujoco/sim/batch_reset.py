@@ -42,18 +42,18 @@ def reset_many(sim: BatchSim, idx: npt.ArrayLike, draws: Sequence[EpisodeDraws])
     cfg = sim.cfg
     sim.t[rows] = 0.0
     sim.steps[rows] = 0
-    sim.ped_x[rows], sim.ped_y[rows], sim.ped_heading[rows] = ped_x, ped_y, ped_heading
-    sim.veh_x[rows], sim.veh_y[rows] = veh_x, 0.0
+    sim.ped.x[rows], sim.ped.y[rows], sim.ped.heading[rows] = ped_x, ped_y, ped_heading
+    sim.veh.x[rows], sim.veh.y[rows] = veh_x, 0.0
     if sim.variant.acuity and cfg.initial_belief == "fixation":
         # Scalar math per episode, as reset_one does, so the gaze is the same to the bit.
-        sim.gaze[rows] = [fixation_gaze(float(a), float(b), float(h), float(x), 0.0, cfg.gaze_max)
+        sim.ped.gaze[rows] = [fixation_gaze(float(a), float(b), float(h), float(x), 0.0, cfg.gaze_max)
                           for a, b, h, x in zip(ped_x, ped_y, ped_heading, veh_x, strict=True)]
     else:
-        sim.gaze[rows] = 0.0
-    sim.veh_speed[rows], sim.veh_accel[rows], sim.veh_target[rows] = veh_speed, veh_accel, veh_accel
-    for a in (sim.ped_done, sim.veh_done, sim.ended, sim.collided, sim.nonyield_given):
+        sim.ped.gaze[rows] = 0.0
+    sim.veh.speed[rows], sim.veh.accel[rows], sim.veh.target[rows] = veh_speed, veh_accel, veh_accel
+    for a in (sim.ped.done, sim.veh.done, sim.ended, sim.collided, sim.veh.nonyield_given):
         a[rows] = False
-    sim.veh_in_zone[rows] = zones.veh_in_nonyield_zone(veh_x, cfg.geometry, cfg.dims)
+    sim.veh.in_zone[rows] = zones.veh_in_nonyield_zone(veh_x, cfg.geometry, cfg.dims)
     sim.episode[:, rows] = _episode_values(draws)
     sim.noise_z[rows] = np.stack([d.noise_z for d in draws])
     sim.gait.reset(rows, ped_speed)

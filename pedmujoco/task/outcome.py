@@ -19,6 +19,7 @@ from pedmujoco.task.variants import Variant
 from pedmujoco.tools.numeric import any_true
 from pedmujoco.world import zones
 from pedmujoco.world.geometry import AgentDims, SiteGeometry
+from pedmujoco.world.state import Live, PedState, VehState
 
 
 class Events(NamedTuple):
@@ -44,21 +45,21 @@ class Termination(NamedTuple):
     ended_now: np.ndarray
 
 
-def detect_events(g: SiteGeometry, dims: AgentDims, ped_x: np.ndarray, ped_y: np.ndarray,
-                  veh_x: np.ndarray, collided: np.ndarray, ped_live: np.ndarray, veh_live: np.ndarray,
-                  ped_done: np.ndarray, veh_in_zone: np.ndarray, nonyield_given: np.ndarray) -> Events:
-    """Events of a step from the new positions (m) and the previous latches."""
+def detect_events(g: SiteGeometry, dims: AgentDims, ped: PedState, veh: VehState, collided: np.ndarray,
+                  live: Live) -> Events:
+    """Events of a step from the new positions (m) and the previous latches (``ped.done``,
+    ``veh.in_zone``, ``veh.nonyield_given``); the records are read, not changed."""
     no_collision = ~collided
-    ped_arrived = ped_live & zones.ped_at_goal(ped_y, g) & no_collision
-    veh_arrived = veh_live & zones.veh_at_goal(veh_x, g, dims) & no_collision
-    in_zone = zones.veh_in_nonyield_zone(veh_x, g, dims)
-    entering = in_zone & ~veh_in_zone & veh_live & ~nonyield_given
+    ped_arrived = live.ped & zones.ped_at_goal(ped.y, g) & no_collision
+    veh_arrived = live.veh & zones.veh_at_goal(veh.x, g, dims) & no_collision
+    in_zone = zones.veh_in_nonyield_zone(veh.x, g, dims)
+    entering = in_zone & ~veh.in_zone & live.veh & ~veh.nonyield_given
     if any_true(entering):  # rare: only the step the vehicle enters the zone
-        nonyield = entering & zones.ped_near_crossing(ped_x, ped_y, g) & ~ped_done
+        nonyield = entering & zones.ped_near_crossing(ped.x, ped.y, g) & ~ped.done
     else:
         nonyield = entering
-    off = ped_live & zones.ped_on_road_off_crossing(ped_x, ped_y, g)
-    return Events(ped_arrived, veh_arrived, nonyield, off, collided, in_zone, nonyield_given | nonyield)
+    off = live.ped & zones.ped_on_road_off_crossing(ped.x, ped.y, g)
+    return Events(ped_arrived, veh_arrived, nonyield, off, collided, in_zone, veh.nonyield_given | nonyield)
 
 
 class EpisodeCosts(NamedTuple):
@@ -85,27 +86,27 @@ def episode_costs(v: Variant, value: Callable[[str], np.ndarray], veh_accel: np.
 
 
 def reward_terms(cfg: RewardConfig, t: np.ndarray, ev: Events, dy: np.ndarray, effort: np.ndarray,
-                 ped_live: np.ndarray, veh_live: np.ndarray, costs: EpisodeCosts = _NO_COSTS
+                 live: Live, costs: EpisodeCosts = _NO_COSTS
                  ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
     """Both agents' named reward terms. ``dy`` (m) and ``effort`` (J/kg, weighted) are
     already 0 for a pedestrian who has left; ``costs``: the opt-in coefficients."""
-    ped = pedestrian_terms(cfg, t, ev.ped_arrived, dy, effort, ev.off_crossing, ev.collided & ped_live,
+    ped = pedestrian_terms(cfg, t, ev.ped_arrived, dy, effort, ev.off_crossing, ev.collided & live.ped,
                            costs.ped_time)
-    veh = vehicle_terms(cfg, t, ev.veh_arrived, ev.nonyield, ev.collided & veh_live, costs.veh_time,
+    veh = vehicle_terms(cfg, t, ev.veh_arrived, ev.nonyield, ev.collided & live.veh, costs.veh_time,
                         costs.veh_comfort)
     return ped, veh
 
 
-def terminate(ev: Events, live: np.ndarray, ped_live: np.ndarray, veh_live: np.ndarray,
-              steps: np.ndarray, max_steps: int, ped_done: np.ndarray, veh_done: np.ndarray,
+def terminate(ev: Events, live: Live, ped: PedState, veh: VehState, steps: np.ndarray, max_steps: int,
               collided: np.ndarray, ended: np.ndarray) -> Termination:
-    """New done/ended latches: a collision ends the episode, both at their goals end it,
-    and the time limit truncates it."""
-    ped_done = ped_done | ev.ped_arrived
-    veh_done = veh_done | ev.veh_arrived
+    """New done/ended latches from the previous ones (``ped.done``, ``veh.done``, ``collided``,
+    ``ended``): a collision ends the episode, both at their goals end it, and the time limit
+    truncates it."""
+    ped_done = ped.done | ev.ped_arrived
+    veh_done = veh.done | ev.veh_arrived
     both_done = ped_done & veh_done
-    truncated = live & ~ev.collided & (steps >= max_steps) & ~both_done
-    ended_now = live & (ev.collided | truncated | both_done)
+    truncated = live.episode & ~ev.collided & (steps >= max_steps) & ~both_done
+    ended_now = live.episode & (ev.collided | truncated | both_done)
     return Termination(ped_done, veh_done, collided | ev.collided, ended | ended_now,
-                       ped_live & (ev.ped_arrived | ended_now), veh_live & (ev.veh_arrived | ended_now),
+                       live.ped & (ev.ped_arrived | ended_now), live.veh & (ev.veh_arrived | ended_now),
                        truncated, ended_now)

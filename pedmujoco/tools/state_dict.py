@@ -13,21 +13,40 @@ from typing import Any
 
 import numpy as np
 
+Names = Sequence[str] | Mapping[str, str]
+"""The arrays of a state: names (each an attribute of the object), or key -> dotted attribute
+path (``{"ped_x": "ped.x"}``), so that the saved keys need not be the attributes' names."""
 
-def get_arrays(obj: Any, names: Sequence[str]) -> dict[str, np.ndarray]:
+
+def _paths(names: Names) -> list[tuple[str, str]]:
+    return list(names.items()) if isinstance(names, Mapping) else [(n, n) for n in names]
+
+
+def _owner(obj: Any, path: str) -> tuple[Any, str]:
+    """The object holding the last attribute of ``path``, and that attribute's name."""
+    *head, last = path.split(".")
+    for part in head:
+        obj = getattr(obj, part)
+    return obj, last
+
+
+def get_arrays(obj: Any, names: Names) -> dict[str, np.ndarray]:
     """Copies of ``obj``'s arrays ``names`` (so the snapshot does not change with the object)."""
-    return {n: np.array(getattr(obj, n), copy=True) for n in names}
+    return {k: np.array(getattr(*_owner(obj, p)), copy=True) for k, p in _paths(names)}
 
 
-def set_arrays(obj: Any, names: Sequence[str], state: Mapping[str, Any], where: str) -> None:
+def set_arrays(obj: Any, names: Names, state: Mapping[str, Any], where: str) -> None:
     """Set ``obj``'s arrays from ``state``; every name must be there, with the current shape."""
-    missing = [n for n in names if n not in state]
-    unknown = sorted(set(state) - set(names))
+    paths = _paths(names)
+    keys = [k for k, _ in paths]
+    missing = [k for k in keys if k not in state]
+    unknown = sorted(set(state) - set(keys))
     if missing or unknown:
         raise ValueError(f"{where}: state has missing {missing} / unknown {unknown} arrays")
-    for n in names:
-        cur = getattr(obj, n)
-        new = np.asarray(state[n])
+    for k, p in paths:
+        owner, attr = _owner(obj, p)
+        cur = getattr(owner, attr)
+        new = np.asarray(state[k])
         if new.shape != np.shape(cur):
-            raise ValueError(f"{where}: array {n!r} has shape {new.shape}, expected {np.shape(cur)}")
-        setattr(obj, n, new.astype(np.asarray(cur).dtype, copy=True))
+            raise ValueError(f"{where}: array {k!r} has shape {new.shape}, expected {np.shape(cur)}")
+        setattr(owner, attr, new.astype(np.asarray(cur).dtype, copy=True))

@@ -27,11 +27,11 @@ def evaluate_policy_batch(sim: BatchSim, draws: Sequence[EpisodeDraws], act: Act
     goal = {PED: np.full(n, -1), VEH: np.full(n, -1)}
     while not sim.ended.all():
         o_ped, o_veh = sim.observe()
-        was = {PED: ~sim.ended & ~sim.ped_done, VEH: ~sim.ended & ~sim.veh_done}
+        was = {PED: ~sim.ended & ~sim.ped.done, VEH: ~sim.ended & ~sim.veh.done}
         info = sim.step(act(PED, o_ped), act(VEH, o_veh))
         ret[PED] += np.where(was[PED], info.ped_reward, 0.0)
         ret[VEH] += np.where(was[VEH], info.veh_reward, 0.0)
-        for a, arrived in ((PED, sim.ped_done & ~sim.collided), (VEH, sim.veh_done & ~sim.collided)):
+        for a, arrived in ((PED, sim.ped.done & ~sim.collided), (VEH, sim.veh.done & ~sim.collided)):
             newly = arrived & (goal[a] < 0)
             goal[a][newly] = sim.steps[newly]
     gp, gv = goal[PED], goal[VEH]

@@ -161,7 +161,7 @@ class Trainer:
         sim, cfg = self.sim, self.cfg
         t0 = time.perf_counter()
         live = ~sim.ended
-        was_live = {PED: live & ~sim.ped_done, VEH: live & ~sim.veh_done}
+        was_live = {PED: live & ~sim.ped.done, VEH: live & ~sim.veh.done}
         scaled: dict[str, np.ndarray] = {}
         for a in AGENTS:
             dim = self.spaces[a][1].shape[0]
@@ -188,7 +188,7 @@ class Trainer:
         self.tb.add_step(info, was_live)
         t3 = time.perf_counter()
         now = self.sim.steps
-        for a, arrived in ((PED, sim.ped_done & ~sim.collided), (VEH, sim.veh_done & ~sim.collided)):
+        for a, arrived in ((PED, sim.ped.done & ~sim.collided), (VEH, sim.veh.done & ~sim.collided)):
             newly = arrived & (self.goal_step[a] < 0)
             self.goal_step[a][newly] = now[newly]
         for slot in np.flatnonzero(info.ended).tolist():
