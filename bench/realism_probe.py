@@ -116,7 +116,7 @@ def main() -> None:
         for i, g in enumerate(segs):
             sim.reset_one(i, draw_episode(np.random.default_rng(i), EmbeddedStartSampler(), cfg.max_steps,
                                           population=Population.midpoint(), start=g.start_state()))
-        sd = np.sqrt(sim.veh_x_var)
+        sd = np.sqrt(sim.percept.veh_x_var)
         print(f"    {ib}: {np.median(sd):.3g} / {np.percentile(sd, 90):.3g}; "
               f"speed sd {cfg.veh_speed_belief_sd:.2f} m/s")
 

@@ -37,7 +37,8 @@ from pathlib import Path
 from typing import Any
 
 from pedmujoco.tools.settings_cli import add_fields
-from training.sac.run import Trainer, resume_run, start_run
+from training.sac.launch import resume_run, start_run
+from training.sac.trainer import Trainer
 from training.settings.config import BEFORE_ISSUE_16, TrainConfig, explicit_overrides
 
 

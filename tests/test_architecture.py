@@ -143,7 +143,9 @@ def test_the_graph_sees_function_level_and_relative_imports(tmp_path: Path) -> N
 def test_the_graph_covers_the_packages() -> None:
     g = import_graph()
     assert {"pedmujoco.sim.batch", "data.canonical.load", "training.sac.run", "fitting.fit"} <= set(g)
-    assert any(t.startswith("pedmujoco.") for t in g["training.sac.run"])
+    # the command parses and calls its library (training.sac.launch), which reaches the layer below
+    assert "training.sac.launch" in g["training.sac.run"]
+    assert any(t.startswith("pedmujoco.") for t in g["training.sac.launch"])
 
 
 def test_no_import_points_down_the_layers() -> None:

@@ -17,7 +17,7 @@ from pedmujoco.humans.params import Population
 from pedmujoco.world.geometry import SiteGeometry
 from pedmujoco.world.scene import CrossingScene
 from training.demo import DEMO_VIEWS, render_demo_episode
-from training.sac.run import train
+from training.sac.launch import train
 from training.settings.config import TrainConfig
 
 TINY = dict(n_envs=4, net_arch=(8,), batch_size=16, buffer_size=1_000, learning_starts=32,

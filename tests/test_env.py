@@ -76,13 +76,13 @@ def test_observe_is_the_feature_tables_applied_to_the_raw_features(variant: str)
              "ped_heading": sim.ped.heading, "gaze": sim.ped.gaze,
              "step_time_left": sim.gait.step_time_left, "veh_x": sim.veh.x,
              "veh_speed": sim.veh.speed, "veh_accel": sim.veh.accel,
-             "veh_target_accel": sim.veh.target, "veh_x_est": sim.veh_x_est,
-             "veh_x_var": sim.veh_x_var, "veh_speed_var": sim.veh_speed_var,
-             "veh_speed_est": sim.veh_speed_est,
-             "ped_x_est": sim.ped_est[:, 0], "ped_y_est": sim.ped_est[:, 1],
-             "ped_vx_est": sim.ped_est[:, 2], "ped_vy_est": sim.ped_est[:, 3],
-             "ped_x_var": sim.ped_var[:, 0], "ped_y_var": sim.ped_var[:, 1],
-             "ped_vx_var": sim.ped_var[:, 2], "ped_vy_var": sim.ped_var[:, 3],
+             "veh_target_accel": sim.veh.target, "veh_x_est": sim.percept.veh_x_est,
+             "veh_x_var": sim.percept.veh_x_var, "veh_speed_var": sim.percept.veh_speed_var,
+             "veh_speed_est": sim.percept.veh_speed_est,
+             "ped_x_est": sim.percept.ped_est[:, 0], "ped_y_est": sim.percept.ped_est[:, 1],
+             "ped_vx_est": sim.percept.ped_est[:, 2], "ped_vy_est": sim.percept.ped_est[:, 3],
+             "ped_x_var": sim.percept.ped_var[:, 0], "ped_y_var": sim.percept.ped_var[:, 1],
+             "ped_vx_var": sim.percept.ped_var[:, 2], "ped_vy_var": sim.percept.ped_var[:, 3],
              # per-episode rows: what was drawn at reset, not what the sim stored
              "w_ped": [d.individual["w_ped"] for d in draws],
              "nu_veh": [d.individual["nu_veh"] for d in draws],
@@ -209,7 +209,7 @@ def test_looking_at_the_vehicle_lowers_the_pedestrians_uncertainty() -> None:
         # pedestrian faces +y; the vehicle is to its right (+x): gaze +90 deg looks at it
         env.reset(seed=5, options={"start_state": StartState(0.0, -5.0, 0.0, 0.0, 25.0, 0.0)})
         run(env, ped_action(env, 0.0, gaze=gaze), np.array([0.0]), 15)
-        var[label] = env.sim.veh_x_var[0]
+        var[label] = env.sim.percept.veh_x_var[0]
     assert var["at"] < 0.2 * var["away"]
 
 
@@ -222,7 +222,7 @@ def test_eq1_uses_the_scenes_eye_height(eye_height: float) -> None:
     s = env.sim
     d = math.hypot(s.ped.x[0] - s.veh.x[0], s.ped.y[0] - s.veh.y[0])
     sd = position_noise_sd(abs(s.veh.x[0]), d, eye_height, s.episode_value("nu_ped")[0])
-    assert s.veh_x_var[0] == pytest.approx(max(sd, 1e-3) ** 2, rel=1e-12)
+    assert s.percept.veh_x_var[0] == pytest.approx(max(sd, 1e-3) ** 2, rel=1e-12)
     assert env.sim.scene.model.body("pedestrian_head").pos[2] == pytest.approx(eye_height)
 
 
@@ -230,8 +230,8 @@ def test_without_noise_the_vehicle_is_seen_exactly() -> None:
     env = CrossingEnv("NC")
     env.reset(seed=0)
     run(env, ped_action(env, 1.0), np.array([0.5]), 5)
-    assert env.sim.veh_x_est[0] == env.sim.veh.x[0]
-    assert env.sim.veh_x_var[0] == 0.0
+    assert env.sim.percept.veh_x_est[0] == env.sim.veh.x[0]
+    assert env.sim.percept.veh_x_var[0] == 0.0
 
 
 # --- rewards, goals, seeding ---------------------------------------------------------------

@@ -122,7 +122,7 @@ ROOT = Path(__file__).resolve().parents[1]
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A tiny NC run in the leeds extent without right of way (seconds to train)."""
-    from training.sac.run import train
+    from training.sac.launch import train
     from training.settings.config import TrainConfig
 
     cfg = TrainConfig(**{**TINY, "variant": "NC", "steps": 240, "extent": "leeds", "right_of_way": "none"})

@@ -20,7 +20,7 @@ from pedmujoco.task.observations import Normaliser, pedestrian_features, vehicle
 from pedmujoco.task.variants import get_variant
 from training.export import ExportError, export_run, main
 from training.loader import load_run
-from training.sac.run import train
+from training.sac.launch import train
 from training.settings.config import TrainConfig
 
 TINY = dict(n_envs=8, net_arch=(16, 16), batch_size=32, buffer_size=5_000, learning_starts=96,

@@ -24,7 +24,8 @@ from pedmujoco.world.extent import DEFAULT_EXTENT, ScenarioExtent
 from pedmujoco.world.geometry import SiteGeometry
 from pedmujoco.world.start_states import EmbeddedStartSampler, StartState
 from training.loader import load_run
-from training.sac.run import main, start_run
+from training.sac.launch import start_run
+from training.sac.run import main
 from training.settings.config import TrainConfig
 
 TINY = dict(n_envs=8, net_arch=(16, 16), batch_size=32, buffer_size=5_000, learning_starts=48,

@@ -17,8 +17,9 @@ import torch
 
 from pedmujoco.envs.env import PED, VEH
 from tests.test_reliability_training import assert_same_models, cli_args, launch, tiny, wait_for
+from training.runfolder.run_dir import RunError
+from training.sac.launch import resume_run, start_run
 from training.sac.learners import ProcessLearner, global_rng, learner_stream
-from training.sac.run import RunError, resume_run, start_run
 from training.settings.config import BEFORE_ISSUE_16, LEGACY, TrainConfig
 
 

@@ -30,7 +30,7 @@ from pedmujoco.world.start_states import START_LIMITS, StartState, check_start_s
 from training import export
 from training.runfolder.site import parse_extent
 from training.sac import run as sac_cli
-from training.sac.run import train
+from training.sac.launch import train
 from training.settings.config import TrainConfig
 
 GOOD = StartState(0.0, -4.0, 1.2, 0.0, 25.0, 8.0)

@@ -24,7 +24,9 @@ import torch
 
 from pedmujoco.envs.env import PED, VEH
 from training.runfolder.checkpoint import STATE_FILE
-from training.sac.run import RunError, main, resume_run, start_run
+from training.runfolder.run_dir import RunError
+from training.sac.launch import resume_run, start_run
+from training.sac.run import main
 from training.settings.config import TrainConfig
 
 ROOT = Path(__file__).resolve().parents[1]

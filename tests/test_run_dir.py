@@ -14,7 +14,7 @@ from pedmujoco.task.rewards import RewardConfig
 from pedmujoco.world.geometry import AgentDims, SiteGeometry
 from training.loader import load_run
 from training.runfolder.run_dir import RunError, read_run_config, sim_config_from_run
-from training.sac.run import resume_run, train
+from training.sac.launch import resume_run, train
 from training.settings.config import TrainConfig
 
 TINY = TrainConfig(variant="VMC", steps=96, n_envs=8, net_arch=(8,), batch_size=16, buffer_size=1_000,

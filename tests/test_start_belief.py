@@ -47,7 +47,7 @@ def test_the_initial_belief_is_that_of_a_look_at_the_vehicle(heading_deg: float)
     ecc = max(bearing - heading_deg - 90.0, 0.0)
     got_ecc = float(eccentricity_deg(0.0, -5.0, sim.ped.heading[0] + sim.ped.gaze[0], 25.0, 0.0))
     assert got_ecc == pytest.approx(ecc, abs=1e-9)
-    sd = math.sqrt(float(sim.veh_x_var[0]))
+    sd = math.sqrt(float(sim.percept.veh_x_var[0]))
     assert sd == pytest.approx(_expected_sd(start, cfg, ecc), rel=1e-9)
 
 
@@ -57,9 +57,9 @@ def test_the_papers_reading_looks_straight_ahead_and_knows_much_less() -> None:
     look = _reset(start, SimConfig())
     assert paper.ped.gaze[0] == 0.0
     ecc = math.degrees(math.atan2(25.0, 5.0))  # the vehicle's bearing from straight ahead
-    sd_paper = math.sqrt(float(paper.veh_x_var[0]))
+    sd_paper = math.sqrt(float(paper.percept.veh_x_var[0]))
     assert sd_paper == pytest.approx(_expected_sd(start, SimConfig(), ecc), rel=1e-9)
-    assert sd_paper > 10 * math.sqrt(float(look.veh_x_var[0]))  # eq. (2) at 79 deg: x 50 and more
+    assert sd_paper > 10 * math.sqrt(float(look.percept.veh_x_var[0]))  # eq. (2) at 79 deg: x 50 and more
     # Without acuity there is no gaze: both readings give the same belief.
     a = _reset(start, SimConfig(initial_belief="paper"), "VC_kalman")
     b = _reset(start, SimConfig(), "VC_kalman")
@@ -93,7 +93,7 @@ def test_the_initial_speed_sd_is_the_datas_speed_variability() -> None:
     assert cfg.veh_speed_belief_sd == pytest.approx(np.std(np.concatenate(veh), ddof=1))
     # ... and it is the belief's speed sd at reset.
     sim = _reset(StartState(0.0, -5.0, 1.2, 0.0, 25.0, 8.0), cfg)
-    assert math.sqrt(float(sim.veh_speed_var[0])) == pytest.approx(cfg.veh_speed_belief_sd)
+    assert math.sqrt(float(sim.percept.veh_speed_var[0])) == pytest.approx(cfg.veh_speed_belief_sd)
     assert sim_config_for(None, 0.1, 20).veh_speed_belief_sd == SimConfig().veh_speed_belief_sd
     # A speed column without variability says nothing: the constant stays.
     assert set(speed_belief_sds(_data(ped, [np.full(40, 5.0)] * 5))) == {"ped_speed_belief_sd"}

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-from training.sac.run import train
+from training.sac.launch import train
 from training.settings.config import TrainConfig, parse
 
 # Few parallel episodes so that some of them end (200 steps at most) within a short run;

@@ -19,7 +19,10 @@ from pedmujoco.sim.batch import BatchSim, SimConfig, draw_episode
 from pedmujoco.task.variants import PAPER_VARIANTS, get_variant
 from pedmujoco.world.start_states import EmbeddedStartSampler
 from training.loader import load_run
-from training.sac.run import RunError, Trainer, main, resume_run, start_run, train
+from training.runfolder.run_dir import RunError
+from training.sac.launch import resume_run, start_run, train
+from training.sac.run import main
+from training.sac.trainer import Trainer
 from training.settings.config import TrainConfig, parse
 
 TINY = dict(n_envs=8, net_arch=(16, 16), batch_size=32, buffer_size=5_000, learning_starts=96,

@@ -25,7 +25,7 @@ from pedmujoco.views.render import render_episode
 from training.loader import load_run
 from training.runfolder.site import training_site
 from training.sac.evaluation import evaluate_policy_batch
-from training.sac.run import start_run
+from training.sac.launch import start_run
 from training.settings.config import TrainConfig
 
 

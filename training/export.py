@@ -52,7 +52,7 @@ from pedmujoco.task.variants import Variant, get_variant
 from pedmujoco.tools.atomic import current_umask
 from pedmujoco.tools.destinations import DestinationError, check_out_folder
 from training.loader import SACJointPolicy, load_run
-from training.sac.run import RunError
+from training.runfolder.run_dir import RunError
 
 EXPORT_FORMAT = "pedmujoco-exported-actor"
 EXPORT_FORMAT_VERSION = 1

@@ -7,7 +7,7 @@ JSON-able summary. Nothing here knows about Ray or about the study's folder layo
 functions can be ported onto a restructured code base by changing only this file.
 
 Every task is deterministic given its settings (seeds included), and restartable:
-a training run resumes from its checkpoint (``training.sac.run.resume_run``), a fit from
+a training run resumes from its checkpoint (``training.sac.launch.resume_run``), a fit from
 its checkpoint (``fitting.optimise.bo.minimise(resume=True)``); BC, evaluation and scoring are
 short and simply redone.
 """
@@ -36,7 +36,7 @@ from training.bc.folder import save_bc
 from training.bc.pipeline import BCConfig, fit_bc, losses_csv, plot_losses
 from training.runfolder.checkpoint import has_checkpoint
 from training.runfolder.run_dir import CHECKPOINT
-from training.sac.run import resume_run, start_run
+from training.sac.launch import resume_run, start_run
 
 TaskFn = Callable[[Path, dict[str, Any]], dict[str, Any]]
 

@@ -70,5 +70,5 @@ class _SimState:
         ped, veh = sim.ped, sim.veh
         self.ped_x, self.ped_y, self.ped_heading, self.gaze = ped.x, ped.y, ped.heading, ped.gaze
         self.veh_x, self.veh_y = veh.x, veh.y
-        self.veh_x_est, self.veh_x_var = sim.veh_x_est, sim.veh_x_var
-        self.ped_est, self.ped_var = sim.ped_est, sim.ped_var
+        self.veh_x_est, self.veh_x_var = sim.percept.veh_x_est, sim.percept.veh_x_var
+        self.ped_est, self.ped_var = sim.percept.ped_est, sim.percept.ped_var

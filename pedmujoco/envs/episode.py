@@ -32,10 +32,10 @@ def _snapshot(env: CrossingEnv) -> tuple[dict[str, float], np.ndarray, np.ndarra
         "t": s.t[0], "ped_x": s.ped.x[0], "ped_y": s.ped.y[0], "ped_speed": s.gait.speed[0],
         "ped_heading": s.ped.heading[0], "gaze": s.ped.gaze[0], "veh_x": s.veh.x[0],
         "veh_y": s.veh.y[0], "veh_speed": s.veh.speed[0], "veh_accel": s.veh.accel[0],
-        "veh_x_est": s.veh_x_est[0], "veh_x_var": s.veh_x_var[0],
-        "veh_speed_est": s.veh_speed_est[0], "veh_speed_var": s.veh_speed_var[0],
+        "veh_x_est": s.percept.veh_x_est[0], "veh_x_var": s.percept.veh_x_var[0],
+        "veh_speed_est": s.percept.veh_speed_est[0], "veh_speed_var": s.percept.veh_speed_var[0],
     }
-    return {k: float(v) for k, v in row.items()}, s.ped_est[0].copy(), s.ped_var[0].copy()
+    return {k: float(v) for k, v in row.items()}, s.percept.ped_est[0].copy(), s.percept.ped_var[0].copy()
 
 
 def run_episode(

@@ -18,9 +18,11 @@ import numpy as np
 
 from pedmujoco.humans.driver import integrate_vehicle, lowpass_accel
 from pedmujoco.humans.perception import BatchKalman
-from pedmujoco.humans.vision import acuity_noise_factor, eccentricity_deg, fixation_gaze, position_noise_sd
+from pedmujoco.humans.vision import fixation_gaze
 from pedmujoco.humans.walking import BallisticGait
 from pedmujoco.sim.config import ActionBounds, EpisodeDraws, SimConfig, action_bounds, draw_episode
+from pedmujoco.sim.perceive import Percept, belief_percept, observation_sd, true_positions, true_velocities
+from pedmujoco.sim.rows import EPISODE_ROW, EPISODE_ROWS, NU_ROWS, PERCEIVED, RAW_ROWS, RAW_SIGN
 from pedmujoco.task.observations import Normaliser, observation_plan, pedestrian_features, vehicle_features
 from pedmujoco.task.outcome import detect_events, episode_costs, reward_terms, terminate
 from pedmujoco.task.rewards import total
@@ -31,46 +33,11 @@ from pedmujoco.world import zones
 from pedmujoco.world.scene import CrossingScene
 from pedmujoco.world.state import Live, PedState, VehState
 
-# Re-exported from pedmujoco.sim.config: every caller of the simulator needs them with it.
-__all__ = ["ActionBounds", "BatchSim", "EpisodeDraws", "Percept", "PedState", "SimConfig", "StepInfo",
-           "VehState", "action_bounds", "draw_episode"]
+# Re-exported from pedmujoco.sim.config, .rows, .perceive and pedmujoco.world.state: every caller
+# of the simulator needs them with it.
+__all__ = ["EPISODE_ROWS", "PERCEIVED", "RAW_ROWS", "ActionBounds", "BatchSim", "EpisodeDraws", "PedState",
+           "Percept", "SimConfig", "StepInfo", "VehState", "action_bounds", "draw_episode"]
 
-_MIN_SD = const(1e-3)  # m, floor on the observation noise so the Kalman update stays regular
-
-PERCEIVED = ("veh_x", "ped_x", "ped_y")
-"""The coordinates each agent tracks of the other, the columns of a :class:`Percept`:
-the pedestrian tracks the vehicle's x; the driver tracks the pedestrian's x and y."""
-
-
-# Rows of the raw feature matrix that observe() builds each step, physical units.
-_STATE_ROWS = ("t", "ped_x", "ped_y", "ped_speed", "ped_heading", "gaze", "step_time_left",
-               "veh_x", "veh_speed", "veh_accel", "veh_target_accel")
-_PERCEPT_ROWS = ("veh_x_est", "ped_x_est", "ped_y_est",  # Percept.pos, columns as PERCEIVED
-                 "veh_speed_est", "ped_vx_est", "ped_vy_est",  # .vel (vehicle speed = -vel)
-                 "veh_x_var", "ped_x_var", "ped_y_var",  # .pos_var
-                 "veh_speed_var", "ped_vx_var", "ped_vy_var")  # .vel_var
-EPISODE_ROWS = ("nu_ped", "nu_veh",  # constant over an episode; eq. (1) reads nu_ped..nu_veh by name
-                "w_ped", "w_veh",
-                "mu_nu_ped", "sigma_nu_ped", "mu_w_ped", "sigma_w_ped",
-                "mu_nu_veh", "sigma_nu_veh", "mu_w_veh", "sigma_w_veh",
-                "c_time_ped", "c_time_veh", "c_comfort_veh",  # opt-in (pedmujoco.humans.params)
-                "mu_c_time_ped", "sigma_c_time_ped", "mu_c_time_veh", "sigma_c_time_veh",
-                "mu_c_comfort_veh", "sigma_c_comfort_veh")
-"""The per-episode values (individual parameters, population statistics), each stored once,
-as one row of ``BatchSim.episode``; read them with ``BatchSim.episode_value(name)``."""
-RAW_ROWS = _STATE_ROWS + _PERCEPT_ROWS + EPISODE_ROWS
-_EPISODE_ROW = {name: r for r, name in enumerate(EPISODE_ROWS)}
-
-
-def _row_span(first: str, last: str) -> slice:
-    """Rows ``first``..``last`` of ``EPISODE_ROWS`` as a slice (a view, no copy per step)."""
-    a, b = _EPISODE_ROW[first], _EPISODE_ROW[last]
-    if b != a + 1:
-        raise ValueError(f"EPISODE_ROWS must hold {first} and {last} next to each other")
-    return slice(a, b + 1)
-
-
-_NU_ROWS = _row_span("nu_ped", "nu_veh")  # eq. (1): rows (observer pedestrian, observer driver)
 SIM_STATE_VERSION = 2  # 2: the opt-in parameters' rows in ``episode``
 """Version of :meth:`BatchSim.state_dict`'s layout; bump it when the named arrays change."""
 _SIM_ARRAYS = {"t": "t", "ped_x": "ped.x", "ped_y": "ped.y", "ped_heading": "ped.heading", "gaze": "ped.gaze",
@@ -79,21 +46,6 @@ _SIM_ARRAYS = {"t": "t", "ped_x": "ped.x", "ped_y": "ped.y", "ped_heading": "ped
                "ended": "ended", "collided": "collided", "nonyield_given": "veh.nonyield_given",
                "veh_in_zone": "veh.in_zone", "noise_z": "noise_z", "episode": "episode"}
 """The checkpoint's key of each state array -> where it lives (the keys of before the records)."""
-_RAW_SIGN = np.array([-1.0 if name == "veh_speed_est" else 1.0 for name in RAW_ROWS])[:, None]
-
-
-class Percept(NamedTuple):
-    """What the agents currently perceive of each other, columns as in ``PERCEIVED``.
-
-    Without visual noise it is the truth (variances 0); with noise alone, the raw
-    observation, its variance, and the true velocity; with Kalman perception, the
-    beliefs' means and variances.
-    """
-
-    pos: np.ndarray  # (N, 3) m
-    vel: np.ndarray  # (N, 3) m/s, along +x / +y (an approaching vehicle has vel < 0)
-    pos_var: np.ndarray  # (N, 3) m^2
-    vel_var: np.ndarray  # (N, 3) (m/s)^2
 
 
 class StepInfo(NamedTuple):
@@ -124,7 +76,7 @@ class BatchSim:
         self.ped_norm = Normaliser(pedestrian_features(variant, c.extent))
         self.veh_norm = Normaliser(vehicle_features(variant, c.extent))
         self._obs_scale, self._obs_offset, self._ped_rows, self._veh_rows = observation_plan(
-            RAW_ROWS, _RAW_SIGN[:, 0], self.ped_norm, self.veh_norm)
+            RAW_ROWS, RAW_SIGN[:, 0], self.ped_norm, self.veh_norm)
         self.gait = BallisticGait(n, dt=c.dt)
         # Per-step constants as arrays (pedmujoco.tools.numeric): action bounds, dt.
         self.action_bounds = action_bounds(variant, c)
@@ -181,11 +133,11 @@ class BatchSim:
         vel_sd = np.array([c.veh_speed_belief_sd, c.ped_speed_belief_sd, c.ped_speed_belief_sd])
         # bz order: vehicle x, vehicle speed, pedestrian x, y, vx, vy
         z_pos, z_vel = bz[[0, 2, 3]], bz[[1, 4, 5]]
-        mean = np.concatenate([self._true_positions()[i] + pos_sd * z_pos,
-                               self._true_velocities()[i] + vel_sd * z_vel])
+        mean = np.concatenate([true_positions(self.ped, self.veh)[i] + pos_sd * z_pos,
+                               true_velocities(self.ped, self.veh, self.gait.speed)[i] + vel_sd * z_vel])
         cov = np.diag(np.concatenate([pos_sd, vel_sd]) ** 2)
         self.belief.reset(np.array([i]), mean[None], cov[None])
-        self.percept = self._belief_percept()
+        self.percept = belief_percept(self.belief)
 
     # --- the step pipeline ------------------------------------------------------------
     def step(self, ped_action: np.ndarray, veh_action: np.ndarray) -> StepInfo:
@@ -218,14 +170,14 @@ class BatchSim:
             ped.gaze = np.where(ped_live, a[:, 2], ped.gaze)
         if not v.ped_effort:
             return np.zeros(self.n)
-        return self.episode[_EPISODE_ROW["w_ped"]] * np.where(new_step, effort_u, ZERO)
+        return self.episode[EPISODE_ROW["w_ped"]] * np.where(new_step, effort_u, ZERO)
 
     def _actuate_vehicle(self, a: np.ndarray, veh_live: np.ndarray) -> None:
         b, veh = self.action_bounds, self.veh
         target = clip(a[:, 0], b.veh_low, b.veh_high)
         veh.target = np.where(veh_live, target, veh.target)
         if self.variant.veh_lowpass:
-            new = lowpass_accel(veh.accel, veh.target, self.episode[_EPISODE_ROW["w_veh"]])
+            new = lowpass_accel(veh.accel, veh.target, self.episode[EPISODE_ROW["w_veh"]])
         else:
             new = veh.target
         veh.accel = np.where(veh_live, new, veh.accel)
@@ -248,85 +200,27 @@ class BatchSim:
         return self.scene.collides(self.ped.x, self.ped.y, self.veh.x, self.veh.y) & live
 
     # --- perception ---------------------------------------------------------------
-    def _true_positions(self) -> np.ndarray:
-        """(N, 3) m, columns as PERCEIVED."""
-        return np.array((self.veh.x, self.ped.x, self.ped.y)).T
-
-    def _true_velocities(self) -> np.ndarray:
-        """(N, 3) m/s, columns as PERCEIVED (the vehicle moves towards -x)."""
-        s, h = self.gait.speed, self.ped.heading
-        return np.array((-self.veh.speed, s * np.sin(h), s * np.cos(h))).T
-
     def _observation_sd(self) -> np.ndarray:
-        """Eq. (1) [x eq. (2) for the pedestrian]: sd (m) of each observed coordinate, (N, 3).
-
-        Both observers in one call, as rows (pedestrian, driver): the pedestrian sees the
-        vehicle's distance to the crossing point along x, the driver the pedestrian's
-        along y, and the driver's sd applies to both of the pedestrian's coordinates.
-        """
-        ped, veh = self.ped, self.veh
-        d = np.hypot(ped.x - veh.x, ped.y - veh.y)
-        d_long = np.abs(np.array((veh.x, ped.y)))
-        nu = self.episode[_NU_ROWS]  # rad, rows nu_ped, nu_veh: (observer, N)
-        sd = position_noise_sd(d_long, d, self._eye_height, nu)  # (observer, N)
-        sd_ped, sd_drv = sd
-        if self.variant.acuity:
-            ecc = eccentricity_deg(ped.x, ped.y, ped.heading + ped.gaze, veh.x, veh.y)
-            sd_ped = sd_ped * acuity_noise_factor(ecc)
-        return np.maximum(np.array((sd_ped, sd_drv, sd_drv)).T, _MIN_SD)
+        """Eq. (1) [x eq. (2)]: sd (m) of each observed coordinate, (N, 3) (``sim/perceive.py``)."""
+        nu = self.episode[NU_ROWS]  # rad, rows nu_ped, nu_veh: (observer, N)
+        return observation_sd(self.ped, self.veh, nu, self._eye_height, self.variant.acuity)
 
     def _perceive(self) -> None:
         """Set the percept of every env: truth, raw observation or Kalman belief."""
-        v = self.variant
+        v, ped, veh = self.variant, self.ped, self.veh
         if not v.noise:
             zeros = np.zeros((self.n, len(PERCEIVED)))
-            self.percept = Percept(self._true_positions(), self._true_velocities(), zeros, zeros)
+            self.percept = Percept(true_positions(ped, veh), true_velocities(ped, veh, self.gait.speed),
+                                   zeros, zeros)
             return
         sd = self._observation_sd()
         # steps <= max_steps always (episodes end there), and noise_z has max_steps + 1 rows.
-        z = self._true_positions() + sd * self.noise_z[self._rows, self.steps]
+        z = true_positions(ped, veh) + sd * self.noise_z[self._rows, self.steps]
         if v.kalman:
             self.belief.predict_update(z, sd)
-            self.percept = self._belief_percept()
+            self.percept = belief_percept(self.belief)
         else:  # noise only: the raw observation, its variance, and the true velocity
-            self.percept = Percept(z, self._true_velocities(), sd * sd, np.zeros_like(sd))
-
-    def _belief_percept(self) -> Percept:
-        b = self.belief
-        return Percept(b.pos, b.vel, b.pos_var, b.vel_var)
-
-    # Views of the percept by agent (traces, tests and views read these).
-    @property
-    def veh_x_est(self) -> np.ndarray:
-        """(N,) m: the pedestrian's belief of the vehicle's x."""
-        return self.percept.pos[:, 0]
-
-    @property
-    def veh_speed_est(self) -> np.ndarray:
-        """(N,) m/s, >= 0 when approaching: the pedestrian's belief of the vehicle's speed
-        (the feature ``veh_speed_est``; the percept holds the velocity along +x)."""
-        return -self.percept.vel[:, 0]
-
-    @property
-    def veh_x_var(self) -> np.ndarray:
-        return self.percept.pos_var[:, 0]
-
-    @property
-    def veh_speed_var(self) -> np.ndarray:
-        """(N,) (m/s)^2: the variance of ``veh_speed_est``."""
-        return self.percept.vel_var[:, 0]
-
-    @property
-    def ped_est(self) -> np.ndarray:
-        """(N, 4): the driver's belief of the pedestrian's x, y (m), vx, vy (m/s)."""
-        p = self.percept
-        return np.concatenate([p.pos[:, 1:], p.vel[:, 1:]], axis=1)
-
-    @property
-    def ped_var(self) -> np.ndarray:
-        """(N, 4): the variances of ``ped_est`` (m^2, (m/s)^2)."""
-        p = self.percept
-        return np.concatenate([p.pos_var[:, 1:], p.vel_var[:, 1:]], axis=1)
+            self.percept = Percept(z, true_velocities(ped, veh, self.gait.speed), sd * sd, np.zeros_like(sd))
 
     # --- reward and termination -----------------------------------------------------
     def _reward_and_terminate(self, live: Live, dy: np.ndarray, effort: np.ndarray,
@@ -349,7 +243,7 @@ class BatchSim:
     def episode_value(self, name: str) -> np.ndarray:
         """(N,) a parameter (``nu_ped``) or a population statistic (``mu_nu_ped``), by name."""
         try:
-            return self.episode[_EPISODE_ROW[name]]
+            return self.episode[EPISODE_ROW[name]]
         except KeyError:
             raise KeyError(f"unknown per-episode value {name!r}; known: {', '.join(EPISODE_ROWS)}") from None
 
@@ -388,7 +282,7 @@ class BatchSim:
 
     def raw_features(self) -> dict[str, np.ndarray]:
         """Every observable feature of both agents by name, physical units, (N,) each."""
-        return dict(zip(RAW_ROWS, self._raw_matrix() * _RAW_SIGN, strict=True))
+        return dict(zip(RAW_ROWS, self._raw_matrix() * RAW_SIGN, strict=True))
 
     def observe(self) -> tuple[np.ndarray, np.ndarray]:
         """Normalised observations (N, k_ped), (N, k_veh), columns as ``ped_norm`` and

@@ -21,8 +21,10 @@ import numpy as np
 import numpy.typing as npt
 
 from pedmujoco.humans.vision import fixation_gaze
-from pedmujoco.sim.batch import EPISODE_ROWS, BatchSim
+from pedmujoco.sim.batch import BatchSim
 from pedmujoco.sim.config import EpisodeDraws
+from pedmujoco.sim.perceive import belief_percept, true_positions, true_velocities
+from pedmujoco.sim.rows import EPISODE_ROWS
 from pedmujoco.world import zones
 
 _START_FIELDS = ("ped_x", "ped_y", "ped_speed", "ped_heading", "veh_x", "veh_speed", "veh_accel")
@@ -91,10 +93,10 @@ def _reset_beliefs(sim: BatchSim, rows: np.ndarray, bz: np.ndarray) -> None:
     vel_sd = np.array([c.veh_speed_belief_sd, c.ped_speed_belief_sd, c.ped_speed_belief_sd])
     # bz columns: vehicle x, vehicle speed, pedestrian x, y, vx, vy
     z_pos, z_vel = bz[:, [0, 2, 3]], bz[:, [1, 4, 5]]
-    mean = np.concatenate([sim._true_positions()[rows] + pos_sd * z_pos,
-                           sim._true_velocities()[rows] + vel_sd * z_vel], axis=1)
+    mean = np.concatenate([true_positions(sim.ped, sim.veh)[rows] + pos_sd * z_pos,
+                           true_velocities(sim.ped, sim.veh, sim.gait.speed)[rows] + vel_sd * z_vel], axis=1)
     var = np.concatenate([pos_sd, np.broadcast_to(vel_sd, pos_sd.shape)], axis=1) ** 2
     cov = np.zeros((len(rows), 6, 6))
     cov[:, np.arange(6), np.arange(6)] = var
     sim.belief.reset(rows, mean, cov)
-    sim.percept = sim._belief_percept()
+    sim.percept = belief_percept(sim.belief)
