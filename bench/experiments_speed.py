@@ -11,8 +11,9 @@ The run is simulated in the ``leeds`` extent, not its own: the committed runs we
 the 30 m default extent, which refuses most of the grid (a vehicle 7 s x 25 mph = 78 m out),
 and the leeds regime is the one the experiments are for. The policy's behaviour there is not
 the run's (its observations are scaled to the longer road), so read the times, not the
-curves; the cost of a step (the nets, the simulator) is the run's. Cells the leeds extent
-refuses (35 mph x 6.5-7 s, 50 km/h x 7.5-8 s) are not simulated and are counted.
+curves; the cost of a step (the nets, the simulator) is the run's. The leeds extent holds
+both default grids (none refused since its approach is 115 m); a refused cell would be
+counted, not simulated.
 Prints figures; asserts nothing.
 """
 
