@@ -11,11 +11,13 @@ import pytest
 from pedmujoco.rewards import RewardConfig
 from training.config import PRESETS, TrainConfig
 from training.optimal_pace import (
+    driver_comfort_stake,
     driver_optimum,
     driver_rewards,
     learner_return,
     pedestrian_optimum,
     pedestrian_rewards,
+    pedestrian_time_stake,
 )
 from training.site import training_site
 from training.time_preference import learner_rewards, step_index
@@ -127,3 +129,33 @@ def test_trainer_stores_the_objectives_rewards_and_ends(tmp_path: Path, pref: st
     truncated = np.concatenate(cut)
     assert truncated.any()
     assert bool(buf.dones[:n, 0][truncated].all()) == (pref == "undiscounted")
+
+
+def test_a_parameter_that_moves_no_optimum_is_worth_nothing_to_follow() -> None:
+    """Undiscounted at w_ped 0.275 on a 3.5 m crossing the best speed is 1.45 m/s for every
+    c_time of 0.5-1 /s: a walker blind to c_time loses nothing there, and something once
+    the range reaches the slow optima of small time costs."""
+    high = tuple(np.linspace(0.5, 1.0, 5))
+    assert {pedestrian_optimum(0.275, 3.5, 1.0, "undiscounted", c_time=c).best for c in high} == {1.45}
+    flat = pedestrian_time_stake(0.275, 3.5, 1.0, "undiscounted", high)
+    assert flat.blind_pace == 1.45 and flat.regret == pytest.approx(0.0, abs=1e-9)
+    assert flat.span > 0  # the optimum's value still falls with the cost: value is not behaviour
+    full = pedestrian_time_stake(0.275, 3.5, 1.0, "undiscounted", tuple(np.linspace(0.0, 1.0, 5)))
+    assert full.regret > 0.1 and full.blind_pace < 1.45
+
+
+def test_the_blind_drivers_regret_is_the_comfort_it_pays_or_the_time_it_loses() -> None:
+    """Without a comfort cost the best acceleration is the action limit (3 m/s^2); over
+    c_comfort 0-0.5 a blind driver's best fixed acceleration lies between, and its regret is
+    no more than either extreme's."""
+    none = driver_comfort_stake(1.5, 23.75, 13.0, 1.0, "undiscounted", (0.0,))
+    assert none.blind_pace == 3.0 and none.regret == 0.0
+    cc = tuple(np.linspace(0.0, 0.5, 5))
+    st = driver_comfort_stake(1.5, 23.75, 13.0, 1.0, "undiscounted", cc)
+    assert 0.0 < st.blind_pace < 3.0 and st.regret > 0
+
+    def regret(a: float) -> float:
+        return max(driver_optimum(1.5, 23.75, 13.0, 1.0, "undiscounted", c_comfort=c).value
+                   - learner_return(*driver_rewards(1.5, 23.75, a, 13.0, R, c_comfort=c), 1.0, "undiscounted")
+                   for c in cc)
+    assert st.regret == pytest.approx(regret(st.blind_pace)) and st.regret <= min(regret(0.25), regret(3.0))

@@ -98,3 +98,44 @@ def driver_optimum(v0: float, dist: float, v_max: float, gamma: float, preferenc
             if a > 0 or v0 > 0 else -math.inf for a in accels]
     i = int(np.argmax(vals))
     return Optimum(float(vals[i]), float(accels[i]))
+
+
+@dataclass(frozen=True)
+class Stake:
+    """What following a parameter is worth to a learner, in its own return."""
+
+    blind_pace: float
+    """The best fixed pace (m/s) or acceleration (m/s^2) for a learner that ignores the parameter."""
+    regret: float
+    """The most return that fixed choice loses to the optimum over the parameter's values (>= 0)."""
+    span: float
+    """The optimum's own range over the values (what the parameter moves the best return by)."""
+
+
+def _minimax(values: np.ndarray, grid: tuple[float, ...]) -> Stake:
+    """``values[i, j]``: return at parameter value i and grid point j."""
+    loss = values.max(axis=1, keepdims=True) - values  # regret of each fixed choice at each value
+    j = int(np.argmin(loss.max(axis=0)))
+    best = values.max(axis=1)
+    return Stake(float(grid[j]), float(loss[:, j].max()), float(best.max() - best.min()))
+
+
+def pedestrian_time_stake(w_ped: float, width: float, gamma: float, preference: str,
+                          c_times: tuple[float, ...], r: RewardConfig | None = None) -> Stake:
+    """Why a policy may ignore ``c_time_ped``: the return a walker blind to it gives up at its
+    best fixed speed, over ``c_times`` (minimax regret). A stake of a few tenths against an
+    optimum near 40 is below what a SAC critic resolves (docs/training.md)."""
+    r = r or RewardConfig()
+    vals = np.array([[learner_return(*pedestrian_rewards(v, w_ped, width, r, c), gamma, preference)
+                      for v in V_GRID] for c in c_times])
+    return _minimax(vals, V_GRID)
+
+
+def driver_comfort_stake(v0: float, dist: float, v_max: float, gamma: float, preference: str,
+                         c_comforts: tuple[float, ...], r: RewardConfig | None = None) -> Stake:
+    """The same for the driver's ``c_comfort_veh``: the best fixed acceleration's regret."""
+    r = r or RewardConfig()
+    accels = tuple(a for a in ACCEL_GRID if a > 0 or v0 > 0)
+    vals = np.array([[learner_return(*driver_rewards(v0, dist, a, v_max, r, c_comfort=c), gamma, preference)
+                      for a in accels] for c in c_comforts])
+    return _minimax(vals, accels)
