@@ -6,11 +6,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import synthetic_pair, synthetic_set
 
 from data.canonical import (
     DataFormatError,
-    InteractionSet,
-    Pair,
     load_set,
     make_set,
     meta_path,
@@ -18,49 +17,6 @@ from data.canonical import (
 )
 from data.extract import main as extract_main
 from pedmujoco.geometry import SiteGeometry
-
-
-def synthetic_pair(
-    pair_id: str = "p0",
-    n: int = 81,
-    dt: float = 0.1,
-    veh_x0: float = 20.0,
-    veh_v0: float = 8.0,
-    veh_a: float = -1.0,
-    ped_x0: float = -1.0,
-    ped_y0: float = -4.0,
-    ped_v: float = 1.3,
-    site: SiteGeometry | None = None,
-) -> Pair:
-    """A vehicle braking from +x towards the crossing and a pedestrian walking straight
-    across (+y); exact kinematics so tests can check derived quantities."""
-    t = np.arange(n) * dt
-    v = np.maximum(veh_v0 + veh_a * t, 0.0)
-    x = veh_x0 - np.concatenate([[0.0], np.cumsum((v[1:] + v[:-1]) / 2 * dt)])
-    return Pair(
-        pair_id=pair_id,
-        source="synthetic",
-        dt=dt,
-        site=site or SiteGeometry(),
-        t=t,
-        ped_x=np.full(n, ped_x0),
-        ped_y=ped_y0 + ped_v * t,
-        ped_speed=np.full(n, ped_v),
-        ped_heading=np.zeros(n),
-        veh_x=x,
-        veh_y=np.zeros(n),
-        veh_speed=v,
-        veh_heading=np.full(n, np.pi),
-        meta={"clip": "c0", "ped_track_id": 1, "veh_track_id": 2, "time_offset_s": 0.0,
-              "n_others_within_10m": 0, "crowd_size": 1},
-    )
-
-
-def synthetic_set(n_pairs: int = 3) -> InteractionSet:
-    pairs = [synthetic_pair(f"p{i}", veh_x0=15.0 + i, ped_x0=-1.0 + 0.5 * i) for i in range(n_pairs)]
-    pairs[-1] = synthetic_pair("odd_site", site=SiteGeometry(lane_width=4.0, kerb_near_y=-2.5,
-                                                             kerb_far_y=2.0))
-    return make_set(pairs, "synthetic", 0.1, extra={"note": "test"})
 
 
 def test_round_trip_is_byte_identical(tmp_path: Path) -> None:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from test_data_canonical import synthetic_pair, synthetic_set
+from conftest import synthetic_pair, synthetic_set
 
 from data.splits import kfold_pairs, kfold_segments, segments
 

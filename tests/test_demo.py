@@ -9,9 +9,10 @@ from pathlib import Path
 import imageio.v3 as iio
 import numpy as np
 import pytest
+from conftest import TINIER_TRAIN, pair_meta, synthetic_pair, tiny_settings, write_pairs
 
 import pedmujoco.gl as G
-from data.canonical import Pair, load_set, make_set, write_set
+from data.canonical import load_set
 from fitting import demo_replay
 from pedmujoco.geometry import SiteGeometry
 from pedmujoco.params import Population
@@ -20,9 +21,7 @@ from training.config import TrainConfig
 from training.demo import DEMO_VIEWS, render_demo_episode
 from training.sac import train
 
-TINY = dict(n_envs=4, net_arch=(8,), batch_size=16, buffer_size=1_000, learning_starts=32,
-            gradient_steps=1, eval_every=10_000, eval_episodes=4, log_every=64, checkpoint_every=10_000,
-            tensorboard=False)
+TINY = tiny_settings(TINIER_TRAIN, tensorboard=False)
 
 
 def _needs_gl() -> None:
@@ -33,22 +32,14 @@ def _needs_gl() -> None:
 
 
 def _synthetic_dut_like(path: Path) -> None:
-    site = SiteGeometry()
     rng = np.random.default_rng(0)
     pairs = []
     for k in range(10):  # the start-state KDE needs more pairs than its 5 features
-        n = 21
-        t = np.arange(n) * 0.1
         v, w = rng.uniform(3.0, 6.0), rng.uniform(1.0, 1.6)
-        pairs.append(Pair(
-            pair_id=f"clip01_p{k}", source="dut", dt=0.1, site=site, t=t,
-            ped_x=np.full(n, rng.uniform(-2.0, 2.0)), ped_y=rng.uniform(-5.0, -3.5) + w * t,
-            ped_speed=np.full(n, w), ped_heading=np.zeros(n),
-            veh_x=rng.uniform(12.0, 25.0) - v * t, veh_y=np.zeros(n),
-            veh_speed=np.full(n, v), veh_heading=np.full(n, np.pi),
-            meta={"clip": "c1", "ped_track_id": k, "veh_track_id": 100 + k, "time_offset_s": 0.0,
-                  "n_others_within_10m": 0}))
-    write_set(make_set(pairs, "dut", 0.1, site), path)
+        px, py, x0 = rng.uniform(-2.0, 2.0), rng.uniform(-5.0, -3.5), rng.uniform(12.0, 25.0)
+        pairs.append(synthetic_pair(f"clip01_p{k}", 21, 0.1, x0, v, 0.0, px, py, w, source="dut",
+                                    meta=pair_meta("c1", k, 100 + k)))
+    write_pairs(path, pairs, "dut", site=SiteGeometry())
 
 
 def test_demo_episode_video_has_both_views(tmp_path: Path) -> None:

@@ -3,29 +3,26 @@ population, and bad input gets a clear error."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import META, synthetic_pair
 
 from data.canonical import Pair, make_set, write_set
 from fitting.evaluate import main
 from fitting.features import FEATURES
-from pedmujoco.geometry import SiteGeometry
 
 
 def _pair(pid: str, ped_x0: float, veh_x0: float, veh_v: float, veh_a: float, dt: float) -> Pair:
-    n = int(round(6.0 / dt)) + 1
-    t = np.arange(n) * dt
-    v = np.maximum(veh_v + veh_a * t, 0.0)
-    x = veh_x0 - np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * dt)])
-    wobble = 0.05 * np.sin(t * (1.0 + ped_x0))
-    return Pair(pid, "synthetic", dt, SiteGeometry(), t, ped_x=np.full(n, ped_x0) + wobble,
-                ped_y=-4.0 + 1.3 * t, ped_speed=1.3 + wobble, ped_heading=0.1 * wobble,
-                veh_x=x, veh_y=np.zeros(n), veh_speed=v, veh_heading=np.full(n, np.pi),
-                meta={"clip": "c", "ped_track_id": 1, "veh_track_id": 2, "time_offset_s": 0.0,
-                      "n_others_within_10m": 0})
+    """conftest's 6 s pair with a pedestrian who sways (5 cm at 1 + ped_x0 rad/s)."""
+    p = synthetic_pair(pid, int(round(6.0 / dt)) + 1, dt, veh_x0, veh_v, veh_a, ped_x0, -4.0, 1.3,
+                       meta=META)
+    wobble = 0.05 * np.sin(p.t * (1.0 + ped_x0))
+    return dataclasses.replace(p, ped_x=p.ped_x + wobble, ped_speed=p.ped_speed + wobble,
+                               ped_heading=0.1 * wobble)
 
 
 def _write(tmp: Path, dt: float = 0.1) -> Path:

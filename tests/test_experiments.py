@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from conftest import tiny_settings
 
 from fitting import experiments as cli
 from fitting.experiments_lib import PedestrianStart, Trajectories, grid, split_inside
@@ -113,9 +114,7 @@ def test_every_episode_is_seeded() -> None:
     assert json.dumps(a) == json.dumps(b)
 
 
-TINY: dict[str, Any] = dict(n_envs=8, net_arch=(16, 16), batch_size=32, buffer_size=5_000, learning_starts=96,
-            train_every=1, gradient_steps=1, eval_every=160, eval_episodes=8, log_every=80,
-            checkpoint_every=10_000, learner_processes=1, tensorboard=False)
+TINY: dict[str, Any] = tiny_settings(learner_processes=1, tensorboard=False)
 ROOT = Path(__file__).resolve().parents[1]
 
 

@@ -18,22 +18,15 @@ from pedmujoco.observations import Normaliser, pedestrian_features, vehicle_feat
 from pedmujoco.params import Population
 from pedmujoco.sim import SimConfig
 from pedmujoco.variants import get_variant
-from training.config import TrainConfig
 from training.export import ExportError, export_run, main
 from training.policy import load_run
-from training.sac import train
 
-TINY = dict(n_envs=8, net_arch=(16, 16), batch_size=32, buffer_size=5_000, learning_starts=96,
-            train_every=1, gradient_steps=1, eval_every=160, eval_episodes=8, log_every=80,
-            checkpoint_every=10_000)
 FEATURES = {PED: pedestrian_features, VEH: vehicle_features}
 
 
 @pytest.fixture(scope="module")
-def exported(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
-    base = tmp_path_factory.mktemp("export")
-    run = train(TrainConfig(**TINY, variant="VMC", steps=240), base / "run")
-    return run, export_run(run, base / "exported")
+def exported(tiny_vmc_run: Path, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    return tiny_vmc_run, export_run(tiny_vmc_run, tmp_path_factory.mktemp("export") / "exported")
 
 
 def _jit_load(path: Path) -> torch.jit.ScriptModule:

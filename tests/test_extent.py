@@ -12,24 +12,22 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import pair_meta, synthetic_pair, tiny_settings, write_pairs
 
-from data.canonical import Pair, load_set, make_set, write_set
+from data.canonical import load_set
 from data.extent import extent_from_states, extent_warning, outside_extent, start_states
 from data.kde import PhysicalBounds, StartStateKDE
 from data.sim_config import sim_config_for
 from fitting.evaluate import policy_extent_warning
 from pedmujoco.env import PED, VEH, CrossingEnv
 from pedmujoco.extent import DEFAULT_EXTENT, ScenarioExtent
-from pedmujoco.geometry import SiteGeometry
 from pedmujoco.sim import SimConfig
 from pedmujoco.start_states import EmbeddedStartSampler, StartState
 from training.config import TrainConfig
 from training.policy import load_run
 from training.sac import main, start_run
 
-TINY = dict(n_envs=8, net_arch=(16, 16), batch_size=32, buffer_size=5_000, learning_starts=48,
-            train_every=1, gradient_steps=1, eval_every=10_000, eval_episodes=8, log_every=48,
-            checkpoint_every=10_000)
+TINY = tiny_settings(learning_starts=48, eval_every=10_000, log_every=48)
 
 
 def long_approach_set(path: Path, constant_speed: float | None = None, n_pairs: int = 60) -> Path:
@@ -41,20 +39,11 @@ def long_approach_set(path: Path, constant_speed: float | None = None, n_pairs: 
     arrival = np.clip(rng.normal(3.7, 1.0, n_pairs), 2.0, 7.0)  # s to the crossing
     pairs = []
     for k in range(n_pairs):
-        n = 21
-        t = np.arange(n) * 0.1
         v = constant_speed if constant_speed is not None else float(speeds[k])
         x0 = v * arrival[k]  # m
         px, py, pv = rng.uniform(-4.0, 4.0), rng.uniform(-5.0, -2.5), rng.uniform(0.8, 1.6)
-        pairs.append(Pair(
-            pair_id=f"p{k}", source="synthetic", dt=0.1, site=SiteGeometry(), t=t,
-            ped_x=np.full(n, px), ped_y=py + pv * t, ped_speed=np.full(n, pv),
-            ped_heading=np.zeros(n), veh_x=x0 - v * t, veh_y=np.zeros(n), veh_speed=np.full(n, v),
-            veh_heading=np.full(n, np.pi),
-            meta={"clip": "c0", "ped_track_id": k, "veh_track_id": 100 + k, "time_offset_s": 0.0,
-                  "n_others_within_10m": 0}))
-    write_set(make_set(pairs, "synthetic", 0.1), path)
-    return path
+        pairs.append(synthetic_pair(f"p{k}", 21, 0.1, x0, v, 0.0, px, py, pv, meta=pair_meta("c0", k, 100 + k)))
+    return write_pairs(path, pairs)
 
 
 @pytest.fixture(scope="module")

@@ -9,8 +9,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import META, synthetic_pair, write_pairs
 
-from data.canonical import Pair, make_set, write_set
+from data.canonical import Pair, make_set
 from fitting.bo import BOSettings, CheckpointMismatch, minimise
 from fitting.fit import FitError, default_bounds, fit_one, main, make_objective, parse_bound
 from fitting.rollout import full_segments, rollout
@@ -20,8 +21,6 @@ from pedmujoco.params import PARAM_RANGES, Population
 from pedmujoco.variants import get_variant
 
 DT = 0.1  # s
-META = {"clip": "c", "ped_track_id": 1, "veh_track_id": 2, "time_offset_s": 0.0,
-        "n_others_within_10m": 0}
 
 
 def bowl(centre: dict[str, float]):
@@ -94,11 +93,7 @@ def test_same_seed_same_fit_other_seed_other_points():
 
 def _pair(pid: str, ped_x0: float, ped_y0: float, veh_x0: float, veh_v: float, n: int) -> Pair:
     """Pedestrian walking straight across at 1.2 m/s, vehicle at constant speed."""
-    t = np.arange(n) * DT
-    return Pair(pid, "synthetic", DT, SiteGeometry(), t, ped_x=np.full(n, ped_x0),
-                ped_y=ped_y0 + 1.2 * t, ped_speed=np.full(n, 1.2), ped_heading=np.zeros(n),
-                veh_x=veh_x0 - veh_v * t, veh_y=np.zeros(n), veh_speed=np.full(n, veh_v),
-                veh_heading=np.full(n, np.pi), meta=dict(META))
+    return synthetic_pair(pid, n, DT, veh_x0, veh_v, 0.0, ped_x0, ped_y0, 1.2, meta=META)
 
 
 def _starts(n_pairs: int, n: int, seed: int = 0) -> list[Pair]:
@@ -173,9 +168,7 @@ def test_recovery_of_known_population_means(tmp_path: Path, objective: str, reco
 
 
 def _write(tmp_path: Path, pairs: list[Pair], name: str = "d.csv") -> Path:
-    path = tmp_path / name
-    write_set(make_set(pairs, "synthetic", DT), path)
-    return path
+    return write_pairs(tmp_path / name, pairs)
 
 
 def test_cli_resume_after_kill_gives_the_uninterrupted_result(tmp_path: Path):

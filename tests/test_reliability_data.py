@@ -14,12 +14,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import synthetic_pair, synthetic_set
 
 from data import dut
 from data.canonical import DataFormatError, load_set, make_set, meta_path, write_set
 from data.extract import extract_pairs, main
 from pedmujoco import atomic
-from tests.test_data_canonical import synthetic_pair, synthetic_set
 
 try:
     ROOT: Path | None = dut.resolve_root()
@@ -291,7 +291,6 @@ def test_duplicated_column_is_named(tmp_path: Path) -> None:
 
 @needs_dut
 def test_clip_without_annotated_offset_uses_the_estimate(tmp_path: Path) -> None:
-    assert ROOT is not None
     site_copy = tmp_path / "dut_site.txt"
     text = dut.SITE_FILE.read_text()
     site_copy.write_text("\n".join(ln for ln in text.splitlines()
@@ -299,6 +298,8 @@ def test_clip_without_annotated_offset_uses_the_estimate(tmp_path: Path) -> None
     site = dut.load_site(site_copy)
     assert 4 not in site.offsets
     annotated = dut.load_site().offsets[4]
+    # with the shipped site file clip 4's annotation is used as it is, and nothing is recorded
+    assert dut.clip_offset(ROOT, 4, dut.load_site()) == (annotated, {})
     with pytest.warns(dut.OffsetEstimatedWarning, match=r"no offset_04 for clip 4"):
         clips = dut.load_clips(ROOT, clips=[4], site=site)
     res = extract_pairs(clips, strict=False)
@@ -358,7 +359,6 @@ def test_pair_of_an_estimated_clip_can_be_plotted_on_its_background(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     from data import plot
 
-    assert ROOT is not None
     site = dut.load_site()
     site = dataclasses.replace(site, offsets={k: v for k, v in site.offsets.items() if k != 4})
     with pytest.warns(dut.OffsetEstimatedWarning):
@@ -370,3 +370,14 @@ def test_pair_of_an_estimated_clip_can_be_plotted_on_its_background(
     assert plot.main([str(f), "--pair", res.set.pairs[0].pair_id, "--root", str(ROOT),
                       "--out", str(fig)]) == 0
     assert fig.stat().st_size > 10_000
+    # the figure's background panel: the clip's image, both tracks on it, placed by the
+    # estimate the pair records (the site the user has no longer annotates clip 4)
+    pair = res.set.pairs[0]
+    assert "offset_estimated_m" in pair.meta
+    bg = plot.dut_background(pair, str(ROOT))
+    assert bg is not None
+    image, to_px = bg
+    h, w = image.shape[:2]
+    for x, y in ((pair.ped_x, pair.ped_y), (pair.veh_x, pair.veh_y)):
+        u, v = to_px(x, y)
+        assert np.all((u >= 0) & (u < w) & (v >= 0) & (v < h)), (u, v, image.shape)

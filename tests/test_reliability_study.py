@@ -22,24 +22,18 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import pytest
+from conftest import random_crossings
 
-from data.canonical import make_set, write_set
 from fitting import study
 from fitting.study import main
-from tests.test_study import _pair  # the study tests' synthetic pair
 
 pytestmark = pytest.mark.xdist_group("ray_study")  # one worker: the runs share 2 cores
-DT = 0.1
 
 
 @pytest.fixture(scope="module")
 def data(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    g = np.random.default_rng(0)
-    path = tmp_path_factory.mktemp("rs_data") / "d.csv"
-    write_set(make_set([_pair(f"p{i}", g) for i in range(6)], "synthetic", DT), path)
-    return path
+    return random_crossings(tmp_path_factory.mktemp("rs_data") / "d.csv", 6, 0)  # the study tests' pairs
 
 
 def _argv(data: Path, out: Path, *extra: str) -> list[str]:

@@ -17,27 +17,23 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import pair_meta, synthetic_pair, write_pairs
 
 from data import cqut
-from data.canonical import DataFormatError, Pair, load_set, make_set, write_set
+from data.canonical import DataFormatError, load_set
 from data.extent import extent_from_states, extent_warning
 from fitting import fit
 from pedmujoco.env import PED, VEH, CrossingEnv
 from pedmujoco.extent import DEFAULT_EXTENT, ScenarioExtent
-from pedmujoco.geometry import SiteGeometry
 from pedmujoco.start_states import START_LIMITS, StartState, check_start_state
 from pedmujoco.wrappers import single_agent
 from training import export
 from training import sac as sac_cli
-from training.config import TrainConfig
-from training.sac import train
 from training.site import parse_extent
 
 GOOD = StartState(0.0, -4.0, 1.2, 0.0, 25.0, 8.0)
 ACTIONS = {PED: np.array([1.2, 0.0, 0.0]), VEH: np.array([0.0])}
-TINY = dict(n_envs=8, net_arch=(16, 16), batch_size=32, buffer_size=5_000, learning_starts=96,
-            train_every=1, gradient_steps=1, eval_every=160, eval_episodes=8, log_every=80,
-            checkpoint_every=10_000)
+
 
 
 # --------------------------------------------------------------------------- item 5: reset options
@@ -160,19 +156,8 @@ def test_extent_file_not_utf8_is_an_error_naming_it(tmp_path: Path) -> None:
 # --------------------------------------------------------------------------- item 21
 def _long_pairs(path: Path) -> Path:
     """3 pairs of 6 s: the vehicle at 60 m, 40 m and 20 m at the 2 s segment starts."""
-    pairs = []
-    for k in range(3):
-        n = 61
-        t = np.arange(n) * 0.1
-        pairs.append(Pair(
-            pair_id=f"p{k}", source="synthetic", dt=0.1, site=SiteGeometry(), t=t,
-            ped_x=np.full(n, -2.0 + k), ped_y=-5.0 + 0.5 * t, ped_speed=np.full(n, 0.5),
-            ped_heading=np.zeros(n), veh_x=60.0 - 10.0 * t, veh_y=np.zeros(n),
-            veh_speed=np.full(n, 10.0), veh_heading=np.full(n, np.pi),
-            meta={"clip": "c0", "ped_track_id": k, "veh_track_id": 100 + k, "time_offset_s": 0.0,
-                  "n_others_within_10m": 0}))
-    write_set(make_set(pairs, "synthetic", 0.1), path)
-    return path
+    return write_pairs(path, [synthetic_pair(f"p{k}", 61, 0.1, 60.0, 10.0, 0.0, -2.0 + k, -5.0, 0.5,
+                                             meta=pair_meta("c0", k, 100 + k)) for k in range(3)])
 
 
 def test_training_and_evaluation_count_the_same_start_states(tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
@@ -189,21 +174,13 @@ def test_training_and_evaluation_count_the_same_start_states(tmp_path: Path, cap
 
 # --------------------------------------------------------------------------- item 7: fit resume
 def _fit_data(tmp_path: Path) -> Path:
-    pairs = []
     g = np.random.default_rng(0)
+    pairs = []
     for i in range(3):
-        n = 21
-        t = np.arange(n) * 0.1
         v, x0 = g.uniform(6, 12), g.uniform(15, 30)
-        pairs.append(Pair(f"p{i}", "synthetic", 0.1, SiteGeometry(), t, ped_x=np.full(n, g.uniform(-4, 4)),
-                          ped_y=-4.0 + 1.2 * t, ped_speed=np.full(n, 1.2), ped_heading=np.zeros(n),
-                          veh_x=x0 - v * t, veh_y=np.zeros(n), veh_speed=np.full(n, v),
-                          veh_heading=np.full(n, np.pi),
-                          meta={"clip": "c0", "ped_track_id": i, "veh_track_id": 10 + i,
-                                "time_offset_s": 0.0, "n_others_within_10m": 0}))
-    path = tmp_path / "d.csv"
-    write_set(make_set(pairs, "synthetic", 0.1), path)
-    return path
+        pairs.append(synthetic_pair(f"p{i}", 21, 0.1, x0, v, 0.0, g.uniform(-4, 4), -4.0, 1.2,
+                                    meta=pair_meta("c0", i, 10 + i)))
+    return write_pairs(tmp_path / "d.csv", pairs)
 
 
 def test_fit_resume_of_another_run_is_refused(tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
@@ -239,8 +216,8 @@ def test_fit_resume_into_an_interrupted_folder_of_another_run_is_refused(tmp_pat
 
 # --------------------------------------------------------------------------- item 12: export
 @pytest.fixture(scope="module")
-def run_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return train(TrainConfig(**TINY, variant="VMC", steps=240), tmp_path_factory.mktemp("exp") / "run")
+def run_dir(tiny_vmc_run: Path) -> Path:
+    return tiny_vmc_run  # conftest's, shared with tests/test_export.py: tests copy it to change it
 
 
 def test_export_of_a_truncated_zip_is_an_error_line(run_dir: Path, tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]

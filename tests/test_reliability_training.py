@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from conftest import tiny_config, tiny_settings
 
 from pedmujoco.env import PED, VEH
 from training.checkpoint import STATE_FILE
@@ -28,13 +29,11 @@ from training.config import TrainConfig
 from training.sac import RunError, main, resume_run, start_run
 
 ROOT = Path(__file__).resolve().parents[1]
-TINY = dict(n_envs=8, net_arch=(16, 16), batch_size=32, buffer_size=5_000, learning_starts=96,
-            train_every=1, gradient_steps=1, eval_every=400, eval_episodes=8, log_every=200,
-            checkpoint_every=10_000, checkpoint_minutes=0.0)
+TINY = tiny_settings(eval_every=400, log_every=200, checkpoint_minutes=0.0)
 
 
 def tiny(**kw) -> TrainConfig:  # type: ignore[no-untyped-def]
-    return TrainConfig(**{**TINY, **kw})
+    return tiny_config(TINY, **kw)
 
 
 def cli_args(cfg: TrainConfig) -> list[str]:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import META, synthetic_pair
 
 from data.canonical import Pair, make_set
 from data.sim_config import sim_config_for
@@ -23,14 +24,7 @@ def _pair(pid: str, ped_x0: float, veh_x0: float, veh_v: float, veh_a: float = 0
           n: int = 61, dt: float = DT) -> Pair:
     """Pedestrian walking straight across at 1.2 m/s from y = -4; vehicle approaching
     at constant acceleration ``veh_a`` (m/s^2, speed floored at 0)."""
-    t = np.arange(n) * dt
-    v = np.maximum(veh_v + veh_a * t, 0.0)
-    x = veh_x0 - np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * dt)])
-    return Pair(pid, "synthetic", dt, SiteGeometry(), t, ped_x=np.full(n, ped_x0), ped_y=-4.0 + 1.2 * t,
-                ped_speed=np.full(n, 1.2), ped_heading=np.zeros(n), veh_x=x, veh_y=np.zeros(n),
-                veh_speed=v, veh_heading=np.full(n, np.pi),
-                meta={"clip": "c", "ped_track_id": 1, "veh_track_id": 2, "time_offset_s": 0.0,
-                      "n_others_within_10m": 0})
+    return synthetic_pair(pid, n, dt, veh_x0, veh_v, veh_a, ped_x0, -4.0, 1.2, meta=META)
 
 
 def _set(dt: float = DT):

@@ -8,18 +8,16 @@ from dataclasses import replace
 from pathlib import Path
 
 import pytest
+from conftest import TINIER_TRAIN, tiny_config
 
 from pedmujoco.geometry import AgentDims, SiteGeometry
 from pedmujoco.rewards import RewardConfig
 from pedmujoco.sim import SimConfig
-from training.config import TrainConfig
 from training.policy import load_run
 from training.run_dir import RunError, read_run_config, sim_config_from_run
 from training.sac import resume_run, train
 
-TINY = TrainConfig(variant="VMC", steps=96, n_envs=8, net_arch=(8,), batch_size=16, buffer_size=1_000,
-                   learning_starts=48, gradient_steps=1, eval_every=10_000, eval_episodes=4,
-                   log_every=48, checkpoint_every=10_000)
+TINY = tiny_config(TINIER_TRAIN, variant="VMC", steps=96, n_envs=8, learning_starts=48, log_every=48)
 
 
 @pytest.fixture(scope="module")

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_data_canonical import synthetic_pair
+from conftest import synthetic_pair
 
 from data.canonical import make_set, write_set
 from data.kde import StartStateKDE

@@ -13,15 +13,13 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
+from conftest import random_crossings
 
 from data.canonical import Pair, make_set, write_set
 from fitting.study import main
-from pedmujoco.geometry import SiteGeometry
 
 DT = 0.1  # s
-META = {"clip": "c", "ped_track_id": 1, "veh_track_id": 2, "time_offset_s": 0.0, "n_others_within_10m": 0}
 # One xdist worker runs this whole module, so its Ray runtimes and the reference run are
 # made once (pyproject: --dist loadgroup).
 pytestmark = pytest.mark.xdist_group("ray_study")
@@ -29,29 +27,10 @@ VARIANTS = "NC,VMC"  # two of the four keep the three runs below inside the test
 MODEL_KEYS = {"NLL", "NLL_sd", "ADE", "ADE_sd", "FDE", "FDE_sd", "agreement", "features", "population"}
 
 
-def _pair(pid: str, g: np.random.Generator, n: int = 41, dt: float = DT) -> Pair:
-    """A pedestrian crossing at 1-1.6 m/s; a vehicle braking (some pairs) or cruising."""
-    t = np.arange(n) * dt
-    v0, a = g.uniform(6, 11), g.choice([0.0, -1.5])
-    v = np.maximum(v0 + a * t, 0.0)
-    x = g.uniform(15, 30) - np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * dt)])
-    ps = g.uniform(1.0, 1.6)
-    return Pair(pid, "synthetic", dt, SiteGeometry(), t, ped_x=np.full(n, g.uniform(-3, 3)),
-                ped_y=g.uniform(-5, -3) + ps * t, ped_speed=np.full(n, ps), ped_heading=np.zeros(n),
-                veh_x=x, veh_y=np.zeros(n), veh_speed=v, veh_heading=np.full(n, np.pi), meta=dict(META))
-
-
-def _write(path: Path, n_pairs: int, seed: int, dt: float = DT) -> Path:
-    g = np.random.default_rng(seed)
-    n = int(round(4.0 / dt)) + 1  # 4 s pairs
-    write_set(make_set([_pair(f"p{i}", g, n, dt) for i in range(n_pairs)], "synthetic", dt), path)
-    return path
-
-
 @pytest.fixture(scope="module")
 def data(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     d = tmp_path_factory.mktemp("study_data")
-    return _write(d / "main.csv", 6, 0), _write(d / "other.csv", 4, 1)
+    return random_crossings(d / "main.csv", 6, 0), random_crossings(d / "other.csv", 4, 1)
 
 
 def _args(data: tuple[Path, Path], out: Path, *extra: str) -> list[str]:
@@ -187,7 +166,7 @@ def test_a_failing_task_is_retried_reported_and_its_dependants_skipped(head_node
     evaluation and the scoring that need the fits are skipped, the rest finishes."""
     from fitting.study import TASK_RETRIES
 
-    coarse = _write(tmp_path / "coarse.csv", 8, 2, dt=0.2)
+    coarse = random_crossings(tmp_path / "coarse.csv", 8, 2, dt=0.2)
     out = tmp_path / "fail"
     r = subprocess.run([sys.executable, "-m", "fitting.study", "--data", str(coarse), "--variants", "NC",
                         "--profile", "smoke", "--ray-address", head_node, "--out", str(out)],
@@ -317,7 +296,7 @@ def test_bc_fold_never_trains_on_a_validation_pair(tmp_path: Path) -> None:
     from data.splits import kfold_pairs
     from fitting.study_tasks import bc_task
 
-    path = _write(tmp_path / "d.csv", 6, 3)
+    path = random_crossings(tmp_path / "d.csv", 6, 3)
     s = load_set(path)
     fold = kfold_pairs(s, 2, seed=0)[0]
     val = {p.pair_id for p in fold.test}

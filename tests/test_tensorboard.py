@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import TINIER_TRAIN, tiny_settings
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from training.config import TrainConfig, parse
@@ -14,8 +15,7 @@ from training.sac import train
 
 # Few parallel episodes so that some of them end (200 steps at most) within a short run;
 # gradient steps only in the last 400 steps (they, not simulation, cost the time).
-TINY = dict(n_envs=4, net_arch=(8,), batch_size=16, buffer_size=2_000, learning_starts=800,
-            gradient_steps=1, eval_every=600, eval_episodes=4, log_every=200, checkpoint_every=10_000)
+TINY = tiny_settings(TINIER_TRAIN, buffer_size=2_000, learning_starts=800, eval_every=600, log_every=200)
 
 
 @pytest.fixture(scope="module")

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import tiny_settings
 
 from pedmujoco.rewards import RewardConfig
 from training.config import PRESETS, TrainConfig
@@ -90,10 +91,9 @@ def test_the_paper_preset_keeps_the_discounted_return_and_old_runs_load_as_it() 
         TrainConfig(time_preference="average")
 
 
-TINY = dict(n_envs=4, net_arch=(16, 16), batch_size=32, buffer_size=2_000, learning_starts=10_000,
-            gradient_steps=1, eval_every=10_000, eval_episodes=4, log_every=10_000,
-            checkpoint_every=10_000, learner_processes=1, tensorboard=False,
-            extent='{"time_limit": 1.0}')  # 10-step episodes: most are cut by the time limit
+TINY = tiny_settings(n_envs=4, buffer_size=2_000, learning_starts=10_000, eval_every=10_000, eval_episodes=4,
+                     log_every=10_000, learner_processes=1, tensorboard=False,
+                     extent='{"time_limit": 1.0}')  # 10-step episodes: most are cut by the time limit
 
 
 @pytest.mark.parametrize("pref", ["discounted", "undiscounted"])

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from conftest import TINY_TRAIN, pair_meta, synthetic_pair, tiny_config, write_pairs
 
 from pedmujoco.env import PED, VEH, action_spaces
 from pedmujoco.sim import BatchSim, SimConfig, draw_episode
@@ -22,13 +23,11 @@ from training.config import TrainConfig, parse
 from training.policy import load_run
 from training.sac import RunError, Trainer, main, resume_run, start_run, train
 
-TINY = dict(n_envs=8, net_arch=(16, 16), batch_size=32, buffer_size=5_000, learning_starts=96,
-            train_every=1, gradient_steps=1, eval_every=160, eval_episodes=8, log_every=80,
-            checkpoint_every=10_000)
+TINY = TINY_TRAIN
 
 
 def tiny(**kw) -> TrainConfig:  # type: ignore[no-untyped-def]
-    return TrainConfig(**{**TINY, **kw})
+    return tiny_config(**kw)
 
 
 def fresh_observations(variant: str, n: int = 32, seed: int = 5) -> tuple[np.ndarray, np.ndarray]:
@@ -188,23 +187,14 @@ def test_paper_preset_and_cli_settings() -> None:
 
 
 def _write_data_set(path: Path, site) -> None:  # type: ignore[no-untyped-def]
-    from data.canonical import Pair, make_set, write_set
-
     rng = np.random.default_rng(0)
     pairs = []
     for k in range(12):
-        n = 21
-        t = np.arange(n) * 0.1
         v = rng.uniform(5.0, 10.0)
         x0, px, py = rng.uniform(12.0, 25.0), rng.uniform(-4.0, 4.0), rng.uniform(-5.0, -3.0)
-        pairs.append(Pair(
-            pair_id=f"p{k}", source="synthetic", dt=0.1, site=site, t=t,
-            ped_x=np.full(n, px), ped_y=py + 1.3 * t, ped_speed=np.full(n, 1.3),
-            ped_heading=np.zeros(n), veh_x=x0 - v * t, veh_y=np.zeros(n), veh_speed=np.full(n, v),
-            veh_heading=np.full(n, np.pi),
-            meta={"clip": "c0", "ped_track_id": k, "veh_track_id": 100 + k, "time_offset_s": 0.0,
-                  "n_others_within_10m": 0}))
-    write_set(make_set(pairs, "synthetic", 0.1, site), path)
+        pairs.append(synthetic_pair(f"p{k}", 21, 0.1, x0, v, 0.0, px, py, 1.3, site,
+                                    meta=pair_meta("c0", k, 100 + k)))
+    write_pairs(path, pairs, site=site)
 
 
 def test_data_set_gives_its_site_and_start_states(tmp_path: Path) -> None:
