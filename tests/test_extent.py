@@ -42,7 +42,8 @@ def long_approach_set(path: Path, constant_speed: float | None = None, n_pairs: 
         v = constant_speed if constant_speed is not None else float(speeds[k])
         x0 = v * arrival[k]  # m
         px, py, pv = rng.uniform(-4.0, 4.0), rng.uniform(-5.0, -2.5), rng.uniform(0.8, 1.6)
-        pairs.append(synthetic_pair(f"p{k}", 21, 0.1, x0, v, 0.0, px, py, pv, meta=pair_meta("c0", k, 100 + k)))
+        pairs.append(synthetic_pair(f"p{k}", 21, 0.1, x0, v, 0.0, px, py, pv,
+                                    meta=pair_meta("c0", k, 100 + k)))
     return write_pairs(path, pairs)
 
 
