@@ -20,20 +20,13 @@ from pedmujoco.task.observations import Normaliser, pedestrian_features, vehicle
 from pedmujoco.task.variants import get_variant
 from training.export import ExportError, export_run, main
 from training.loader import load_run
-from training.sac.launch import train
-from training.settings.config import TrainConfig
 
-TINY = dict(n_envs=8, net_arch=(16, 16), batch_size=32, buffer_size=5_000, learning_starts=96,
-            train_every=1, gradient_steps=1, eval_every=160, eval_episodes=8, log_every=80,
-            checkpoint_every=10_000)
 FEATURES = {PED: pedestrian_features, VEH: vehicle_features}
 
 
 @pytest.fixture(scope="module")
-def exported(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
-    base = tmp_path_factory.mktemp("export")
-    run = train(TrainConfig(**TINY, variant="VMC", steps=240), base / "run")
-    return run, export_run(run, base / "exported")
+def exported(tiny_vmc_run: Path, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    return tiny_vmc_run, export_run(tiny_vmc_run, tmp_path_factory.mktemp("export") / "exported")
 
 
 def _jit_load(path: Path) -> torch.jit.ScriptModule:

@@ -12,8 +12,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import pair_meta, synthetic_pair, tiny_settings, write_pairs
 
-from data.canonical.load import Pair, load_set, make_set, write_set
+from data.canonical.load import load_set
 from data.derived.kde import PhysicalBounds, StartStateKDE
 from data.derived.pair_sim import sim_config_for
 from data.derived.start_extent import extent_from_states, extent_warning, outside_extent, start_states
@@ -21,16 +22,13 @@ from fitting.evaluation.models import policy_extent_warning
 from pedmujoco.envs.env import PED, VEH, CrossingEnv
 from pedmujoco.sim.batch import SimConfig
 from pedmujoco.world.extent import DEFAULT_EXTENT, ScenarioExtent
-from pedmujoco.world.geometry import SiteGeometry
 from pedmujoco.world.start_states import EmbeddedStartSampler, StartState
 from training.loader import load_run
 from training.sac.launch import start_run
 from training.sac.run import main
 from training.settings.config import TrainConfig
 
-TINY = dict(n_envs=8, net_arch=(16, 16), batch_size=32, buffer_size=5_000, learning_starts=48,
-            train_every=1, gradient_steps=1, eval_every=10_000, eval_episodes=8, log_every=48,
-            checkpoint_every=10_000)
+TINY = tiny_settings(learning_starts=48, eval_every=10_000, log_every=48)
 
 
 def long_approach_set(path: Path, constant_speed: float | None = None, n_pairs: int = 60) -> Path:
@@ -42,20 +40,12 @@ def long_approach_set(path: Path, constant_speed: float | None = None, n_pairs: 
     arrival = np.clip(rng.normal(3.7, 1.0, n_pairs), 2.0, 7.0)  # s to the crossing
     pairs = []
     for k in range(n_pairs):
-        n = 21
-        t = np.arange(n) * 0.1
         v = constant_speed if constant_speed is not None else float(speeds[k])
         x0 = v * arrival[k]  # m
         px, py, pv = rng.uniform(-4.0, 4.0), rng.uniform(-5.0, -2.5), rng.uniform(0.8, 1.6)
-        pairs.append(Pair(
-            pair_id=f"p{k}", source="synthetic", dt=0.1, site=SiteGeometry(), t=t,
-            ped_x=np.full(n, px), ped_y=py + pv * t, ped_speed=np.full(n, pv),
-            ped_heading=np.zeros(n), veh_x=x0 - v * t, veh_y=np.zeros(n), veh_speed=np.full(n, v),
-            veh_heading=np.full(n, np.pi),
-            meta={"clip": "c0", "ped_track_id": k, "veh_track_id": 100 + k, "time_offset_s": 0.0,
-                  "n_others_within_10m": 0}))
-    write_set(make_set(pairs, "synthetic", 0.1), path)
-    return path
+        pairs.append(synthetic_pair(f"p{k}", 21, 0.1, x0, v, 0.0, px, py, pv,
+                                    meta=pair_meta("c0", k, 100 + k)))
+    return write_pairs(path, pairs)
 
 
 @pytest.fixture(scope="module")

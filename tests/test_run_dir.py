@@ -8,6 +8,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import pytest
+from conftest import TINIER_TRAIN, tiny_config
 
 from pedmujoco.sim.batch import SimConfig
 from pedmujoco.task.rewards import RewardConfig
@@ -15,11 +16,8 @@ from pedmujoco.world.geometry import AgentDims, SiteGeometry
 from training.loader import load_run
 from training.runfolder.run_dir import RunError, read_run_config, sim_config_from_run
 from training.sac.launch import resume_run, train
-from training.settings.config import TrainConfig
 
-TINY = TrainConfig(variant="VMC", steps=96, n_envs=8, net_arch=(8,), batch_size=16, buffer_size=1_000,
-                   learning_starts=48, gradient_steps=1, eval_every=10_000, eval_episodes=4,
-                   log_every=48, checkpoint_every=10_000)
+TINY = tiny_config(TINIER_TRAIN, variant="VMC", steps=96, n_envs=8, learning_starts=48, log_every=48)
 
 
 @pytest.fixture(scope="module")
