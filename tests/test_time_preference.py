@@ -110,7 +110,7 @@ def test_trainer_stores_the_objectives_rewards_and_ends(tmp_path: Path, pref: st
     step = tr.sim.step
 
     def spy(a_ped: np.ndarray, a_veh: np.ndarray):  # type: ignore[no-untyped-def]
-        live = ~tr.sim.ended & ~tr.sim.ped_done
+        live = ~tr.sim.ended & ~tr.sim.ped.done
         info = step(a_ped, a_veh)
         env_r.append(info.ped_reward[live])
         ks.append(tr.sim.steps[live] - 1)
