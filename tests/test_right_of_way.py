@@ -123,7 +123,7 @@ def test_none_changes_only_the_nonyield_and_off_terms(variant: str) -> None:
         np.testing.assert_allclose(n["veh_reward"], z["veh_reward"] - z["veh_nonyield"], rtol=0, atol=1e-12)
 
 
-def test_the_setting_is_saved_and_old_runs_load_as_zebra() -> None:
+def test_the_setting_is_saved_and_old_runs_load_as_zebra(tmp_path: Path) -> None:
     for row in RIGHTS_OF_WAY:
         cfg = SimConfig(right_of_way=row)
         back = SimConfig.from_dict(json.loads(json.dumps(cfg.to_dict())))
@@ -131,10 +131,13 @@ def test_the_setting_is_saved_and_old_runs_load_as_zebra() -> None:
     old = SimConfig().to_dict()
     del old["right_of_way"]
     assert SimConfig.from_dict(old).right_of_way == "zebra"
-    # a committed run made before the setting
-    d = read_run_config(ROOT / "models" / "cqut" / "VMC")
+    # a committed run's config as saved before the setting (the field absent)
+    saved = json.loads((ROOT / "models" / "cqut" / "VMC" / "config.json").read_text())
+    saved["sim"].pop("right_of_way", None)
+    (tmp_path / "config.json").write_text(json.dumps(saved))
+    d = read_run_config(tmp_path)
     assert "right_of_way" not in d["sim"]
-    assert sim_config_from_run(d, "models/cqut/VMC").right_of_way == "zebra"
+    assert sim_config_from_run(d, "old").right_of_way == "zebra"
     with pytest.raises(ValueError, match="right_of_way"):
         SimConfig.from_dict({**old, "right_of_way": "pelican"})
     with pytest.raises(ValueError, match="right_of_way"):

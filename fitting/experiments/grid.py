@@ -165,8 +165,9 @@ def simulate(policy: JointPolicy, cfg: SimConfig, cells: Sequence[Cell], ped: Pe
     rows: dict[str, list[np.ndarray]] = {k: [] for k in ("ped_x", "ped_y", "veh_x", "veh_speed")}
 
     def record() -> None:
+        now = {"ped_x": sim.ped.x, "ped_y": sim.ped.y, "veh_x": sim.veh.x, "veh_speed": sim.veh.speed}
         for k, v in rows.items():
-            v.append(getattr(sim, k).copy())
+            v.append(now[k].copy())
 
     record()
     with seeded_policy_sampling(seed):
