@@ -63,8 +63,9 @@ def run_sweeps(run: str, episodes: int) -> dict[str, Any]:
             kw = {"w_ped": pop.mu["w_ped"], "c_time": pop.mu.get("c_time_ped") if p == "c_time_ped" else None}
             r = free_walking_speed(pol, pop, n=episodes, behind_kerb=BEHIND_KERB)
             own = pedestrian_optimum(kw["w_ped"], width, gamma, pref, c_time=kw["c_time"])
-            walked = learner_return(*pedestrian_rewards(r.median, kw["w_ped"], width, RewardConfig(),
-                                                        kw["c_time"]), gamma, pref)
+            walked = (learner_return(*pedestrian_rewards(r.median, kw["w_ped"], width, RewardConfig(),
+                                                         kw["c_time"]), gamma, pref)
+                      if np.isfinite(r.median) and r.median > 0 else float("nan"))  # NaN: it never walked
             out["walk"].append({"param": p, "value": value, "speed": r.median, "q25": r.q25, "q75": r.q75,
                                 "optimum": own.best, "regret": own.value - walked,
                                 "optimum_undiscounted": pedestrian_optimum(kw["w_ped"], width, 1.0,
