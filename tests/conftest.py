@@ -10,7 +10,10 @@ asks for it.
 
 from __future__ import annotations
 
+import subprocess
+import sys
 from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -157,3 +160,41 @@ def random_crossings(path: Path, n_pairs: int, seed: int, dt: float = 0.1, secon
     g = np.random.default_rng(seed)
     n = int(round(seconds / dt)) + 1
     return write_pairs(path, [random_crossing(f"p{i}", g, n, dt) for i in range(n_pairs)], dt=dt)
+
+
+# --------------------------------------------------------------------------- the smoke study
+
+
+@dataclass(frozen=True)
+class SmokeStudy:
+    """A finished smoke study and its two data sets (made once per session, read only:
+    a test that changes it works on a copy)."""
+
+    main: Path
+    """The study's data: 6 random crossings (seed 0)."""
+    other: Path
+    """The ``--eval-data other=`` set: 4 random crossings (seed 1)."""
+    out: Path
+    """The finished study folder, run uninterrupted on its own local runtime (2 CPUs)."""
+
+    def argv(self, out: Path, *extra: str) -> list[str]:
+        """The study's options with another ``--out``: the same study, continued there."""
+        return ["--data", str(self.main), "--variants", "NC,VMC", "--profile", "smoke",
+                "--eval-data", f"other={self.other}", "--out", str(out), *extra]
+
+    def command(self, out: Path, *extra: str) -> list[str]:
+        return [sys.executable, "-m", "fitting.study", *self.argv(out, *extra)]
+
+
+@pytest.fixture(scope="session")
+def smoke_study(tmp_path_factory: pytest.TempPathFactory) -> SmokeStudy:
+    """The reference of tests/test_study.py and tests/test_reliability_study.py: NC and VMC,
+    seed 0, 2 folds, one evaluation set (15 tasks). Why one for both modules: a smoke study
+    is the slowest thing the suite makes (its evaluation draws the report's figures), and
+    each module's interrupted runs need an uninterrupted one to equal; both modules are one
+    xdist group, so the session makes it once."""
+    d = tmp_path_factory.mktemp("smoke_study")
+    s = SmokeStudy(random_crossings(d / "main.csv", 6, 0), random_crossings(d / "other.csv", 4, 1), d / "out")
+    r = subprocess.run([*s.command(s.out), "--cpus", "2"], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    return s

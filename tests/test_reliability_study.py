@@ -3,8 +3,8 @@
 report of an unfinished study, bad options, an unwritable ``--out``, SIGTERM, a
 ``--ray-address`` where something else listens, and the attempts of a retried training.
 
-One finished smoke study (NC, seeds 0 and 1: 20 tasks) is made once per module; the
-tests work on copies of it. Every runtime is local, on 127.0.0.1, and started and ended
+The finished smoke study of tests/test_study.py (conftest's ``smoke_study``: NC and VMC,
+seed 0, 15 tasks) is the reference here too; the tests work on copies of it. Every runtime is local, on 127.0.0.1, and started and ended
 by the process that needs it; in-process calls replace ``_init_ray`` so that a check
 that does not happen shows as a failure, not as a Ray runtime started inside pytest."""
 
@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from conftest import random_crossings
+from conftest import SmokeStudy
 
 from fitting.study import run as study
 from fitting.study.run import main
@@ -32,27 +32,28 @@ pytestmark = pytest.mark.xdist_group("ray_study")  # one worker: the runs share 
 
 
 @pytest.fixture(scope="module")
-def data(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return random_crossings(tmp_path_factory.mktemp("rs_data") / "d.csv", 6, 0)  # the study tests' pairs
-
-
-def _argv(data: Path, out: Path, *extra: str) -> list[str]:
-    return ["--data", str(data), "--variants", "NC", "--seeds", "0,1", "--profile", "smoke",
-            "--cpus", "2", "--out", str(out), *extra]
-
-
-def _run(data: Path, out: Path, *extra: str, timeout: float = 600) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "fitting.study", *_argv(data, out, *extra)],
-                          capture_output=True, text=True, timeout=timeout)
+def smoke(smoke_study: SmokeStudy) -> SmokeStudy:
+    return smoke_study
 
 
 @pytest.fixture(scope="module")
-def finished(data: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """S: a finished smoke study (its own local runtime, ended with the command)."""
-    out = tmp_path_factory.mktemp("rs_study") / "S"
-    r = _run(data, out)
-    assert r.returncode == 0, r.stderr[-3000:]
-    return out
+def data(smoke: SmokeStudy) -> Path:
+    return smoke.main
+
+
+@pytest.fixture(scope="module")
+def finished(smoke: SmokeStudy) -> Path:
+    """S: the finished smoke study (its own local runtime, ended with the command)."""
+    return smoke.out
+
+
+def _argv(smoke: SmokeStudy, out: Path, *extra: str) -> list[str]:
+    return smoke.argv(out, "--cpus", "2", *extra)
+
+
+def _run(smoke: SmokeStudy, out: Path, *extra: str, timeout: float = 600) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(smoke.command(out, "--cpus", "2", *extra), capture_output=True, text=True,
+                          timeout=timeout)
 
 
 def _copy(src: Path, dst: Path) -> Path:
@@ -90,7 +91,7 @@ def _refused(argv: list[str], capsys: pytest.CaptureFixture[str], where: Path, *
 # --------------------------------------------------------------------------- item 4
 
 
-def test_a_changed_meta_json_is_refused_naming_it(data: Path, finished: Path, tmp_path: Path,
+def test_a_changed_meta_json_is_refused_naming_it(smoke: SmokeStudy, finished: Path, tmp_path: Path,
                                                   capsys: pytest.CaptureFixture[str]) -> None:
     """The issue's case: fits, evaluations and scores removed, the site's lane width
     changed in the meta.json: the train tasks (made at the old width) must not be mixed
@@ -99,81 +100,82 @@ def test_a_changed_meta_json_is_refused_naming_it(data: Path, finished: Path, tm
     for d in (s / "tasks").iterdir():
         if d.name.split("-")[0] in ("fit", "evaluate", "cv"):
             shutil.rmtree(d)
-    meta = data.with_name("d.meta.json")
+    meta = smoke.main.with_name("main.meta.json")
     original = meta.read_bytes()
     doc = json.loads(original)
     doc["site"]["lane_width"] = 3.0
     meta.write_text(json.dumps(doc))
     try:
-        err = _refused([*_argv(data, s), "--plan"], capsys, s, str(meta), "changed")
+        err = _refused([*_argv(smoke, s), "--plan"], capsys, s, str(meta), "changed")
         assert "nothing was written" in err
         before = _tree(s)
-        r = _run(data, s, timeout=120)
+        r = _run(smoke, s, timeout=120)
         assert r.returncode == 2 and r.stderr.startswith("error:"), r.stderr[-3000:]
         assert str(meta) in r.stderr and "Traceback" not in r.stderr
         assert _tree(s) == before
     finally:
         meta.write_bytes(original)
-    assert main([*_argv(data, s), "--plan"]) == 0  # the same file again: this study
-    assert "12 still to run" in capsys.readouterr().out
+    assert main([*_argv(smoke, s), "--plan"]) == 0  # the same file again: this study
+    assert "10 still to run" in capsys.readouterr().out
 
 
 # --------------------------------------------------------------------------- items 9, 10, 17
 
 
-def test_truncated_task_json_and_table_json_are_named_and_run_again(data: Path, finished: Path,
+def test_truncated_task_json_and_table_json_are_named_and_run_again(smoke: SmokeStudy, finished: Path,
                                                                      tmp_path: Path) -> None:
     s = _copy(finished, tmp_path / "S")
     tj = s / "tasks" / "bc-s0-f0" / "task.json"
-    table = s / "tasks" / "evaluate-data-s1" / "table.json"
+    table = s / "tasks" / "evaluate-other-s0" / "table.json"
     for f in (tj, table):
         f.write_bytes(f.read_bytes()[: f.stat().st_size // 2])
-    r = _run(data, s)
+    r = _run(smoke, s)
     assert r.returncode == 0, r.stderr[-3000:]
     assert "Traceback" not in r.stderr
     assert str(tj) in r.stderr and str(table) in r.stderr, r.stderr[-3000:]
     st = json.loads((s / "study.json").read_text())
     status = {k: v["status"] for k, v in st["tasks"].items()}
-    assert status.pop("bc-s0-f0") == "done" and status.pop("evaluate-data-s1") == "done"
+    assert status.pop("bc-s0-f0") == "done" and status.pop("evaluate-other-s0") == "done"
     assert set(status.values()) == {"reused"}
     assert st["summary"]["done"] == 2
     assert json.loads((s / "results.json").read_text()) == json.loads((finished / "results.json").read_text())
     assert not list((s / "tasks").glob("*.partial"))
 
 
-def test_report_only_with_a_task_missing_names_it(data: Path, finished: Path, tmp_path: Path,
+def test_report_only_with_a_task_missing_names_it(smoke: SmokeStudy, finished: Path, tmp_path: Path,
                                                    capsys: pytest.CaptureFixture[str]) -> None:
-    """``rm -rf S/tasks/evaluate-data-s1`` of a study marked done: the report is written
+    """``rm -rf S/tasks/evaluate-other-s0`` of a study marked done: the report is written
     from what exists, the task is named as missing, study.json stays as it is."""
     s = _copy(finished, tmp_path / "S")
-    shutil.rmtree(s / "tasks" / "evaluate-data-s1")
+    shutil.rmtree(s / "tasks" / "evaluate-other-s0")
     sj = (s / "study.json").read_bytes()
-    assert main([*_argv(data, s), "--report-only"]) == 1
+    assert main([*_argv(smoke, s), "--report-only"]) == 1
     err = capsys.readouterr().err
-    assert "evaluate-data-s1" in err and "Traceback" not in err, err
+    assert "evaluate-other-s0" in err and "Traceback" not in err, err
     res = json.loads((s / "results.json").read_text())
-    assert res["incomplete"] == ["evaluate-data-s1"]
-    assert res["models"]["NC"]["NLL_sd"] is None  # one seed's evaluation left
+    assert res["incomplete"] == ["evaluate-other-s0"]
+    assert res["eval_data"]["other"] == {"models": {}, "real_outcomes": {}}  # its only evaluation
+    assert res["models"] == json.loads((finished / "results.json").read_text())["models"]  # the rest kept
     line = next(ln for ln in (s / "REPORT.md").read_text().splitlines() if ln.startswith("**Incomplete"))
-    assert "not finished" in line and "evaluate-data-s1" in line and "failed" not in line
+    assert "not finished" in line and "evaluate-other-s0" in line and "failed" not in line
     assert (s / "study.json").read_bytes() == sj
 
 
-def test_report_of_an_interrupted_study_says_not_finished(data: Path, finished: Path, tmp_path: Path,
+def test_report_of_an_interrupted_study_says_not_finished(smoke: SmokeStudy, finished: Path, tmp_path: Path,
                                                           capsys: pytest.CaptureFixture[str]) -> None:
     s = _copy(finished, tmp_path / "S")
     st = json.loads((s / "study.json").read_text())
-    for tid in ("cv-s1-f0", "cv-s1-f1"):  # left running by an interrupted driver
+    for tid in ("cv-s0-f0", "evaluate-other-s0"):  # left running by an interrupted driver
         st["tasks"][tid]["status"] = "submitted"
         shutil.rmtree(s / "tasks" / tid)
     st["tasks"]["cv-s0-f1"]["status"] = "failed"
     st["tasks"]["cv-s0-f1"]["error"] = "RuntimeError: boom"
     (s / "study.json").write_text(json.dumps(st))
-    main([*_argv(data, s), "--report-only"])
+    main([*_argv(smoke, s), "--report-only"])
     report = (s / "REPORT.md").read_text()
     assert "failed or were skipped" not in report
     line = next(ln for ln in report.splitlines() if ln.startswith("**Incomplete"))
-    assert "not finished" in line and "cv-s1-f0, cv-s1-f1" in line
+    assert "not finished" in line and "cv-s0-f0, evaluate-other-s0" in line
     assert "failed: cv-s0-f1" in line
     assert "python -m fitting.study" in line  # how to continue
 
@@ -200,15 +202,15 @@ BAD_OPTIONS = [  # (extra argv, the words the error must hold); --plan first: no
 
 
 @pytest.mark.parametrize("extra,words", BAD_OPTIONS, ids=[" ".join(e) for e, _ in BAD_OPTIONS])
-def test_every_option_is_checked_before_anything(data: Path, tmp_path: Path, no_ray: None,
+def test_every_option_is_checked_before_anything(smoke: SmokeStudy, tmp_path: Path, no_ray: None,
                                                  capsys: pytest.CaptureFixture[str], extra: list[str],
                                                  words: str) -> None:
     out = tmp_path / "o"
-    _refused([*_argv(data, out)[:-2], "--out", str(out), *extra], capsys, out, words)
+    _refused([*_argv(smoke, out), *extra], capsys, out, words)
     assert not out.exists()
 
 
-def test_unwritable_out_is_named_before_ray_starts(data: Path, tmp_path: Path, no_ray: None,
+def test_unwritable_out_is_named_before_ray_starts(smoke: SmokeStudy, tmp_path: Path, no_ray: None,
                                                    monkeypatch: pytest.MonkeyPatch,
                                                    capsys: pytest.CaptureFixture[str]) -> None:
     import os
@@ -219,16 +221,16 @@ def test_unwritable_out_is_named_before_ray_starts(data: Path, tmp_path: Path, n
     # as root every folder is writable: simulate os.access's answer for ro
     monkeypatch.setattr(os, "access", lambda p, m, **k: False if Path(p) == ro else real(p, m, **k))
     for out in (ro / "study", ro / "a" / "b"):
-        _refused(_argv(data, out), capsys, ro, f"--out {out}", "not writable")
+        _refused(_argv(smoke, out), capsys, ro, f"--out {out}", "not writable")
     assert list(ro.iterdir()) == []
 
 
 # --------------------------------------------------------------------------- item 14
 
 
-def test_sigterm_stops_the_driver_with_a_resume_hint(data: Path, finished: Path, tmp_path: Path) -> None:
+def test_sigterm_stops_the_driver_with_a_resume_hint(smoke: SmokeStudy, finished: Path, tmp_path: Path) -> None:
     out = tmp_path / "T"
-    p = subprocess.Popen([sys.executable, "-m", "fitting.study", *_argv(data, out)],
+    p = subprocess.Popen(smoke.command(out, "--cpus", "2"),
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + 300
@@ -255,7 +257,7 @@ def test_sigterm_stops_the_driver_with_a_resume_hint(data: Path, finished: Path,
     report = (out / "REPORT.md").read_text()
     assert "failed or were skipped" not in report and "not finished" in report
     time.sleep(2)  # the local runtime's workers went with the driver's shutdown
-    r = _run(data, out)
+    r = _run(smoke, out)
     assert r.returncode == 0, r.stderr[-3000:]
     assert (json.loads((out / "results.json").read_text())
             == json.loads((finished / "results.json").read_text()))
@@ -303,13 +305,13 @@ def listener(request: pytest.FixtureRequest) -> Iterator[_Listener]:
     li.close()
 
 
-def test_ray_address_of_something_else_is_refused_naming_it(data: Path, tmp_path: Path, no_ray: None,
+def test_ray_address_of_something_else_is_refused_naming_it(smoke: SmokeStudy, tmp_path: Path, no_ray: None,
                                                             listener: _Listener,
                                                             capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "o"
     addr = f"127.0.0.1:{listener.port}"
     t0 = time.monotonic()
-    _refused([*_argv(data, out), "--ray-address", addr], capsys, out, f"--ray-address {addr}",
+    _refused([*_argv(smoke, out), "--ray-address", addr], capsys, out, f"--ray-address {addr}",
              "not a Ray head node")
     assert time.monotonic() - t0 < 15
     assert not out.exists()

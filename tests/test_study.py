@@ -14,27 +14,31 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import random_crossings
+from conftest import SmokeStudy, random_crossings
 
 from data.canonical.load import Pair, make_set, write_set
 from fitting.study.run import main
 
 DT = 0.1  # s
-# One xdist worker runs this whole module, so its Ray runtimes and the reference run are
-# made once (pyproject: --dist loadgroup).
+# One xdist worker runs this module and tests/test_reliability_study.py (pyproject: --dist
+# loadgroup), so the reference study (conftest's smoke_study) and the head node are made once.
 pytestmark = pytest.mark.xdist_group("ray_study")
-VARIANTS = "NC,VMC"  # two of the four keep the three runs below inside the test budget
 MODEL_KEYS = {"NLL", "NLL_sd", "ADE", "ADE_sd", "FDE", "FDE_sd", "agreement", "features", "population"}
 
 
 @pytest.fixture(scope="module")
-def data(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
-    d = tmp_path_factory.mktemp("study_data")
-    return random_crossings(d / "main.csv", 6, 0), random_crossings(d / "other.csv", 4, 1)
+def data(smoke_study: SmokeStudy) -> tuple[Path, Path]:
+    return smoke_study.main, smoke_study.other
+
+
+@pytest.fixture(scope="module")
+def local_run(smoke_study: SmokeStudy) -> Path:
+    """The uninterrupted reference: its own local runtime (ray.init num_cpus=2, no dashboard)."""
+    return smoke_study.out
 
 
 def _args(data: tuple[Path, Path], out: Path, *extra: str) -> list[str]:
-    return [sys.executable, "-m", "fitting.study", "--data", str(data[0]), "--variants", VARIANTS,
+    return [sys.executable, "-m", "fitting.study", "--data", str(data[0]), "--variants", "NC,VMC",
             "--profile", "smoke", "--eval-data", f"other={data[1]}", "--out", str(out), *extra]
 
 
@@ -42,15 +46,6 @@ def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
-
-
-@pytest.fixture(scope="module")
-def local_run(data: tuple[Path, Path], tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The uninterrupted reference: its own local runtime (ray.init num_cpus=2, no dashboard)."""
-    out = tmp_path_factory.mktemp("study_local") / "out"
-    r = subprocess.run([*_args(data, out), "--cpus", "2"], capture_output=True, text=True, timeout=600)
-    assert r.returncode == 0, r.stderr[-3000:]
-    return out
 
 
 @pytest.fixture(scope="module")
@@ -121,17 +116,12 @@ def test_smoke_results_have_every_key(local_run: Path) -> None:
     assert st["ray"]["cpus"] == 2
 
 
-def test_study_on_a_head_node_gives_the_local_results(data, head_node, local_run, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
-    out = tmp_path / "cluster"
-    r = subprocess.run([*_args(data, out), "--ray-address", head_node], capture_output=True, text=True,
-                       timeout=600)
-    assert r.returncode == 0, r.stderr[-3000:]
-    assert json.loads((out / "study.json").read_text())["ray"]["address"] == head_node
-    assert _results(out) == _results(local_run)
-
-
-def test_killed_driver_continues_to_the_uninterrupted_results(data, head_node, local_run,  # type: ignore[no-untyped-def]
-                                                              tmp_path: Path) -> None:
+def test_killed_driver_on_a_head_node_continues_to_the_local_results(data, head_node, local_run,  # type: ignore[no-untyped-def]
+                                                                     tmp_path: Path) -> None:
+    """A study on a head node started here, its driver SIGKILLed after two tasks, then run
+    again: the finished tasks are reused, the rest run on the head node, and the results
+    equal the uninterrupted local study's (a head node and a local runtime agree, and a
+    killed driver loses nothing)."""
     out = tmp_path / "killed"
     args = [*_args(data, out), "--ray-address", head_node]
     p = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -150,7 +140,7 @@ def test_killed_driver_continues_to_the_uninterrupted_results(data, head_node, l
     r = subprocess.run(args, capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-3000:]
     st = json.loads((out / "study.json").read_text())
-    assert st["invocations"] == 2
+    assert st["invocations"] == 2 and st["ray"]["address"] == head_node
     for tid, blob in before.items():
         assert st["tasks"][tid]["status"] == "reused", tid
         assert (tasks / tid / "task.json").read_bytes() == blob  # not run again

@@ -49,6 +49,13 @@ def _finite(a: np.ndarray) -> np.ndarray:
     return a[np.isfinite(a)]
 
 
+def _density(a: np.ndarray, bins: np.ndarray) -> np.ndarray:
+    """The histogram's density (zeros for no data, where ``np.histogram`` would give NaN)."""
+    if not len(a):
+        return np.zeros(len(bins) - 1)
+    return np.histogram(a, bins=bins, density=True)[0]
+
+
 def distributions(real: Mapping[str, np.ndarray], models: Mapping[str, Mapping[str, np.ndarray]],
                   scores: Mapping[str, Mapping[str, Mapping[str, float]]], features: Sequence[str],
                   path: Path) -> None:
@@ -64,9 +71,11 @@ def distributions(real: Mapping[str, np.ndarray], models: Mapping[str, Mapping[s
         for i, name in enumerate(names):
             ax = axes[i, j]
             m = np.clip(_finite(models[name][f]), bins[0], bins[-1])
-            ax.hist(np.clip(r, bins[0], bins[-1]), bins=bins, density=True, color=REAL_COLOUR,
-                    alpha=0.35, label="real")
-            ax.hist(m, bins=bins, density=True, histtype="step", color=MODEL_COLOUR, lw=1.5, label=name)
+            # one patch per histogram (stairs), not one per bar (hist): the figure has a panel
+            # per model and feature, and drawing bars was most of a smoke study's evaluation
+            ax.stairs(_density(np.clip(r, bins[0], bins[-1]), bins), bins, fill=True, color=REAL_COLOUR,
+                      alpha=0.35, label="real")
+            ax.stairs(_density(m, bins), bins, color=MODEL_COLOUR, lw=1.5, label=name)
             s = scores.get(name, {}).get(f, {})
             ax.text(0.97, 0.95, f"KS={s.get('KS', np.nan):.2f}\nNLL={s.get('NLL', np.nan):.2f}",
                     transform=ax.transAxes, ha="right", va="top", fontsize=7)
