@@ -77,7 +77,7 @@ def _median_time(fn: Callable[[], object], n: int, clock: Callable[[], float] = 
 
 def plain_loop(policy, variant, pop, segments, repeats, seed, cfg) -> list[np.ndarray]:
     """The reference: one CrossingEnv episode after another, batch-1 inference."""
-    from fitting.evaluation.rollout import episode_seeds
+    from fitting.evaluation.rollout_seeds import episode_seeds
 
     seeds = episode_seeds(seed, len(segments) * repeats)
     env = CrossingEnv(variant, config=cfg, population=pop)

@@ -227,9 +227,9 @@ def test_segments_of_a_pair_share_the_individual_of_each_repeat(monkeypatch: pyt
 
 
 def test_after_its_last_live_sample_an_agent_moves_on_at_its_last_velocity() -> None:
-    """``_continue_at_constant_velocity``: the samples after an agent left (and not frozen)
+    """``continue_at_constant_velocity``: the samples after an agent left (and not frozen)
     continue along its last heading at its last speed; live and frozen samples are kept."""
-    from fitting.evaluation.rollout import _continue_at_constant_velocity
+    from fitting.evaluation.continuation import continue_at_constant_velocity
 
     g = np.random.default_rng(0)
     m, t, dt = 40, 21, 0.1
@@ -238,7 +238,7 @@ def test_after_its_last_live_sample_an_agent_moves_on_at_its_last_velocity() -> 
     live = np.arange(t)[None, :] < end[:, None]
     frozen = g.random((m, t)) < 0.1
     before = [v.copy() for v in (x, y, sp, hd)]
-    _continue_at_constant_velocity(x, y, sp, hd, live, frozen, dt)
+    continue_at_constant_velocity(x, y, sp, hd, live, frozen, dt)
     done = ~live & ~frozen
     for v, v0 in zip((x, y, sp, hd), before, strict=True):
         assert np.array_equal(v[~done], v0[~done])
@@ -252,7 +252,7 @@ def test_after_its_last_live_sample_an_agent_moves_on_at_its_last_velocity() -> 
         assert np.all(sp[r, ks] == s0) and np.all(hd[r, ks] == h0)
     vx = g.normal(0, 5, (m, t))  # the vehicle (no heading): along -x
     v0 = vx.copy()
-    _continue_at_constant_velocity(vx, None, sp, None, live, frozen, dt)  # type: ignore[arg-type]
+    continue_at_constant_velocity(vx, None, sp, None, live, frozen, dt)  # type: ignore[arg-type]
     r = int(np.nonzero(done.any(axis=1))[0][0])
     k0, ks = max(int(end[r]) - 1, 0), np.nonzero(done[r])[0]
     np.testing.assert_allclose(vx[r, ks], v0[r, k0] - sp[r, k0] * (ks - k0) * dt, atol=1e-12)

@@ -11,7 +11,8 @@ from collections.abc import Mapping, Sequence
 from typing import Any, NamedTuple
 
 from data.derived.pair_sim import sim_config_for
-from fitting.evaluation.rollout import Rollouts, check_dt, rollout, split_segments
+from fitting.evaluation.rollout import check_dt, rollout, split_segments
+from fitting.evaluation.rollout_record import Rollouts
 from fitting.measures.features import FEATURES, compute_features, states_from_pairs
 from fitting.measures.metrics import RealReference, composite, feature_nll, reverse_nll
 from pedmujoco.envs.policy import JointPolicy

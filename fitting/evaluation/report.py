@@ -14,7 +14,8 @@ from data.derived.pair_sim import sim_config_for
 from data.derived.splits import Segment
 from fitting.evaluation import figures
 from fitting.evaluation.models import EvaluationError, ModelSpec
-from fitting.evaluation.rollout import Rollouts, full_segments, replay, rollout
+from fitting.evaluation.rollout import full_segments, replay, rollout
+from fitting.evaluation.rollout_record import Rollouts
 from fitting.measures.features import FEATURES, KEY_FEATURES, compute_features, states_from_pairs
 from fitting.measures.metrics import (
     OUTCOMES,

@@ -36,16 +36,18 @@ data set's geometry (``InteractionSet.site``).
 
 After an agent reaches its goal the simulator stops moving it; the real agent keeps
 going. So that both cover the real horizon, a finished agent is continued at its
-last velocity (``continue_after_goal``); a collision freezes both. The flags
-``ped_live``/``veh_live`` say which samples were simulated.
+last velocity (``continue_after_goal``, :mod:`fitting.evaluation.continuation`); a
+collision freezes both. The flags ``ped_live``/``veh_live`` say which samples were
+simulated.
+
+This module is the loop and its checks; the record it returns is
+:mod:`fitting.evaluation.rollout_record`, the seeds, streams and seeded sampling
+:mod:`fitting.evaluation.rollout_seeds`.
 """
 
 from __future__ import annotations
 
-from collections import OrderedDict
-from collections.abc import Iterator, Sequence
-from contextlib import contextmanager
-from dataclasses import dataclass
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -53,12 +55,14 @@ import numpy as np
 from data.derived.pair_sim import sim_config_for
 from data.derived.splits import Segment, whole_pairs
 from data.derived.splits import segments as data_segments
+from fitting.evaluation.continuation import continue_at_constant_velocity
+from fitting.evaluation.rollout_record import Rollouts
+from fitting.evaluation.rollout_seeds import episode_seeds, episode_streams, seeded_policy_sampling
 from fitting.measures.features import States, states_from_pairs
 from pedmujoco.envs.policy import JointPolicy
 from pedmujoco.humans.params import Population
 from pedmujoco.sim.batch import BatchSim, SimConfig
 from pedmujoco.sim.batch_reset import reset_many
-from pedmujoco.sim.draw_streams import EpisodeStreams
 from pedmujoco.task.variants import Variant, get_variant
 
 _DT_TOL = 1e-9  # s
@@ -80,54 +84,6 @@ def split_segments(data: Any, seg_s: float = 2.0) -> list[Segment]:
     return out
 
 
-@dataclass(frozen=True)
-class Rollouts:
-    """Simulated (or replayed) trajectories, row m = segment ``segment[m]``, repeat ``repeat[m]``."""
-
-    states: States  # (M, T) trajectories, NaN past each row's length
-    segment: np.ndarray  # (M,) int, index into ``segments``
-    repeat: np.ndarray  # (M,) int
-    segments: list[Segment]
-    gaze: np.ndarray  # (M, T) rad, relative to the body (0 without acuity)
-    veh_target: np.ndarray  # (M, T) m/s^2, the driver's target acceleration
-    veh_accel_sim: np.ndarray  # (M, T) m/s^2, the vehicle's actual acceleration
-    ped_live: np.ndarray  # (M, T) bool, the pedestrian was simulated (not yet at goal)
-    veh_live: np.ndarray  # (M, T) bool
-    collided: np.ndarray  # (M,) bool
-    seeds: np.ndarray  # (M,) episode seeds (replay: -1)
-    population: Population | None
-    variant: str
-
-    @property
-    def n(self) -> int:
-        return len(self.segment)
-
-    def real_states(self) -> States:
-        """The real trajectories, one row per segment."""
-        return states_from_pairs(self.segments)
-
-
-_STREAMS: OrderedDict[tuple[bytes, int], EpisodeStreams] = OrderedDict()
-_STREAMS_KEPT = 4  # objectives in use at once (a fit's, a fold's validation, ...): ~1 MB each
-
-
-def _streams(seeds: np.ndarray, n_steps: int) -> EpisodeStreams:
-    """The episode streams of these seeds, drawn once and kept for the next calls."""
-    key = (seeds.tobytes(), int(n_steps))
-    if key in _STREAMS:
-        _STREAMS.move_to_end(key)
-        return _STREAMS[key]
-    st = _STREAMS[key] = EpisodeStreams(seeds, n_steps)
-    while len(_STREAMS) > _STREAMS_KEPT:
-        _STREAMS.popitem(last=False)
-    return st
-
-
-def episode_seeds(seed: int, n: int) -> np.ndarray:
-    """``n`` independent 32-bit episode seeds derived from one seed."""
-    return np.random.SeedSequence(seed).generate_state(n).astype(np.int64)
-
-
 def check_dt(policy: JointPolicy, segments: Sequence[Segment], what: str = "policy") -> float:
     """The pairs' sampling step must equal the policy's control step; raise otherwise."""
     dt = float(policy.dt)
@@ -137,57 +93,6 @@ def check_dt(policy: JointPolicy, segments: Sequence[Segment], what: str = "poli
                 f"pair {s.pair_id}: dt {s.dt} s differs from the {what}'s control step "
                 f"{dt} s; resample the data or use a policy trained at this dt")
     return dt
-
-
-def _continue_at_constant_velocity(x: np.ndarray, y: np.ndarray, speed: np.ndarray,
-                                   heading: np.ndarray | None, live: np.ndarray, frozen: np.ndarray,
-                                   dt: float) -> None:
-    """In place: samples after the agent's last live sample move at its last velocity.
-
-    ``heading=None`` means the agent moves along -x (the vehicle)."""
-    m, t = x.shape
-    done = ~live & ~frozen
-    rows = np.nonzero(done.any(axis=1))[0]
-    if not len(rows):
-        return
-    # All rows at once, each element's arithmetic as a row-by-row loop would do it (the
-    # trigonometry per row, as scalars: numpy's vector sin may round differently).
-    k0 = np.maximum(np.argmax(~live[rows], axis=1) - 1, 0)  # last live sample of each row
-    d = done[rows]
-    tau = (np.arange(t)[None, :] - k0[:, None]) * dt
-    s0 = speed[rows, k0]
-    if heading is None:
-        x[rows] = np.where(d, x[rows, k0][:, None] - s0[:, None] * tau, x[rows])
-    else:
-        h0 = heading[rows, k0]
-        sin = np.array([np.sin(h) for h in h0.tolist()])
-        cos = np.array([np.cos(h) for h in h0.tolist()])
-        x[rows] = np.where(d, x[rows, k0][:, None] + (s0 * sin)[:, None] * tau, x[rows])
-        y[rows] = np.where(d, y[rows, k0][:, None] + (s0 * cos)[:, None] * tau, y[rows])
-        heading[rows] = np.where(d, h0[:, None], heading[rows])
-    speed[rows] = np.where(d, s0[:, None], speed[rows])
-
-
-@contextmanager
-def seeded_policy_sampling(seed: int) -> Iterator[None]:
-    """SB3 samples stochastic actions from torch's global generator. Fork it, seed the
-    fork from the rollout's seed, and restore the caller's state afterwards, so that a
-    stochastic evaluation is repeatable and leaves no trace in global state.
-
-    Also one torch thread meanwhile (the caller's count restored): the actors' matrices
-    are small (episodes x 64), and on 2 loaded cores torch's 2 intra-op threads spun in
-    them; one fitting objective on the 89 DUT pairs took 4.0 s instead of 0.35 s
-    (docs/fitting.md "Speed")."""
-    import torch  # deferred: ~1 s to import, and only SB3 (stochastic) policies need it
-
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        with torch.random.fork_rng(devices=[]):
-            torch.manual_seed(int(seed))
-            yield
-    finally:
-        torch.set_num_threads(threads)
 
 
 def rollout(
@@ -238,7 +143,7 @@ def rollout(
     # = draw_episode(default_rng(seed_i), ..., population, start_i) for each, bit for bit; the
     # streams of a (seed, episodes, steps) are drawn once (a fit's every point reuses them).
     starts = [segments[k].start_state() for k in seg_idx.tolist()]
-    episodes = _streams(seeds, cfg.max_steps).draws(population, starts)
+    episodes = episode_streams(seeds, cfg.max_steps).draws(population, starts)
     # The paper: the 2 s segments of a pair share the drawn non-policy parameter values.
     # Repeat r of every segment of a pair takes the individual drawn for repeat r of the
     # pair's first segment here; its own noise and belief draws are kept.
@@ -280,9 +185,9 @@ def rollout(
     collided = sim.collided.copy()
     if continue_after_goal:
         frozen = np.broadcast_to(collided[:, None], (m, t))
-        _continue_at_constant_velocity(rec["ped_x"], rec["ped_y"], rec["ped_speed"], rec["ped_heading"],
+        continue_at_constant_velocity(rec["ped_x"], rec["ped_y"], rec["ped_speed"], rec["ped_heading"],
                                        ped_live, frozen, dt)
-        _continue_at_constant_velocity(rec["veh_x"], rec["veh_y"], rec["veh_speed"], None,
+        continue_at_constant_velocity(rec["veh_x"], rec["veh_y"], rec["veh_speed"], None,
                                        veh_live, frozen, dt)
     length = n_steps[seg_idx] + 1
     pad = np.arange(t)[None, :] >= length[:, None]

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from data.derived.start_extent import describe, outside_extent
-from fitting.evaluation.rollout import seeded_policy_sampling
+from fitting.evaluation.rollout_seeds import seeded_policy_sampling
 from pedmujoco.envs.policy import JointPolicy
 from pedmujoco.envs.scripted import ConstantSpeed
 from pedmujoco.humans.params import Population
