@@ -19,7 +19,8 @@ from pedmujoco.envs.env import PED, VEH
 from tests.test_reliability_training import assert_same_models, cli_args, launch, tiny, wait_for
 from training.runfolder.run_dir import RunError
 from training.sac.launch import resume_run, start_run
-from training.sac.learners import ProcessLearner, global_rng, learner_stream
+from training.sac.learner_process import ProcessLearner
+from training.sac.learner_rng import global_rng, learner_stream
 from training.settings.config import BEFORE_ISSUE_16, LEGACY, TrainConfig
 
 

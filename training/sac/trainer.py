@@ -37,14 +37,9 @@ from training.runfolder.checkpoint import RECENT, load_checkpoint, save_checkpoi
 from training.runfolder.run_dir import AGENTS
 from training.runfolder.site import Site
 from training.sac.evaluation import evaluate_policy_batch
-from training.sac.learners import (
-    Learner,
-    LocalLearner,
-    ProcessLearner,
-    learner_stream,
-    start_processes,
-    stop_processes,
-)
+from training.sac.learner_process import ProcessLearner
+from training.sac.learner_rng import learner_stream
+from training.sac.learners import Learner, LocalLearner, start_processes, stop_processes
 from training.sac.outputs import EVAL_FIELDS, PROGRESS_FIELDS, plot_reward_curve, write_csv
 from training.sac.schedules import EveryMinutes, EveryNSteps, Schedule, StopAfterMinutes, first_stop
 from training.sac.tb_log import TensorBoardLog

@@ -23,7 +23,7 @@ from training.settings.time_preference import check_time_preference
 ADAMS = ("fused", "foreach", "loop")
 """The values of ``TrainConfig.adam``."""
 LEARNER_RNGS = ("own", "shared")
-"""The values of ``TrainConfig.learner_rng`` (training.sac.learners)."""
+"""The values of ``TrainConfig.learner_rng`` (training.sac.learner_rng)."""
 LEGACY: dict[str, Any] = {"learner_processes": 1, "learner_rng": "shared", "adam": "loop",
                           "time_preference": "discounted"}
 """How runs saved without these settings trained (so they resume as they ran); also the
@@ -100,7 +100,7 @@ class TrainConfig:
     learner_rng: str = "own"
     """'own' = each learner draws its minibatches and its actions from its own random stream
     (needed by learner_processes 2); 'shared' = both use the process's global generators, as
-    runs made before this setting did (training.sac.learners)."""
+    runs made before this setting did (training.sac.learner_rng)."""
     adam: str = "fused"
     """torch's Adam implementation for actor and critics: 'fused' (one kernel per step, about
     10% faster per gradient step here), 'foreach' or 'loop' (torch's CPU default, the runs
