@@ -9,6 +9,12 @@ trained by their own ``SAC.train()`` in the same loop: no SAC code here, no froz
 phases, no repeated ``learn()`` calls (which would reset SB3's state). What happens
 every N steps (log, rerun, evaluation, checkpoint) and when the loop stops are the
 objects of :mod:`training.sac.schedules`.
+
+This module is the loop: its state, the training calls, the schedules, the checkpoints
+and the stop at a safe point. The batched step is :mod:`training.sac.collect`
+(``Trainer.step``), what the loop reports :mod:`training.sac.reporting`; both are
+bases of :class:`Trainer`, so every method and attribute stays the trainer's (the
+checkpoint and the tests read them there).
 """
 
 from __future__ import annotations
@@ -26,38 +32,23 @@ import torch
 from tqdm import tqdm
 
 from pedmujoco.envs.env import PED, VEH
-from pedmujoco.envs.episode import run_episode
-from pedmujoco.sim.batch import BatchSim, EpisodeDraws, draw_episode
+from pedmujoco.sim.batch import BatchSim
 from pedmujoco.task.variants import get_variant
-from pedmujoco.views.record import record_rollouts
 from pedmujoco.world.scene import CrossingScene
-from training.loader import SACJointPolicy
 from training.runfolder.agents import agent_spaces, make_model
 from training.runfolder.checkpoint import RECENT, load_checkpoint, save_checkpoint
 from training.runfolder.run_dir import AGENTS
 from training.runfolder.site import Site
-from training.sac.evaluation import evaluate_policy_batch
-from training.sac.learner_process import ProcessLearner
 from training.sac.learner_rng import learner_stream
 from training.sac.learners import Learner, LocalLearner, start_processes, stop_processes
-from training.sac.outputs import EVAL_FIELDS, PROGRESS_FIELDS, plot_reward_curve, write_csv
+from training.sac.reporting import Reporting
 from training.sac.schedules import EveryMinutes, EveryNSteps, Schedule, StopAfterMinutes, first_stop
 from training.sac.tb_log import TensorBoardLog
+from training.sac.timers import Timers
 from training.settings.config import TrainConfig
-from training.settings.time_preference import step_rewards, truncation_is_terminal
 
 
-class Timers:
-    """Wall-clock per phase of the loop (the profile the benchmark reports), seconds."""
-
-    def __init__(self) -> None:
-        self.t: dict[str, float] = {}
-
-    def add(self, name: str, dt: float) -> None:
-        self.t[name] = self.t.get(name, 0.0) + dt
-
-
-class Trainer:
+class Trainer(Reporting):
     """The collection-and-training loop over N parallel joint episodes."""
 
     def __init__(self, cfg: TrainConfig, out: Path, site: Site, resume: bool = False,
@@ -120,101 +111,7 @@ class Trainer:
         self.tb.attach(self.models)
         self.obs = dict(zip(AGENTS, self.sim.observe(), strict=True))
 
-    # --- models --------------------------------------------------------------------
-    def grad_steps(self) -> int:
-        return int(self.models[PED]._n_updates)
-
-    # --- episodes ------------------------------------------------------------------
-    def _draw(self, rng: np.random.Generator) -> EpisodeDraws:
-        return draw_episode(rng, self.site.sampler, self.site.sim_cfg.max_steps)
-
-    def _reset_slot(self, i: int) -> None:
-        seed = int(self.master.integers(2**63))
-        self.sim.reset_one(i, self._draw(np.random.default_rng(seed)))
-        for a in AGENTS:
-            self.ret[a][i] = 0.0
-            self.goal_step[a][i] = -1
-
-    def _make_eval_draws(self) -> list[EpisodeDraws]:
-        """Fixed start states for every evaluation, from a stream no training episode uses."""
-        rng = np.random.default_rng([self.cfg.seed, 2])
-        return [self._draw(np.random.default_rng(int(rng.integers(2**63))))
-                for _ in range(self.cfg.eval_episodes)]
-
-    # --- acting --------------------------------------------------------------------
-    def _scaled_actions(self, agent: str, obs: np.ndarray, deterministic: bool) -> np.ndarray:
-        """Actions in SB3's [-1, 1] space (what the replay buffer stores)."""
-        with torch.no_grad():
-            t = torch.as_tensor(obs, dtype=torch.float32)
-            return self.models[agent].actor(t, deterministic=deterministic).numpy().astype(np.float64)
-
-    def _physical(self, agent: str, scaled: np.ndarray) -> np.ndarray:
-        return self.models[agent].policy.unscale_action(scaled)
-
-    # --- one batched step -----------------------------------------------------------
-    def step(self) -> None:
-        sim, cfg = self.sim, self.cfg
-        t0 = time.perf_counter()
-        live = ~sim.ended
-        was_live = {PED: live & ~sim.ped.done, VEH: live & ~sim.veh.done}
-        scaled: dict[str, np.ndarray] = {}
-        for a in AGENTS:
-            dim = self.spaces[a][1].shape[0]
-            if self.env_steps < cfg.learning_starts:
-                scaled[a] = self.warmup_rng.uniform(-1.0, 1.0, (cfg.n_envs, dim))
-            else:
-                scaled[a] = self._scaled_actions(a, self.obs[a], deterministic=False)
-        t1 = time.perf_counter()
-        info = sim.step(self._physical(PED, scaled[PED]), self._physical(VEH, scaled[VEH]))
-        nxt = dict(zip(AGENTS, sim.observe(), strict=True))
-        t2 = time.perf_counter()
-        rewards = dict(zip(AGENTS, step_rewards(cfg.time_preference, cfg.gamma, sim.steps, info),
-                           strict=True))  # what the learners store; the logged returns stay the env's
-        dones = {PED: info.ped_done, VEH: info.veh_done}
-        cut_ends = truncation_is_terminal(cfg.time_preference)
-        for a in AGENTS:
-            # Terminal (no bootstrap) when the agent left for a goal or a collision; a time-limit
-            # truncation keeps bootstrapping, as SB3's TimeLimit handling does, unless the
-            # objective makes the time limit part of the task (training.settings.time_preference).
-            terminal = dones[a] if cut_ends else dones[a] & ~info.truncated
-            for i in np.flatnonzero(was_live[a]):
-                self.learners[a].add(self.obs[a][i], nxt[a][i], scaled[a][i], rewards[a][i], terminal[i])
-            self.ret[a] += np.where(was_live[a], info.ped_reward if a == PED else info.veh_reward, 0.0)
-        self.tb.add_step(info, was_live)
-        t3 = time.perf_counter()
-        now = self.sim.steps
-        for a, arrived in ((PED, sim.ped.done & ~sim.collided), (VEH, sim.veh.done & ~sim.collided)):
-            newly = arrived & (self.goal_step[a] < 0)
-            self.goal_step[a][newly] = now[newly]
-        for slot in np.flatnonzero(info.ended).tolist():
-            self._record_episode(slot)
-            self.tb.end_episode(slot)
-            self._reset_slot(slot)
-        if info.ended.any():
-            o_ped, o_veh = sim.observe()
-            nxt = {PED: o_ped, VEH: o_veh}
-        self.obs = nxt
-        self.env_steps += cfg.n_envs
-        t4 = time.perf_counter()
-        self.timers.add("act", t1 - t0)
-        self.timers.add("simulate", t2 - t1)
-        self.timers.add("replay_add", t3 - t2)
-        self.timers.add("episode_reset", t4 - t3)
-
-    def _record_episode(self, i: int) -> None:
-        s = self.sim
-        gp, gv = self.goal_step[PED][i], self.goal_step[VEH][i]
-        ep = {
-            "ped_return": float(self.ret[PED][i]), "veh_return": float(self.ret[VEH][i]),
-            "success": float(gp >= 0 and gv >= 0 and not s.collided[i]),
-            "collision": float(s.collided[i]),
-            "ped_first": float(gp >= 0 and (gv < 0 or gp < gv)),
-            "veh_first": float(gv >= 0 and (gp < 0 or gv < gp)),
-        }
-        self.recent.append(ep)
-        self.window.append(ep)
-        self.episodes += 1
-
+    # --- training -------------------------------------------------------------------
     def train(self) -> None:
         """Both models' ``SAC.train()``: a learner in a process of its own starts first, so it
         trains while this process trains the other (training.sac.learners)."""
@@ -226,65 +123,6 @@ class Trainer:
         for a in order:
             self.learners[a].finish_train()
         self.timers.add("gradient", time.perf_counter() - t0)
-
-    # --- evaluation -----------------------------------------------------------------
-    def evaluate(self) -> dict[str, Any]:
-        """Deterministic actions on the fixed evaluation start states, all at once."""
-        t0 = time.perf_counter()
-        row = evaluate_policy_batch(self.eval_sim, self._eval_draws,
-                                    lambda a, o: self._physical(a, self._scaled_actions(a, o, True)))
-        row.update(env_steps=self.env_steps, wall_s=self.wall_now(), cpu_s=self.cpu_now(),
-                   grad_steps=self.grad_steps())
-        self.eval_rows.append(row)
-        write_csv(self.out / "eval.csv", EVAL_FIELDS, self.eval_rows)
-        self.tb.log_eval(self.models, row, self.env_steps)
-        self.timers.add("evaluate", time.perf_counter() - t0)
-        return row
-
-    def record_rerun(self) -> Path:
-        """Deterministic rollouts of the current policies, as a rerun recording (pedmujoco.views.record)."""
-        t0 = time.perf_counter()
-        pol = SACJointPolicy(self.models[PED], self.models[VEH], self.variant, self.site.sim_cfg,
-                             self.out, {})
-        traces = [run_episode(pol, seed=k, start_state=self._eval_draws[k].start,
-                              config=self.site.sim_cfg)
-                  for k in range(min(self.cfg.rerun_rollouts, len(self._eval_draws)))]
-        path = record_rollouts(traces, self.out / "rerun" / f"step_{self.env_steps:09d}.rrd",
-                               recording_name=f"{self.cfg.variant} seed {self.cfg.seed} "
-                                              f"step {self.env_steps}")
-        self.timers.add("rerun", time.perf_counter() - t0)
-        return path
-
-    # --- logging --------------------------------------------------------------------
-    def wall_now(self) -> float:
-        return self.wall_s + (time.perf_counter() - self._t_start)
-
-    def cpu_now(self) -> float:
-        """CPU seconds of the run: this process's and, during run(), its learner processes'."""
-        remote = sum(lr.cpu_s for lr in self.learners.values() if isinstance(lr, ProcessLearner))
-        return self.cpu_s + (time.process_time() - self._c_start) + remote
-
-    def log_row(self) -> None:
-        w = self.window or list(self.recent)
-        mean = lambda k: float(np.mean([e[k] for e in w])) if w else float("nan")  # noqa: E731
-        row = {"env_steps": self.env_steps, "wall_s": self.wall_now(), "cpu_s": self.cpu_now(),
-               "episodes": self.episodes,
-               "grad_steps": self.grad_steps(), "ped_return": mean("ped_return"),
-               "veh_return": mean("veh_return"), "success_rate": mean("success"),
-               "collision_rate": mean("collision"), "ped_first": mean("ped_first"),
-               "veh_first": mean("veh_first"), "window_episodes": len(self.window)}
-        self.progress_rows.append(row)
-        self.window = []
-        self.tb.log(self.models, row, self.env_steps)
-        write_csv(self.out / "progress.csv", PROGRESS_FIELDS, self.progress_rows)
-
-    def write_outputs(self) -> None:
-        write_csv(self.out / "progress.csv", PROGRESS_FIELDS, self.progress_rows)
-        write_csv(self.out / "eval.csv", EVAL_FIELDS, self.eval_rows)
-        plot_reward_curve(self.out / "reward_curve.png", self.progress_rows, self.eval_rows,
-                          title=f"{self.cfg.variant}, seed {self.cfg.seed}")
-        for a in AGENTS:
-            self.learners[a].save_model(self.out / f"{a}.zip")
 
     # --- checkpoints ----------------------------------------------------------------
     def save_checkpoint(self) -> None:
