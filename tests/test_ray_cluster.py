@@ -21,7 +21,7 @@ from pathlib import Path
 
 import pytest
 
-from fitting.study import run as study
+from fitting.study import graph
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
 import ray_cluster  # noqa: E402
@@ -35,10 +35,10 @@ def _publish(tasks: Path, tid: str) -> None:
 def test_a_task_published_on_another_nodes_disk_fails_naming_out(tmp_path: Path, monkeypatch) -> None:  # type: ignore[no-untyped-def]
     """Before: the task was 'done', its dependants failed elsewhere with '... is not a folder'
     and the report ended in exit 2, 'No such file or directory: .../progress.csv'."""
-    monkeypatch.setattr(study, "VISIBLE_S", 0.3)
+    monkeypatch.setattr(graph, "VISIBLE_S", 0.3)
     t0 = time.monotonic()
     with pytest.raises(FileNotFoundError) as e:
-        study._published_here(tmp_path, "train-VMC-s0", {"host": "node2", "pid": 77})
+        graph._published_here(tmp_path, "train-VMC-s0", {"host": "node2", "pid": 77})
     msg = str(e.value)
     assert "--out must be on storage that every Ray node shares" in msg
     assert "node2" in msg and str(tmp_path / "train-VMC-s0") in msg
@@ -46,13 +46,13 @@ def test_a_task_published_on_another_nodes_disk_fails_naming_out(tmp_path: Path,
 
 
 def test_a_published_folder_that_shows_late_is_waited_for(tmp_path: Path, monkeypatch) -> None:  # type: ignore[no-untyped-def]
-    monkeypatch.setattr(study, "VISIBLE_S", 10.0)
+    monkeypatch.setattr(graph, "VISIBLE_S", 10.0)
     _publish(tmp_path, "bc-s0")
-    study._published_here(tmp_path, "bc-s0", {})  # there: returns at once
+    graph._published_here(tmp_path, "bc-s0", {})  # there: returns at once
     th = threading.Timer(0.6, _publish, (tmp_path, "fit-NC-s0"))
     th.start()
     t0 = time.monotonic()
-    study._published_here(tmp_path, "fit-NC-s0", {})  # appears after 0.6 s (NFS attribute cache)
+    graph._published_here(tmp_path, "fit-NC-s0", {})  # appears after 0.6 s (NFS attribute cache)
     assert 0.5 < time.monotonic() - t0 < 5
     th.join()
 

@@ -73,7 +73,7 @@ def no_ray(monkeypatch: pytest.MonkeyPatch) -> None:
     """An in-process call must be refused before a Ray runtime would start."""
     def refuse(*a: Any, **k: Any) -> bool:
         raise AssertionError("Ray was started: the input was not refused first")
-    monkeypatch.setattr(study, "_init_ray", refuse)
+    monkeypatch.setattr(study, "init_ray", refuse)
 
 
 def _refused(argv: list[str], capsys: pytest.CaptureFixture[str], where: Path, *words: str) -> str:

@@ -164,7 +164,7 @@ def test_a_failing_task_is_retried_reported_and_its_dependants_skipped(head_node
     """Data sampled at 0.2 s: training (start states only) and BC (at the data's dt) work,
     but no 0.1 s policy can be fitted to it: each fit fails on every attempt, the
     evaluation and the scoring that need the fits are skipped, the rest finishes."""
-    from fitting.study.run import TASK_RETRIES
+    from fitting.study.graph import TASK_RETRIES
 
     coarse = random_crossings(tmp_path / "coarse.csv", 8, 2, dt=0.2)
     out = tmp_path / "fail"
