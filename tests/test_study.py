@@ -401,7 +401,7 @@ def test_the_report_shows_every_training_runs_final_success(local_run: Path) -> 
     REPORT.md marks each run below 0.9 as unconverged (the smoke runs are: 600 steps)."""
     import csv
 
-    from fitting.study.report import CONVERGED
+    from fitting.study.results import CONVERGED
 
     res = json.loads((local_run / "results.json").read_text())
     report = (local_run / "REPORT.md").read_text()
