@@ -19,7 +19,8 @@ from pathlib import Path
 
 import pytest
 
-from fitting.study.publish import BC_FILES, FIT_FILES, RUN_FILES, main
+from fitting.study.publish import main
+from fitting.study.publish_checks import BC_FILES, FIT_FILES, RUN_FILES
 
 ROOT = Path(__file__).resolve().parents[1]
 VARIANTS, SEEDS = ["NC", "VMC"], [0, 1]
