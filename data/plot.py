@@ -20,7 +20,7 @@ import matplotlib
 import numpy as np
 
 from data.canonical.load import Pair, load_set
-from data.readers import dut
+from data.readers import dut_frame, dut_read
 from pedmujoco.tools.destinations import check_writable
 
 matplotlib.use("Agg")  # files only; never a display
@@ -62,7 +62,7 @@ PixelMap = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
 
 
 class _ClipView(NamedTuple):
-    site: dut.DutSite
+    site: dut_frame.DutSite
     clip: int
     off: tuple[float, float]  # m, the offset the extraction used
     ratio: float  # pixels per metre
@@ -72,17 +72,17 @@ class _ClipView(NamedTuple):
 
 def _clip_view(p: Pair, root: str | None) -> _ClipView | None:
     try:
-        r = dut.resolve_root(root)
+        r = dut_read.resolve_root(root)
     except FileNotFoundError:
         return None
-    site = dut.load_site()
+    site = dut_frame.load_site()
     clip = int(str(p.meta["clip"]).removeprefix("dut"))
-    fmap = dut.frame_from_meta(site, p.meta)
+    fmap = dut_frame.frame_from_meta(site, p.meta)
     # the offset the extraction used: estimated (recorded in the pair) or annotated
     est = p.meta.get("offset_estimated_m")
     off = (float(est[0]), float(est[1])) if est is not None else site.offsets[clip]
-    ratio = dut.ratio(r, clip)
-    im = plt.imread(dut.clip_files(r, clip)["background"])
+    ratio = dut_read.ratio(r, clip)
+    im = plt.imread(dut_read.clip_files(r, clip)["background"])
     a = np.asarray(fmap.A)
 
     def to_px(xf: np.ndarray, yf: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

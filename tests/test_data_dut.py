@@ -10,10 +10,10 @@ import pytest
 
 from data.canonical.load import DataFormatError, load_set
 from data.extract import extract_pairs
-from data.readers import dut
+from data.readers import dut, dut_frame, dut_offset, dut_read
 
 try:
-    ROOT: Path | None = dut.resolve_root()
+    ROOT: Path | None = dut_read.resolve_root()
 except FileNotFoundError:
     ROOT = None
 needs_dut = pytest.mark.skipif(ROOT is None, reason="DUT data not found")
@@ -29,7 +29,7 @@ def relaxed(clips):  # type: ignore[no-untyped-def]
     return extract_pairs(clips, strict=False)
 
 
-def _meets(site: dut.DutSite, c, veh) -> bool:  # type: ignore[no-untyped-def]
+def _meets(site: dut_frame.DutSite, c, veh) -> bool:  # type: ignore[no-untyped-def]
     """Independent check in image metres: some crossing pedestrian passes the
     vehicle's lane centre on the zebra while the vehicle is still before the zebra,
     driving in its lane for the 3 s before (a vehicle turning in from the cross road,
@@ -59,7 +59,7 @@ def _meets(site: dut.DutSite, c, veh) -> bool:  # type: ignore[no-untyped-def]
 
 @needs_dut
 def test_every_moving_vehicle_meeting_a_pedestrian_gives_a_pair(clips, relaxed) -> None:  # type: ignore[no-untyped-def]
-    site = dut.load_site()
+    site = dut_frame.load_site()
     got = {(p.meta["clip"], p.meta["veh_track_id"]) for p in relaxed.set}
     meeting = [(c.clip, v.track_id) for c in clips for v in c.vehs if _meets(site, c, v)]
     assert len(meeting) >= 4, meeting
@@ -96,9 +96,9 @@ def test_strict_is_a_subset_setting_and_counts_are_reported(clips, relaxed) -> N
 
 @needs_dut
 def test_offsets_match_the_images_and_the_parked_cars(clips) -> None:  # type: ignore[no-untyped-def]
-    site = dut.load_site()
+    site = dut_frame.load_site()
     for n in (1, 6, 10):
-        dx, dy, ncc = dut.estimate_offset(ROOT, n, site)
+        dx, dy, ncc = dut_offset.estimate_offset(ROOT, n, site)
         assert (dx, dy) == pytest.approx(site.offsets[n], abs=0.06)
         assert ncc > 0.6
     # independent of the images: the parked cars sit still across clips
@@ -124,11 +124,11 @@ def test_cli_and_plot(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
 
 
 def test_env_variable_and_missing_root(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setenv(dut.ENV_VAR, str(tmp_path))
+    monkeypatch.setenv(dut_read.ENV_VAR, str(tmp_path))
     with pytest.raises(FileNotFoundError, match=str(tmp_path)):
-        dut.resolve_root()
+        dut_read.resolve_root()
     (tmp_path / "trajectories_filtered").mkdir()
-    assert dut.resolve_root() == tmp_path.resolve()
+    assert dut_read.resolve_root() == tmp_path.resolve()
 
 
 PED_HEADER = "id,frame,label,x_est,y_est,vx_est,vy_est"
@@ -148,7 +148,7 @@ def test_raw_reader_names_file_row_column(tmp_path: Path, row: str, column: str,
     f.write_text("\n".join([PED_HEADER, "0,1,ped,5.0,7.0,1.0,0.0", "0,2,ped,5.04,7.0,1.0,0.0",
                             row]) + "\n")
     with pytest.raises(DataFormatError) as e:
-        dut.read_raw(f, "ped")
+        dut_read.read_raw(f, "ped")
     msg = str(e.value)
     assert str(f) in msg and "row 4" in msg and repr(column) in msg and match in msg
 
@@ -157,7 +157,7 @@ def test_raw_reader_missing_column(tmp_path: Path) -> None:
     f = tmp_path / "v.csv"
     f.write_text("id,frame,label,x_est,y_est,psi_est\n0,1,veh,1,2,0\n")
     with pytest.raises(DataFormatError, match=r"v\.csv: row 1, column 'vel_est'"):
-        dut.read_raw(f, "veh")
+        dut_read.read_raw(f, "veh")
 
 
 def test_resampling_to_dt() -> None:

@@ -7,11 +7,11 @@ from pathlib import Path
 import pytest
 
 from data import extract
-from data.readers import cqut_read, dut
+from data.readers import cqut_read, dut_read
 from data.readers.sources import CQUT, DUT
 
 
-@pytest.mark.parametrize("reader, source", [(dut, DUT), (cqut_read, CQUT)])
+@pytest.mark.parametrize("reader, source", [(dut_read, DUT), (cqut_read, CQUT)])
 def test_missing_default_folder_says_where_the_data_comes_from(
         reader, source, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:  # type: ignore[no-untyped-def]
     monkeypatch.delenv(reader.ENV_VAR, raising=False)
@@ -24,7 +24,7 @@ def test_missing_default_folder_says_where_the_data_comes_from(
         assert needed in msg, needed
 
 
-@pytest.mark.parametrize("reader, source", [(dut, DUT), (cqut_read, CQUT)])
+@pytest.mark.parametrize("reader, source", [(dut_read, DUT), (cqut_read, CQUT)])
 def test_env_var_pointing_nowhere_names_it_and_the_source(
         reader, source, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:  # type: ignore[no-untyped-def]
     nowhere = tmp_path / "nowhere"
@@ -38,8 +38,8 @@ def test_env_var_pointing_nowhere_names_it_and_the_source(
 
 def test_extract_cli_prints_it(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
                                capsys: pytest.CaptureFixture[str]) -> None:
-    monkeypatch.delenv(dut.ENV_VAR, raising=False)
-    monkeypatch.setattr(dut, "DEFAULT_ROOT", tmp_path / "missing")
+    monkeypatch.delenv(dut_read.ENV_VAR, raising=False)
+    monkeypatch.setattr(dut_read, "DEFAULT_ROOT", tmp_path / "missing")
     assert extract.main(["--source", "dut", "--out", str(tmp_path / "x.csv")]) == 2
     err = capsys.readouterr().err
     assert DUT.url in err and "--root" in err and not (tmp_path / "x.csv").exists()

@@ -18,11 +18,11 @@ from conftest import synthetic_pair, synthetic_set
 
 from data.canonical.load import DataFormatError, load_set, make_set, meta_path, write_set
 from data.extract import extract_pairs, main
-from data.readers import dut
+from data.readers import dut, dut_frame, dut_offset, dut_read
 from pedmujoco.tools import atomic
 
 try:
-    ROOT: Path | None = dut.resolve_root()
+    ROOT: Path | None = dut_read.resolve_root()
 except FileNotFoundError:
     ROOT = None
 needs_dut = pytest.mark.skipif(ROOT is None, reason="DUT data not found")
@@ -292,22 +292,22 @@ def test_duplicated_column_is_named(tmp_path: Path) -> None:
 @needs_dut
 def test_clip_without_annotated_offset_uses_the_estimate(tmp_path: Path) -> None:
     site_copy = tmp_path / "dut_site.txt"
-    text = dut.SITE_FILE.read_text()
+    text = dut_frame.SITE_FILE.read_text()
     site_copy.write_text("\n".join(ln for ln in text.splitlines()
                                    if not ln.startswith("offset_04")) + "\n")
-    site = dut.load_site(site_copy)
+    site = dut_frame.load_site(site_copy)
     assert 4 not in site.offsets
-    annotated = dut.load_site().offsets[4]
+    annotated = dut_frame.load_site().offsets[4]
     # with the shipped site file clip 4's annotation is used as it is, and nothing is recorded
-    assert dut.clip_offset(ROOT, 4, dut.load_site()) == (annotated, {})
-    with pytest.warns(dut.OffsetEstimatedWarning, match=r"no offset_04 for clip 4"):
+    assert dut_offset.clip_offset(ROOT, 4, dut_frame.load_site()) == (annotated, {})
+    with pytest.warns(dut_offset.OffsetEstimatedWarning, match=r"no offset_04 for clip 4"):
         clips = dut.load_clips(ROOT, clips=[4], site=site)
     res = extract_pairs(clips, strict=False)
     assert len(res.set) >= 1
     for p in res.set:
         est = p.meta["offset_estimated_m"]
         assert est == pytest.approx(annotated, abs=0.1)
-        assert p.meta["offset_ncc"] > dut.MIN_OFFSET_NCC
+        assert p.meta["offset_ncc"] > dut_offset.MIN_OFFSET_NCC
     # the tracks moved by the estimate, not by a default of zero
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # an annotated clip does not warn
@@ -318,11 +318,11 @@ def test_clip_without_annotated_offset_uses_the_estimate(tmp_path: Path) -> None
 
 
 def test_clip_without_offset_or_background_is_a_clear_error(tmp_path: Path) -> None:
-    site = dut.DutSite(9, (0.0, 1.0), 9.25, 6.5, 12.0, 13.3, 22.7, 10.8, 15.05, 19.3, 23.9,
+    site = dut_frame.DutSite(9, (0.0, 1.0), 9.25, 6.5, 12.0, 13.3, 22.7, 10.8, 15.05, 19.3, 23.9,
                        0.35, {9: (0.0, 0.0)}, path="my_site.txt")
     with pytest.raises(ValueError, match=r"my_site\.txt: no offset_14 for clip 14, and it "
                                          r"cannot be estimated: .*intersection_14_ratio"):
-        dut.clip_offset(tmp_path, 14, site)
+        dut_offset.clip_offset(tmp_path, 14, site)
 
 
 def test_unwritable_out_is_refused_before_any_work(tmp_path: Path, capsys, monkeypatch) -> None:  # type: ignore[no-untyped-def]
@@ -359,13 +359,13 @@ def test_pair_of_an_estimated_clip_can_be_plotted_on_its_background(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     from data import plot
 
-    site = dut.load_site()
+    site = dut_frame.load_site()
     site = dataclasses.replace(site, offsets={k: v for k, v in site.offsets.items() if k != 4})
-    with pytest.warns(dut.OffsetEstimatedWarning):
+    with pytest.warns(dut_offset.OffsetEstimatedWarning):
         res = extract_pairs(dut.load_clips(ROOT, clips=[4], site=site), strict=False)
     f = tmp_path / "est.csv"
     write_set(res.set, f)
-    monkeypatch.setattr(dut, "load_site", lambda *a, **k: site)  # the site the user has
+    monkeypatch.setattr(dut_frame, "load_site", lambda *a, **k: site)  # the site the user has
     fig = tmp_path / "p.png"
     assert plot.main([str(f), "--pair", res.set.pairs[0].pair_id, "--root", str(ROOT),
                       "--out", str(fig)]) == 0

@@ -29,7 +29,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from data.readers.dut import resolve_root
+from data.readers.dut_read import resolve_root
 from fitting.study import store as study_store
 from fitting.study.checks import (  # noqa: F401 - re-exported: the command's API
     FORMAT,
