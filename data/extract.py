@@ -5,8 +5,9 @@
 
 The destination is checked before any work (a folder, ``sub/`` or an unwritable place is
 refused), the stage counts are printed, and the set's two files are written as one unit.
-The pipeline itself is :mod:`data.extraction.pipeline`; its public names are re-exported here for
-the code written against this module.
+The pipeline itself is :mod:`data.extraction.pipeline` (its stages :mod:`data.extraction.stages`, a
+canonical set as input :mod:`data.extraction.canonical_input`); their public names are re-exported
+here for the code written against this module.
 """
 
 from __future__ import annotations
@@ -16,14 +17,9 @@ import sys
 from collections.abc import Sequence
 
 from data.canonical.load import check_set_destination, load_set, write_set
-from data.extraction.pipeline import (
-    ExtractionResult,
-    ExtractionSettings,
-    clips_from_set,
-    extract_pairs,
-    format_stages,
-    restore_canonical_identity,
-)
+from data.extraction.canonical_input import clips_from_set, restore_canonical_identity
+from data.extraction.pipeline import ExtractionResult, extract_pairs, format_stages
+from data.extraction.stages import ExtractionSettings
 from data.extraction.tracks import IDENTITY, Clip, FrameMap, Track
 from data.readers import cqut, dut
 
