@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from fitting.evaluation.objective import OBJECTIVES
-from fitting.measures.metrics import BOUNDED_FLOOR_BW, FeatureKDE, RealReference, feature_nll
+from fitting.measures.feature_kde import BOUNDED_FLOOR_BW, FeatureKDE
+from fitting.measures.metrics import RealReference, feature_nll
 
 
 def test_a_sample_far_outside_costs_exactly_the_floor() -> None:

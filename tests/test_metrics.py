@@ -5,18 +5,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from fitting.measures.feature_kde import FeatureKDE
 from fitting.measures.features import FEATURES, States, compute_features
 from fitting.measures.metrics import (
-    FeatureKDE,
     RealReference,
-    classify_outcomes,
     composite,
     displacement_errors,
     feature_nll,
     ks_statistics,
-    outcome_shares,
     reverse_nll,
 )
+from fitting.measures.outcomes import classify_outcomes, outcome_shares
 
 DT = 0.1  # s
 

@@ -36,7 +36,7 @@ class Objective:
     ``kind="reverse"`` the Waymo-style reverse NLL (``fitting.measures.metrics.reverse_nll``: real
     values under each segment's histogram of model samples), on the same segments, seeds
     and rollouts; ``kind="bounded"`` the forward NLL with the density floored a few bandwidths
-    past the real data (``fitting.measures.metrics.BOUNDED_FLOOR_BW``), so one far sample cannot
+    past the real data (``fitting.measures.feature_kde.BOUNDED_FLOOR_BW``), so one far sample cannot
     decide the composite. Why more than one: the forward NLL rewards a population that
     makes behaviour *less variable* and nearer the real mode; the recovery test (docs/fitting.md) shows
     the driver's low-pass w_veh pulled to its lower bound by it and recovered by the

@@ -17,16 +17,14 @@ from fitting.evaluation.models import EvaluationError, ModelSpec
 from fitting.evaluation.rollout import Rollouts, full_segments, replay, rollout
 from fitting.measures.features import FEATURES, KEY_FEATURES, compute_features, states_from_pairs
 from fitting.measures.metrics import (
-    OUTCOMES,
     RealReference,
-    classify_outcomes,
     composite,
     displacement_errors,
     feature_nll,
     ks_statistics,
-    outcome_shares,
     reverse_nll,
 )
+from fitting.measures.outcomes import OUTCOMES, classify_outcomes, outcome_shares
 from pedmujoco.humans.params import Population
 from pedmujoco.sim.config import SimConfig
 from pedmujoco.task.variants import VARIANTS, get_variant
@@ -98,7 +96,7 @@ def table_markdown(models: dict[str, dict[str, Any]], real_outcomes: dict[str, f
         lines.append(f"| {o} | {real} | " + " | ".join(_fmt(models[n]['outcomes'][o]) for n in names) + " |")
     lines.append("| collision | 0.00 | " + " | ".join(
         _fmt(models[n]["details"]["collision_share"]) for n in names) + " |")
-    lines += ["", "Rule (fitting/measures/metrics.py `classify_outcomes`): "
+    lines += ["", "Rule (fitting/measures/outcomes.py `classify_outcomes`): "
               "who first passes the conflict point "
               "(pedestrian y = 0, vehicle centre x = 0); the vehicle yielded if its speed fell to "
               "<= max(0.75 x start speed, 0.5 m/s) before the pedestrian crossed.", "",

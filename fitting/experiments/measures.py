@@ -6,7 +6,7 @@ arrays, and the same for every policy:
 
 - who is first: the pedestrian passes the vehicle's path (y = 0) and the vehicle's centre
   the crossing point (x = 0), times interpolated between steps, as
-  ``fitting.measures.metrics.classify_outcomes``; an episode with a collision is not "pedestrian first";
+  ``fitting.measures.outcomes.classify_outcomes``; an episode with a collision is not "pedestrian first";
 - crossing onset: the time the pedestrian steps onto the road (passes the near kerb);
 - yield: the vehicle's speed fell to <= ``YIELD_FRACTION`` of its start speed before the
   first of the two passings (a driver who passes first has not yielded);

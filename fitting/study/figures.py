@@ -22,7 +22,7 @@ import numpy as np  # noqa: E402
 from data.plot import dut_background  # noqa: E402
 from fitting.evaluation.report import representative_rows  # noqa: E402
 from fitting.measures.features import states_from_pairs  # noqa: E402
-from fitting.measures.metrics import classify_outcomes  # noqa: E402
+from fitting.measures.outcomes import classify_outcomes  # noqa: E402
 from pedmujoco.task.variants import VARIANTS  # noqa: E402
 from pedmujoco.tools.figures import save_figure  # noqa: E402
 
