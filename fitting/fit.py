@@ -26,7 +26,7 @@ import sys
 from collections.abc import Sequence
 
 from fitting.evaluation.objective import OBJECTIVES
-from fitting.optimise.bo import BOSettings
+from fitting.optimise.bo_settings import BOSettings
 from fitting.optimise.folds import FitJob, fit
 
 

@@ -14,7 +14,9 @@ from conftest import META, synthetic_pair, write_pairs
 from data.canonical.load import Pair, make_set
 from fitting.evaluation.rollout import full_segments, rollout
 from fitting.fit import main
-from fitting.optimise.bo import BOSettings, CheckpointMismatch, minimise
+from fitting.optimise.bo import minimise
+from fitting.optimise.bo_checkpoint import CheckpointMismatch
+from fitting.optimise.bo_settings import BOSettings
 from fitting.optimise.folds import fit_one
 from fitting.optimise.setup import FitError, default_bounds, make_objective, parse_bound
 from pedmujoco.humans.params import PARAM_RANGES, Population

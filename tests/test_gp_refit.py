@@ -12,7 +12,8 @@ from sklearn.base import clone
 from skopt.learning import GaussianProcessRegressor
 from skopt.utils import cook_estimator, normalize_dimensions
 
-from fitting.optimise.bo import BOSettings, minimise
+from fitting.optimise.bo import minimise
+from fitting.optimise.bo_settings import BOSettings
 from fitting.optimise.gp_refit import RefitSchedule, ScheduledGP
 
 DIMS = [(-2.0, 2.0), (-1.0, 3.0), (0.0, 1.0)]

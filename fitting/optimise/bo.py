@@ -6,17 +6,9 @@ module wraps it for long runs and knows nothing about pedestrians: the objective
 any callable ``f(params: dict[str, float]) -> float``, so the loop, checkpoint,
 resume, progress bar and timing are testable on a quadratic.
 
-Why resume replays instead of continuing from ``x0``/``y0``: handing the told points
-to a fresh ``gp_minimize`` through ``x0``/``y0`` gives a *different* run, because the
-optimiser's random stream (initial points, GP hyper-parameter restarts, acquisition
-samples) would start from the seed again at point k instead of where it was. Here
-resume re-runs ``gp_minimize`` from the same seed with the same settings, and the
-objective answers the first k calls from the checkpoint (checking that each asked
-point is bit-for-bit the stored one) without evaluating anything. The optimiser thus
-walks through exactly the states of the uninterrupted run, and the final result is
-bit-identical. The price is re-fitting the k GPs (the GP part of the run's time, no
-rollouts); a mismatch (different settings, library version or BLAS) is an error, not
-a silent divergence.
+Resume replays the checkpoint instead of continuing from ``x0``/``y0``, so that the result
+is bit-identical to an uninterrupted run; why, and the checkpoint itself, are
+``fitting.optimise.bo_checkpoint``. The settings and the box are ``fitting.optimise.bo_settings``.
 """
 
 from __future__ import annotations
@@ -26,80 +18,25 @@ import json
 import math
 import time
 import warnings
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Iterator, Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from fitting.optimise.bo_checkpoint import (
+    Evaluation,
+    ObjectiveFn,
+    Recorder,
+    checkpoint_header,
+    load_checkpoint,
+)
+from fitting.optimise.bo_settings import BOSettings, check_bounds
 from pedmujoco.tools.atomic import atomic_write_text
 
-CHECKPOINT_VERSION = 1
-
-ObjectiveFn = Callable[[dict[str, float]], float]
-
-
-@dataclass(frozen=True)
-class BOSettings:
-    """Settings of one ``gp_minimize`` run (all of them go into the checkpoint)."""
-
-    n_calls: int = 500
-    """Objective evaluations in total, the initial random ones included (paper: 500)."""
-    n_initial: int = 100
-    """Initial uniform random points before the GP drives the search (paper: 100)."""
-    seed: int = 0
-    """``random_state`` of gp_minimize: initial points, GP restarts, acquisition samples."""
-    acq_func: str = "EI"
-    """Acquisition function (paper: Expected Improvement)."""
-    xi: float = 0.01
-    """EI exploration margin, in objective units (skopt default)."""
-    acq_optimizer: str = "sampling"
-    """How EI is maximised: "sampling" (best of ``n_points`` random points) or "lbfgs"
-    (that, then L-BFGS from the best few). "sampling" keeps 500 iterations in budget on
-    2 cores (see bench/fit_speed.py and docs/fitting.md)."""
-    n_points: int = 2000
-    """Random candidate points EI is evaluated at, per iteration. Cost ~ n_points x n^2
-    (n = points so far): 10000 (skopt's default) took 3.2 s an iteration at n = 500."""
-    n_restarts_optimizer: int = 5
-    """L-BFGS restarts of the acquisition (only with acq_optimizer="lbfgs")."""
-    gp_restarts: int = 0
-    """Extra random restarts of the GP's kernel hyper-parameter fit (skopt's own GP uses
-    2). Each restart is a full L-BFGS of the marginal likelihood: at n = 500 points a fit
-    took 13.5 s with 2 restarts and 2.6 s with none, and the fit is redone every
-    iteration. With 0 the fit starts from the kernel's initial values only."""
-    gp_refit_every: int = 10
-    """Optimise the GP's kernel hyper-parameters on every k-th GP fit only; the fits in
-    between condition on all points with the last fitted ones (``fitting.optimise.gp_refit``).
-    1 = skopt's behaviour (a full L-BFGS of the marginal likelihood every iteration, 2.6 s
-    at n = 500, four fifths of a 500-iteration fit; docs/fitting.md "Speed")."""
-    noise: str | float = "gaussian"
-    """GP observation noise: "gaussian" learns it (the objective is a Monte-Carlo
-    estimate, so it is noisy even with common random numbers)."""
-
-    def __post_init__(self) -> None:
-        if self.n_calls < 1:
-            raise ValueError(f"n_calls (--iters) must be >= 1, got {self.n_calls}")
-        if not 1 <= self.n_initial <= self.n_calls:
-            raise ValueError(
-                f"n_initial (--initial) must be in [1, n_calls={self.n_calls}], got {self.n_initial}"
-            )
-        if self.acq_optimizer not in ("sampling", "lbfgs"):
-            raise ValueError(f"acq_optimizer must be 'sampling' or 'lbfgs', got {self.acq_optimizer!r}")
-        if self.gp_restarts < 0:
-            raise ValueError(f"gp_restarts must be >= 0, got {self.gp_restarts}")
-        if self.n_points < 1:
-            raise ValueError(f"n_points must be >= 1, got {self.n_points}")
-        if self.gp_refit_every < 1:
-            raise ValueError(f"gp_refit_every must be >= 1, got {self.gp_refit_every}")
-
-
-@dataclass(frozen=True)
-class Evaluation:
-    """One objective evaluation: the parameters asked and the value returned."""
-
-    params: dict[str, float]
-    nll: float
+DEFAULT_SETTINGS = BOSettings()
+"""``minimise``'s settings when none are given: one frozen instance, as a default argument is."""
 
 
 @dataclass
@@ -127,79 +64,6 @@ class BOResult:
         }
 
 
-class CheckpointMismatch(ValueError):
-    """The checkpoint does not belong to this run (other settings or objective), or the
-    replay did not reproduce it; resuming would not give the uninterrupted result."""
-
-
-def check_bounds(bounds: Mapping[str, tuple[float, float]]) -> None:
-    """Finite, strictly increasing bounds (the physical check lives with the parameters)."""
-    for name, (lo, hi) in bounds.items():
-        if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
-            raise ValueError(f"bounds of {name}: need finite low < high, got ({lo}, {hi})")
-
-
-def _header(names: Sequence[str], bounds: Mapping[str, tuple[float, float]], settings: BOSettings,
-            context: Mapping[str, Any]) -> dict[str, Any]:
-    return {
-        "version": CHECKPOINT_VERSION,
-        "names": list(names),
-        "bounds": {n: [float(bounds[n][0]), float(bounds[n][1])] for n in names},
-        "settings": asdict(settings),
-        "context": dict(context),
-    }
-
-
-def load_checkpoint(path: Path, header: Mapping[str, Any]) -> list[Evaluation]:
-    """The evaluations stored in ``path``, after checking it was written by the same run."""
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, json.JSONDecodeError) as e:
-        raise CheckpointMismatch(f"{path}: cannot read checkpoint: {e}") from e
-    for key, want in header.items():
-        got = data.get(key)
-        if json.loads(json.dumps(want)) != got:
-            raise CheckpointMismatch(
-                f"{path}: checkpoint field {key!r} is {got!r}, this run has {want!r}; "
-                "resume with the same arguments, or start afresh without --resume"
-            )
-    return [Evaluation({k: float(v) for k, v in e["params"].items()}, float(e["nll"]))
-            for e in data.get("evaluations", [])]
-
-
-class _Recorder:
-    """The function gp_minimize calls: answers replayed points from the checkpoint,
-    evaluates new ones, and times both."""
-
-    def __init__(self, objective: ObjectiveFn, names: list[str], replay: list[Evaluation]) -> None:
-        self.objective = objective
-        self.names = names
-        self.replay = replay
-        self.evaluations: list[Evaluation] = []
-        self.objective_s = 0.0
-
-    def __call__(self, x: Sequence[float]) -> float:
-        params = {n: float(v) for n, v in zip(self.names, x, strict=True)}
-        i = len(self.evaluations)
-        if i < len(self.replay):
-            stored = self.replay[i]
-            if stored.params != params:
-                raise CheckpointMismatch(
-                    f"resume: evaluation {i} asked {params}, the checkpoint has {stored.params}; "
-                    "the optimiser did not retrace the interrupted run (changed settings, skopt, "
-                    "scikit-learn or BLAS?), so resuming cannot reproduce it"
-                )
-            self.evaluations.append(stored)
-            return stored.nll
-        t0 = time.perf_counter()
-        y = float(self.objective(dict(params)))
-        self.objective_s += time.perf_counter() - t0
-        if not math.isfinite(y):
-            raise ValueError(f"objective returned {y} at {params}; it must be finite")
-        self.evaluations.append(Evaluation(params, y))
-        return y
-
-
 @contextlib.contextmanager
 def _one_blas_thread_quiet() -> Iterator[None]:
     """One BLAS thread and no sklearn ConvergenceWarning while gp_minimize runs.
@@ -222,7 +86,7 @@ def _one_blas_thread_quiet() -> Iterator[None]:
 def minimise(
     objective: ObjectiveFn,
     bounds: Mapping[str, tuple[float, float]],
-    settings: BOSettings = BOSettings(),
+    settings: BOSettings = DEFAULT_SETTINGS,
     checkpoint: Path | None = None,
     resume: bool = False,
     context: Mapping[str, Any] | None = None,
@@ -248,7 +112,7 @@ def minimise(
     if not names:
         raise ValueError("nothing to optimise: bounds is empty")
     check_bounds(bounds)
-    header = _header(names, bounds, settings, context or {})
+    header = checkpoint_header(names, bounds, settings, context or {})
     replay: list[Evaluation] = []
     if resume:
         if checkpoint is None:
@@ -261,7 +125,7 @@ def minimise(
         return BOResult(names, dict(replay[i_best].params), replay[i_best].nll, replay,
                         {"objective": 0.0, "optimiser": 0.0, "checkpoint": 0.0, "replay": 0.0,
                          "total": 0.0})
-    rec = _Recorder(objective, names, replay)
+    rec = Recorder(objective, names, replay)
     timing = {"checkpoint": 0.0}
     bar = tqdm(total=settings.n_calls, desc=desc, disable=not progress, dynamic_ncols=True)
     best = [math.inf]

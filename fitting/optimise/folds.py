@@ -18,7 +18,9 @@ import numpy as np
 
 from data.derived.splits import kfold_pairs, segments
 from fitting.measures.folds import fold_summary, folds_table, ranking
-from fitting.optimise.bo import BOResult, BOSettings, Evaluation, minimise
+from fitting.optimise.bo import BOResult, minimise
+from fitting.optimise.bo_checkpoint import Evaluation
+from fitting.optimise.bo_settings import BOSettings
 from fitting.optimise.setup import (
     FitError,
     bounds_for,

@@ -24,7 +24,7 @@ from data.derived.splits import kfold_pairs
 from fitting.evaluation.models import ModelSpec, load_policy, load_population
 from fitting.evaluation.report import evaluate
 from fitting.evaluation.rollout import full_segments, rollout
-from fitting.optimise.bo import BOSettings
+from fitting.optimise.bo_settings import BOSettings
 from fitting.optimise.folds import fit_one
 from fitting.optimise.setup import RunSpec, default_bounds, make_objective, policy_for_fit, subset
 from fitting.study import figures as study_figures
