@@ -17,7 +17,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 LAYERS = ("pedmujoco", "data", "training", "fitting")
 """Lowest first: a module may import its own package or any package to its left."""
-MAX_LINES = 400  # issue 29 asks 300: 13 modules are still over it (see the note)
+MAX_LINES = 300  # issue 29: a module over it does more than one job
 TOP = ""
 """The room of a layer's top-level modules: its commands and the old paths users have."""
 ROOMS: dict[str, tuple[str, ...]] = {
