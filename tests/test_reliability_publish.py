@@ -240,3 +240,15 @@ def test_bad_arguments_are_error_lines(study: Path, tmp_path: Path,
     (study / "study.json").write_text("[1, 2]")
     refused([str(study), "--report", rep], capsys, "study.json")
     assert not (tmp_path / "out").exists()
+
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.mark.parametrize("folder,kind", [("docs/results/cqut", "report"), ("models/cqut", "models")])
+def test_the_committed_cqut_folders_can_be_replaced(folder: str, kind: str) -> None:
+    """Republishing CQUT with ``--replace`` must be allowed: the committed folders' markers
+    (the command's name, ``fitting.study_publish``) are publish's own and list every file."""
+    from fitting.study.publish_checks import _check_ours
+
+    _check_ours(ROOT / folder, kind, folder)  # raises PublishError naming the folder otherwise

@@ -24,7 +24,12 @@ BC_FILES = ("bc.json", "bc_state.pt", "losses.csv")
 REPORT_FILES = ("REPORT.md", "results.json", "study.json")
 MARKER = ".study_publish.json"
 """The report's marker file; the models' marker is the last line of their README.md."""
-README_MARK = "<!-- fitting.study.publish marker: "
+WRITER = "fitting.study_publish"
+"""The name a marker gives its writer: the command's (every committed folder carries it)."""
+WRITERS = (WRITER, "fitting.study.publish")
+"""Names a marker may give: the library's module path too, which the code wrote for a few
+days after the layout change (issue 29) while the committed folders kept the command's."""
+README_MARK = f"<!-- {WRITER} marker: "
 FINISHED = ("done", "reused")
 FLAG = {"report": "--report", "models": "--models"}
 
@@ -69,18 +74,19 @@ def _read_marker(folder: Path) -> dict[str, Any] | None:
             m = json.loads((folder / MARKER).read_text(encoding="utf-8"))
         else:
             last = (folder / "README.md").read_text(encoding="utf-8").rstrip().rsplit("\n", 1)[-1]
-            if not (last.startswith(README_MARK) and last.endswith(" -->")):
+            mark = next((f"<!-- {w} marker: " for w in WRITERS if last.startswith(f"<!-- {w} marker: ")), None)
+            if mark is None or not last.endswith(" -->"):
                 return None
-            m = json.loads(last[len(README_MARK):-4])
+            m = json.loads(last[len(mark):-4])
     except (OSError, ValueError):
         return None
-    ok = (isinstance(m, dict) and m.get("written_by") == "fitting.study.publish" and m.get("kind") in FLAG
+    ok = (isinstance(m, dict) and m.get("written_by") in WRITERS and m.get("kind") in FLAG
           and isinstance(m.get("files"), list))
     return m if ok else None
 
 
 def marker_doc(kind: str, files: Sequence[str]) -> dict[str, Any]:
-    return {"written_by": "fitting.study.publish", "kind": kind, "files": sorted(files)}
+    return {"written_by": WRITER, "kind": kind, "files": sorted(files)}
 
 
 def _check_ours(folder: Path, kind: str, where: str) -> None:

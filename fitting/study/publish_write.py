@@ -63,7 +63,7 @@ def models_readme(study: dict[str, Any], entries: list[tuple[str, str, int, str]
               f"Settings of the study (from study.json): seeds {st.get('seeds')}, folds {st.get('folds')}, "
               f"BO {st.get('iters')} evaluations ({st.get('initial')} random), {st.get('repeats')} rollouts "
               f"per segment, training {json.dumps(st.get('train'))}.", "",
-              "The line below marks this folder as written by `fitting.study.publish` (what `--replace` "
+              "The line below marks this folder as written by `fitting.study_publish` (what `--replace` "
               "may replace).", "", README_MARK + json.dumps(marker_doc("models", files)) + " -->", ""]
     return "\n".join(lines)
 
