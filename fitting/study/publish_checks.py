@@ -74,7 +74,8 @@ def _read_marker(folder: Path) -> dict[str, Any] | None:
             m = json.loads((folder / MARKER).read_text(encoding="utf-8"))
         else:
             last = (folder / "README.md").read_text(encoding="utf-8").rstrip().rsplit("\n", 1)[-1]
-            mark = next((f"<!-- {w} marker: " for w in WRITERS if last.startswith(f"<!-- {w} marker: ")), None)
+            marks = (f"<!-- {w} marker: " for w in WRITERS)
+            mark = next((m for m in marks if last.startswith(m)), None)
             if mark is None or not last.endswith(" -->"):
                 return None
             m = json.loads(last[len(mark):-4])
