@@ -154,7 +154,7 @@ def test_a_failing_task_is_retried_reported_and_its_dependants_skipped(head_node
     """Data sampled at 0.2 s: training (start states only) and BC (at the data's dt) work,
     but no 0.1 s policy can be fitted to it: each fit fails on every attempt, the
     evaluation and the scoring that need the fits are skipped, the rest finishes."""
-    from fitting.study.run import TASK_RETRIES
+    from fitting.study.graph import TASK_RETRIES
 
     coarse = random_crossings(tmp_path / "coarse.csv", 8, 2, dt=0.2)
     out = tmp_path / "fail"
@@ -391,7 +391,7 @@ def test_the_report_shows_every_training_runs_final_success(local_run: Path) -> 
     REPORT.md marks each run below 0.9 as unconverged (the smoke runs are: 600 steps)."""
     import csv
 
-    from fitting.study.report import CONVERGED
+    from fitting.study.results import CONVERGED
 
     res = json.loads((local_run / "results.json").read_text())
     report = (local_run / "REPORT.md").read_text()

@@ -11,7 +11,8 @@ from collections.abc import Mapping, Sequence
 from typing import Any, NamedTuple
 
 from data.derived.pair_sim import sim_config_for
-from fitting.evaluation.rollout import Rollouts, check_dt, rollout, split_segments
+from fitting.evaluation.rollout import check_dt, rollout, split_segments
+from fitting.evaluation.rollout_record import Rollouts
 from fitting.measures.features import FEATURES, compute_features, states_from_pairs
 from fitting.measures.metrics import RealReference, composite, feature_nll, reverse_nll
 from pedmujoco.envs.policy import JointPolicy
@@ -36,7 +37,7 @@ class Objective:
     ``kind="reverse"`` the Waymo-style reverse NLL (``fitting.measures.metrics.reverse_nll``: real
     values under each segment's histogram of model samples), on the same segments, seeds
     and rollouts; ``kind="bounded"`` the forward NLL with the density floored a few bandwidths
-    past the real data (``fitting.measures.metrics.BOUNDED_FLOOR_BW``), so one far sample cannot
+    past the real data (``fitting.measures.feature_kde.BOUNDED_FLOOR_BW``), so one far sample cannot
     decide the composite. Why more than one: the forward NLL rewards a population that
     makes behaviour *less variable* and nearer the real mode; the recovery test (docs/fitting.md) shows
     the driver's low-pass w_veh pulled to its lower bound by it and recovered by the
