@@ -4,8 +4,9 @@ report of an unfinished study, bad options, an unwritable ``--out``, SIGTERM, a
 ``--ray-address`` where something else listens, and the attempts of a retried training.
 
 The finished smoke study of tests/test_study.py (conftest's ``smoke_study``: NC and VMC,
-seed 0, 15 tasks) is the reference here too; the tests work on copies of it. Every runtime is local, on 127.0.0.1, and started and ended
-by the process that needs it; in-process calls replace ``_init_ray`` so that a check
+seed 0, 15 tasks) is the reference here too; the tests work on copies of it. Every
+runtime is local, on 127.0.0.1, and started and ended by the process that needs it;
+in-process calls replace ``init_ray`` so that a check
 that does not happen shows as a failure, not as a Ray runtime started inside pytest."""
 
 from __future__ import annotations
@@ -15,7 +16,6 @@ import shutil
 import signal
 import socket
 import subprocess
-import sys
 import threading
 import time
 from collections.abc import Iterator
