@@ -61,6 +61,16 @@ def _copy(src: Path, dst: Path) -> Path:
     return dst
 
 
+def _without_later_stages(finished: Path, out: Path) -> int:
+    """A copy of the finished study with its fits, evaluations and scores gone (as if they
+    had never run): the trainings and BC are reused, the rest runs. Returns the tasks kept."""
+    _copy(finished, out)
+    for d in (out / "tasks").iterdir():
+        if d.name.split("-")[0] in ("fit", "evaluate", "cv"):
+            shutil.rmtree(d)
+    return len(list((out / "tasks").glob("*/task.json")))
+
+
 def _tree(p: Path) -> dict[str, bytes]:
     return {str(f.relative_to(p)): f.read_bytes() for f in sorted(p.rglob("*")) if f.is_file()}
 
@@ -96,10 +106,8 @@ def test_a_changed_meta_json_is_refused_naming_it(smoke: SmokeStudy, finished: P
     """The issue's case: fits, evaluations and scores removed, the site's lane width
     changed in the meta.json: the train tasks (made at the old width) must not be mixed
     with new fits; refused naming the file, as ``training.sac.run --resume`` does."""
-    s = _copy(finished, tmp_path / "S")
-    for d in (s / "tasks").iterdir():
-        if d.name.split("-")[0] in ("fit", "evaluate", "cv"):
-            shutil.rmtree(d)
+    s = tmp_path / "S"
+    _without_later_stages(finished, s)
     meta = smoke.main.with_name("main.meta.json")
     original = meta.read_bytes()
     doc = json.loads(original)
@@ -228,13 +236,19 @@ def test_unwritable_out_is_named_before_ray_starts(smoke: SmokeStudy, tmp_path: 
 # --------------------------------------------------------------------------- item 14
 
 
-def test_sigterm_stops_the_driver_with_a_resume_hint(smoke: SmokeStudy, finished: Path, tmp_path: Path) -> None:
+def test_sigterm_stops_the_driver_with_a_resume_hint(smoke: SmokeStudy, finished: Path,
+                                                     tmp_path: Path) -> None:
+    """SIGTERM once a task has finished in this invocation: exit 130 with the command to
+    continue, every task's status true to what is on disk, and the continued study equals
+    the uninterrupted one. (It starts from the reference's trainings, so that the signal
+    lands among fits and evaluations without training the runs again.)"""
     out = tmp_path / "T"
+    kept = _without_later_stages(finished, out)
     p = subprocess.Popen(smoke.command(out, "--cpus", "2"),
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + 300
-        while len(list((out / "tasks").glob("*/task.json")) if out.is_dir() else []) < 3:
+        while len(list((out / "tasks").glob("*/task.json"))) < kept + 1:
             assert p.poll() is None and time.monotonic() < deadline, "study ended before the signal"
             time.sleep(0.2)
         p.send_signal(signal.SIGTERM)
@@ -250,10 +264,11 @@ def test_sigterm_stops_the_driver_with_a_resume_hint(smoke: SmokeStudy, finished
     assert "submitted" not in status.values() and "failed" not in status.values(), status
     for tid, s in status.items():
         on_disk = (out / "tasks" / tid / "task.json").is_file()
-        assert (s == "done") == on_disk, (tid, s)
+        assert (s in ("done", "reused")) == on_disk, (tid, s)
         if not on_disk:
             assert s == "interrupted", (tid, s)
-    assert "interrupted" in status.values()
+    assert "interrupted" in status.values() and "done" in status.values()
+    assert sum(s == "reused" for s in status.values()) == kept
     report = (out / "REPORT.md").read_text()
     assert "failed or were skipped" not in report and "not finished" in report
     time.sleep(2)  # the local runtime's workers went with the driver's shutdown
