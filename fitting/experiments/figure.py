@@ -35,6 +35,19 @@ def _label(name: str, table: Mapping[str, Any]) -> str:
     return f"{name} ({table['variant']}, {table['right_of_way']})"
 
 
+def _finish(fig: Any, axes: Any, panels: tuple[tuple[str, str, str], ...], xlabel: str, path: Path) -> None:
+    """Titles, grids, the shares' axes on [0, 1] (a share panel's kind is "share"), one
+    legend, and the atomic save: what every experiment figure ends with."""
+    for ax, (_, kind, title) in zip(axes, panels, strict=True):
+        ax.set_xlabel(xlabel)
+        ax.set_title(title)
+        ax.grid(alpha=0.3)
+        if kind == "share":
+            ax.set_ylim(-0.03, 1.03)
+    axes[0].legend(fontsize=7)
+    _save(fig, path)
+
+
 def gap_acceptance_figure(tables: Mapping[str, Mapping[str, Any]], path: Path) -> None:
     """P(crosses before the vehicle), onset (median, quartiles) and collisions against the gap;
     a colour per speed, a line style per model."""
@@ -53,14 +66,7 @@ def gap_acceptance_figure(tables: Mapping[str, Mapping[str, Any]], path: Path) -
                 ax.plot(x, y, _STYLES[m % len(_STYLES)], color=colour, marker="o", ms=3,
                         label=f"{mph:.0f} mph, {_label(name, table)}")
                 ax.fill_between(x, lo, hi, color=colour, alpha=0.12)
-    for ax, (_, _, title) in zip(axes, panels, strict=True):
-        ax.set_xlabel("gap at the start (s)")
-        ax.set_title(title)
-        ax.grid(alpha=0.3)
-    axes[0].set_ylim(-0.03, 1.03)
-    axes[2].set_ylim(-0.03, 1.03)
-    axes[0].legend(fontsize=7)
-    _save(fig, path)
+    _finish(fig, axes, panels, "gap at the start (s)", path)
 
 
 def encounter_figure(tables: Mapping[str, Mapping[str, Any]], path: Path) -> None:
@@ -76,14 +82,7 @@ def encounter_figure(tables: Mapping[str, Mapping[str, Any]], path: Path) -> Non
             ax.plot(x, y, _STYLES[m % len(_STYLES)], color=colour, marker="o", ms=3,
                     label=_label(name, table))
             ax.fill_between(x, lo, hi, color=colour, alpha=0.15)
-    for ax, (_, _, title) in zip(axes, panels, strict=True):
-        ax.set_xlabel("time to arrival at the start (s)")
-        ax.set_title(title)
-        ax.grid(alpha=0.3)
-    axes[0].set_ylim(-0.03, 1.03)
-    axes[1].set_ylim(-0.03, 1.03)
-    axes[0].legend(fontsize=7)
-    _save(fig, path)
+    _finish(fig, axes, panels, "time to arrival at the start (s)", path)
 
 
 FIGURES: dict[str, Callable[[Mapping[str, Mapping[str, Any]], Path], None]] = {
