@@ -28,7 +28,7 @@ from conftest import SmokeStudy
 from fitting.study import run as study
 from fitting.study.run import main
 
-pytestmark = pytest.mark.xdist_group("ray_study")  # one worker: the runs share 2 cores
+pytestmark = pytest.mark.xdist_group("study_reliability")  # its runs one after another
 
 
 @pytest.fixture(scope="module")
@@ -71,6 +71,22 @@ def _without_later_stages(finished: Path, out: Path) -> int:
     return len(list((out / "tasks").glob("*/task.json")))
 
 
+def _relocated(smoke: SmokeStudy, finished: Path, where: Path) -> tuple[SmokeStudy, Path]:
+    """The smoke study's data set (CSV and meta.json) copied to ``where/data`` and the
+    finished study without its later stages to ``where/S``, its study.json pointing at the
+    copy: the same study on files this test may change (the reference's data set is read
+    by the other xdist worker's studies at the same time)."""
+    (where / "data").mkdir(parents=True)
+    main_csv = where / "data" / smoke.main.name
+    for f in (smoke.main, smoke.main.with_name("main.meta.json")):
+        shutil.copy2(f, where / "data" / f.name)
+    s = where / "S"
+    _without_later_stages(finished, s)
+    sj = s / "study.json"
+    sj.write_text(sj.read_text().replace(str(smoke.main.parent) + "/main.", str(main_csv.parent) + "/main."))
+    return SmokeStudy(main_csv, smoke.other, smoke.out), s
+
+
 def _tree(p: Path) -> dict[str, bytes]:
     return {str(f.relative_to(p)): f.read_bytes() for f in sorted(p.rglob("*")) if f.is_file()}
 
@@ -105,9 +121,11 @@ def test_a_changed_meta_json_is_refused_naming_it(smoke: SmokeStudy, finished: P
                                                   capsys: pytest.CaptureFixture[str]) -> None:
     """The issue's case: fits, evaluations and scores removed, the site's lane width
     changed in the meta.json: the train tasks (made at the old width) must not be mixed
-    with new fits; refused naming the file, as ``training.sac.run --resume`` does."""
-    s = tmp_path / "S"
-    _without_later_stages(finished, s)
+    with new fits; refused naming the file, as ``training.sac.run --resume`` does. (On a
+    copy of the data set, so the study recorded in it is this one's.)"""
+    smoke, s = _relocated(smoke, finished, tmp_path)
+    assert main([*_argv(smoke, s), "--plan"]) == 0  # the copy is the same study
+    assert "10 still to run" in capsys.readouterr().out
     meta = smoke.main.with_name("main.meta.json")
     original = meta.read_bytes()
     doc = json.loads(original)
