@@ -1,7 +1,7 @@
 """``python -m data.extract``: a reader's clips -> the paper's pipeline -> a canonical set.
 
     python -m data.extract --source dut|cqut|canonical [--root PATH] [--window 6] [--strict]
-        [--per-vehicle 1] --out X.csv
+        [--per-vehicle 1] [--context] --out X.csv
 
 The destination is checked before any work (a folder, ``sub/`` or an unwritable place is
 refused), the stage counts are printed, and the set's two files are written as one unit.
@@ -16,7 +16,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from data.canonical.load import check_set_destination, load_set, write_set
+from data.canonical.load import check_set_destination, context_path, load_set, write_set
 from data.extraction.canonical_input import clips_from_set, restore_canonical_identity
 from data.extraction.pipeline import ExtractionResult, extract_pairs, format_stages
 from data.extraction.stages import ExtractionSettings
@@ -53,8 +53,17 @@ def main(argv: Sequence[str] | None = None) -> int:
                          "--source canonical pairs are already matched: always one-to-one)")
     ap.add_argument("--per-vehicle", type=int, default=1,
                     help="relaxed: pedestrians kept per vehicle (0 = all)")
+    ap.add_argument("--context", action="store_true",
+                    help="each pair also carries its context tracks, the other pedestrians and "
+                         "vehicles of its clip over its time span, in X.context.csv (format v2; "
+                         "without it the set is v1, as before). DUT and canonical sets only: "
+                         "CQUT-PVI records one pedestrian and one vehicle per event")
     ap.add_argument("--out", required=True, help="canonical CSV to write (meta.json beside it)")
     args = ap.parse_args(argv)
+    if args.context and args.source == "cqut":
+        print("error: --context: CQUT-PVI has no context tracks (each event records one "
+              "pedestrian and one vehicle, no other road user)", file=sys.stderr)
+        return 2
     try:
         check_set_destination(args.out)  # before any work: a folder or read-only --out
     except ValueError as e:
@@ -66,7 +75,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if args.source == "dut":
             res = extract_pairs(dut.load_clips(args.root), strict=args.strict,
-                                window_s=args.window, per_vehicle=args.per_vehicle or None)
+                                window_s=args.window, per_vehicle=args.per_vehicle or None,
+                                context=args.context)
         else:
             if not args.root:
                 ap.error("--source canonical needs --root PATH.csv")
@@ -79,7 +89,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             args.strict = True
             res = restore_canonical_identity(
                 extract_pairs(clips_from_set(src), strict=True, window_s=args.window,
-                              parked_speed=0.0), src)
+                              parked_speed=0.0, context=args.context), src)
         write_set(res.set, args.out)
     except (ValueError, FileNotFoundError) as e:
         print(f"error: {e}", file=sys.stderr)
@@ -88,6 +98,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             else "strict" if args.strict else "relaxed")
     print(f"{args.source} ({mode}, window {args.window} s): {format_stages(res.stages)}")
     print(f"wrote {len(res.set)} pairs to {args.out}")
+    if args.context:
+        tracks = sum(p.context.n_tracks for p in res.set if p.context is not None)
+        print(f"with {tracks} context tracks in {context_path(args.out)}")
     return 0
 
 

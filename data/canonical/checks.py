@@ -15,8 +15,9 @@ from typing import Any
 
 from data.canonical.format import (
     COLUMNS,
+    CONTEXT_FORMAT_VERSION,
     FORMAT_NAME,
-    FORMAT_VERSION,
+    FORMAT_VERSIONS,
     MAX_SPEED,
     PAIR_ID_RE,
     REQUIRED_PAIR_META,
@@ -78,11 +79,15 @@ def load_meta(path: Path) -> dict[str, Any]:
         if key not in meta:
             raise DataFormatError(f"{path}: missing key {key!r}")
     if (meta["format"] != FORMAT_NAME or not is_number(meta["format_version"])
-            or meta["format_version"] != FORMAT_VERSION):
+            or meta["format_version"] not in FORMAT_VERSIONS):
         raise DataFormatError(
             f"{path}: format {meta['format']!r} v{meta['format_version']!r}, expected "
-            f"{FORMAT_NAME!r} v{FORMAT_VERSION}"
+            f"{FORMAT_NAME!r} v{' or v'.join(map(str, FORMAT_VERSIONS))}"
         )
+    if (meta["format_version"] == CONTEXT_FORMAT_VERSION) != ("context" in meta):
+        raise DataFormatError(
+            f"{path}: format v{meta['format_version']} with{'out' if 'context' not in meta else ''} "
+            f"key 'context': a v{CONTEXT_FORMAT_VERSION} set (and only it) names its context file")
     dt = meta["dt"]
     if not (is_number(dt) and math.isfinite(dt) and dt > 0):
         raise DataFormatError(f"{path}: key 'dt' must be a positive number (s), got {dt!r}")
@@ -116,17 +121,19 @@ def check_pair_entry(mpath: Path, i: int, e: dict[str, Any]) -> str:
     return pid
 
 
-def check_header(csv_path: Path, header: list[str]) -> list[int]:
-    """Column indices of COLUMNS; a missing or a duplicated column is an error."""
+def check_header(csv_path: Path, header: list[str],
+                 columns: tuple[str, ...] = COLUMNS) -> list[int]:
+    """Indices of ``columns`` (the main CSV's by default) in ``header``; a missing or a
+    duplicated column is an error."""
     seen: set[str] = set()
     for h in header:
         if h in seen:
             raise DataFormatError(f"{location(csv_path, 1, h)}: duplicated column")
         seen.add(h)
-    for c in COLUMNS:
+    for c in columns:
         if c not in seen:
             raise DataFormatError(f"{location(csv_path, 1, c)}: missing column")
-    return [header.index(c) for c in COLUMNS]
+    return [header.index(c) for c in columns]
 
 
 def check_value(c: str, v: float, where: str) -> None:

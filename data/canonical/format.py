@@ -17,11 +17,16 @@ from typing import Any
 
 import numpy as np
 
+from data.canonical.context import ContextTracks
 from pedmujoco.world.geometry import SiteGeometry
 from pedmujoco.world.start_states import StartState
 
 FORMAT_NAME = "pedmujoco-interactions"
 FORMAT_VERSION = 1
+"""The version of a set without context: written exactly as before context existed."""
+CONTEXT_FORMAT_VERSION = 2
+"""The version of a set with context tracks (``<name>.context.csv`` beside the CSV)."""
+FORMAT_VERSIONS = (FORMAT_VERSION, CONTEXT_FORMAT_VERSION)
 
 STATE_COLUMNS: tuple[str, ...] = (
     "ped_x",
@@ -62,7 +67,9 @@ class Pair:
     """One pedestrian-vehicle interaction, sampled every ``dt`` seconds, crossing frame.
 
     ``t`` is time since the pair's start (s); ``meta["time_offset_s"]`` places it in
-    the original clip. Arrays all have the same length.
+    the original clip. Arrays all have the same length. ``context`` holds the other road
+    users of the pair's clip over its time span (``data.canonical.context``), or None when
+    the set carries no context (a v1 set, CQUT-PVI).
     """
 
     pair_id: str
@@ -79,6 +86,7 @@ class Pair:
     veh_speed: np.ndarray  # m/s, magnitude
     veh_heading: np.ndarray  # rad, math convention in [0, 2 pi); pi = towards -x
     meta: dict[str, Any] = field(default_factory=dict)
+    context: ContextTracks | None = None
 
     def __post_init__(self) -> None:
         n = len(self.t)
@@ -87,6 +95,8 @@ class Pair:
             if a.shape != (n,):
                 raise ValueError(f"pair {self.pair_id}: {c} has shape {a.shape}, expected ({n},)")
             object.__setattr__(self, c, a)
+        if self.context is not None:
+            self.context.check_span(self.duration, f"pair {self.pair_id}")
 
     def __len__(self) -> int:
         return len(self.t)
@@ -118,14 +128,21 @@ class Pair:
         )
 
     def slice(self, start: int, stop: int, pair_id: str | None = None) -> Pair:
-        """Samples ``start:stop`` with time re-based to 0 and the offset moved into meta."""
+        """Samples ``start:stop`` with time re-based to 0 and the offset moved into meta;
+        the context keeps the rows of those samples."""
         meta = dict(self.meta)
         meta["time_offset_s"] = float(meta.get("time_offset_s", 0.0)) + float(
             self.t[start] - self.t[0]
         )
         cols = {c: getattr(self, c)[start:stop] for c in STATE_COLUMNS}
         t = np.round(np.arange(stop - start) * self.dt, 9)
-        return Pair(pair_id or self.pair_id, self.source, self.dt, self.site, t, meta=meta, **cols)
+        context = None
+        if self.context is not None:
+            kept = self.t[start:stop]
+            context = (self.context.window(float(kept[0]), float(kept[-1])) if len(kept)
+                       else ContextTracks.empty())
+        return Pair(pair_id or self.pair_id, self.source, self.dt, self.site, t, meta=meta,
+                    context=context, **cols)
 
 
 @dataclass(frozen=True, eq=False)
@@ -142,6 +159,11 @@ class InteractionSet:
     def __len__(self) -> int:
         return len(self.pairs)
 
+    @property
+    def has_context(self) -> bool:
+        """The pairs carry context tracks (a v2 set); then every pair has one, maybe empty."""
+        return any(p.context is not None for p in self.pairs)
+
     def __iter__(self):  # type: ignore[no-untyped-def]
         return iter(self.pairs)
 
@@ -152,11 +174,21 @@ class InteractionSet:
         raise KeyError(f"no pair {pair_id!r}; known: {[p.pair_id for p in self.pairs][:10]}...")
 
 
-def meta_path(csv_path: str | os.PathLike[str]) -> Path:
-    """``foo.csv`` -> ``foo.meta.json`` (beside it)."""
+def _beside(csv_path: str | os.PathLike[str], suffix: str) -> Path:
+    """``foo.csv`` -> ``foo<suffix>`` in the same folder."""
     p = Path(csv_path)
     stem = p.name[:-4] if p.name.endswith(".csv") else p.name
-    return p.with_name(stem + ".meta.json")
+    return p.with_name(stem + suffix)
+
+
+def meta_path(csv_path: str | os.PathLike[str]) -> Path:
+    """``foo.csv`` -> ``foo.meta.json`` (beside it)."""
+    return _beside(csv_path, ".meta.json")
+
+
+def context_path(csv_path: str | os.PathLike[str]) -> Path:
+    """``foo.csv`` -> ``foo.context.csv`` (beside it): where a v2 set's context lies."""
+    return _beside(csv_path, ".context.csv")
 
 
 def make_set(

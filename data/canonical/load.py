@@ -33,8 +33,11 @@ from data.canonical.checks import (
     parse_float,
     read_text,
 )
+from data.canonical.context import KINDS, ContextTracks
+from data.canonical.context_io import PairSpan, load_context
 from data.canonical.format import (
     COLUMNS,
+    CONTEXT_FORMAT_VERSION,
     FORMAT_NAME,
     FORMAT_VERSION,
     FRAME_NOTE,
@@ -45,6 +48,7 @@ from data.canonical.format import (
     DataFormatError,
     InteractionSet,
     Pair,
+    context_path,
     make_set,
     meta_path,
 )
@@ -53,6 +57,7 @@ from pedmujoco.world.geometry import SiteGeometry
 
 __all__ = [
     "COLUMNS",
+    "CONTEXT_FORMAT_VERSION",
     "FORMAT_NAME",
     "FORMAT_VERSION",
     "FRAME_NOTE",
@@ -61,9 +66,12 @@ __all__ = [
     "SPEED_COLUMNS",
     "STATE_COLUMNS",
     "DataFormatError",
+    "KINDS",
+    "ContextTracks",
     "InteractionSet",
     "Pair",
     "check_set_destination",
+    "context_path",
     "load_set",
     "make_set",
     "meta_path",
@@ -71,9 +79,13 @@ __all__ = [
 ]
 
 
-def load_set(csv_path: str | os.PathLike[str]) -> InteractionSet:
+def load_set(csv_path: str | os.PathLike[str], context: bool = True) -> InteractionSet:
     """Load and validate a canonical CSV and its meta.json; raise DataFormatError
-    naming file, row and column on the first problem."""
+    naming file, row and column on the first problem.
+
+    A v2 set's pairs get their context tracks from ``<name>.context.csv`` (checked the same
+    way); ``context=False`` skips that file (every ``Pair.context`` is then None, as for a v1
+    set). A v1 set loads exactly as before context existed."""
     csv_path = Path(csv_path)
     mpath = meta_path(csv_path)
     meta = load_meta(mpath)
@@ -148,6 +160,11 @@ def load_set(csv_path: str | os.PathLike[str]) -> InteractionSet:
     if absent:
         raise DataFormatError(f"{mpath}: pair(s) {absent[:5]} listed but have no rows in {csv_path}")
 
+    arrays = {pid: np.asarray(r, dtype=float) for pid, r in rows.items()}
+    contexts: dict[str, ContextTracks] = {}
+    if context and meta["format_version"] == CONTEXT_FORMAT_VERSION:
+        spans = {pid: PairSpan(dt, float(a[-1, 0])) for pid, a in arrays.items()}
+        contexts = load_context(csv_path, mpath, meta["context"], spans)
     pairs = []
     for pid in [e["pair_id"] for e in meta["pairs"]]:
         e = dict(entries[pid])
@@ -157,9 +174,10 @@ def load_set(csv_path: str | os.PathLike[str]) -> InteractionSet:
             if "site" in e
             else site
         )
-        a = np.asarray(rows[pid], dtype=float)
+        a = arrays[pid]
         cols = {c: a[:, k + 1] for k, c in enumerate(STATE_COLUMNS)}
-        pairs.append(Pair(pid, str(meta["source"]), dt, psite, a[:, 0], meta=e, **cols))
+        pairs.append(Pair(pid, str(meta["source"]), dt, psite, a[:, 0], meta=e,
+                          context=contexts.get(pid), **cols))
     return InteractionSet(
         source=str(meta["source"]), dt=dt, site=site, pairs=pairs, extra=meta.get("extra", {})
     )

@@ -14,15 +14,25 @@ from typing import Any
 
 import numpy as np
 
-from data.canonical.load import InteractionSet, make_set
+from data.canonical.load import InteractionSet, Pair, make_set
 from data.extraction.pipeline import ExtractionResult
 from data.extraction.tracks import IDENTITY, Clip, FrameMap, Track
 from pedmujoco.world.geometry import SiteGeometry
 
 
+def _context_tracks(p: Pair) -> list[Track]:
+    """A pair's context tracks as the clip's other road users (crossing frame, its grid)."""
+    if p.context is None:
+        return []
+    c = p.context
+    return [Track(kind, tid, np.round(c.t[r] / p.dt).astype(int), c.x[r], c.y[r], c.speed[r],
+                  c.heading[r]) for kind, tid, r in c.tracks()]
+
+
 def clips_from_set(s: InteractionSet) -> list[Clip]:
     """Treat each canonical pair as a clip in the crossing frame, so the pipeline can
-    re-window a converted data set (e.g. Leeds) with other thresholds."""
+    re-window a converted data set (e.g. Leeds) with other thresholds. A pair's context
+    tracks become the clip's other road users, so a re-windowed pair keeps its context."""
     clips = []
     for p in s.pairs:
         k = np.round(p.t / p.dt).astype(int)
@@ -39,7 +49,8 @@ def clips_from_set(s: InteractionSet) -> list[Clip]:
                       extra: dict[str, Any] = extra) -> tuple[FrameMap, SiteGeometry, dict]:
             return IDENTITY, site, dict(extra)
 
-        clips.append(Clip(p.pair_id, p.source, p.dt, [ped], [veh], frame_for))
+        clips.append(Clip(p.pair_id, p.source, p.dt, [ped], [veh], frame_for,
+                          _context_tracks(p)))
     return clips
 
 

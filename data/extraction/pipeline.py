@@ -41,6 +41,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from data.canonical.load import InteractionSet, Pair, make_set
+from data.extraction.context import context_of
 from data.extraction.stages import (
     ExtractionSettings,
     Link,
@@ -58,7 +59,7 @@ class ExtractionResult(NamedTuple):
     settings: dict[str, Any]
 
 
-def _pair_from_window(ln: Link, sl: slice, pair_id: str) -> Pair:
+def _pair_from_window(ln: Link, sl: slice, pair_id: str, context: bool) -> Pair:
     dt = ln.clip.dt
     iv, ip = ln.iv[sl], ln.ip[sl]
     veh_h = np.mod(ln.fmap.headings(ln.veh.heading[iv]), 2 * np.pi)
@@ -99,13 +100,18 @@ def _pair_from_window(ln: Link, sl: slice, pair_id: str) -> Pair:
         veh_speed=ln.veh.speed[iv],
         veh_heading=veh_h,
         meta=meta,
+        context=context_of(others, kk, dt, ln.fmap) if context else None,
     )
 
 
-def extract_pairs(clips: Sequence[Clip], settings: ExtractionSettings | None = None,
-                  **overrides: Any) -> ExtractionResult:
+def extract_pairs(clips: Sequence[Clip], settings: ExtractionSettings | None = None, *,
+                  context: bool = False, **overrides: Any) -> ExtractionResult:
     """Run the paper's pipeline over ``clips``; see the module docstring for the stages.
 
+    ``context``: each pair also carries its context tracks, the clip's other road users
+    over its window (``data.extraction.context``); the set is then written as format v2.
+    It selects nothing, so the pairs are the same with and without it; it is not a field of
+    the settings, so that a set without context records the same settings as before.
     ``overrides`` are fields of :class:`ExtractionSettings` (``strict=False``, ...)."""
     try:
         cfg = dataclasses.replace(settings or ExtractionSettings(), **overrides)
@@ -124,7 +130,8 @@ def extract_pairs(clips: Sequence[Clip], settings: ExtractionSettings | None = N
         windowed = closest_per_vehicle(windowed, cfg.per_vehicle)
     stages["pairs"] = len(windowed)
     pairs = [
-        _pair_from_window(ln, sl, f"{ln.clip.clip}_v{ln.veh.track_id}_p{ln.ped.track_id}")
+        _pair_from_window(ln, sl, f"{ln.clip.clip}_v{ln.veh.track_id}_p{ln.ped.track_id}",
+                          context)
         for ln, sl in windowed
     ]
     pairs.sort(key=lambda p: p.pair_id)
