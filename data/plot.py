@@ -6,6 +6,8 @@ Right panel: the pair in the crossing frame with its site (lane, kerbs, zebra);
 the vehicle must come from +x, the pedestrian go towards +y. Left panel (DUT pairs,
 when the DUT folder is found): the same samples mapped back onto the clip's
 background image, which shows whether the annotated geometry and offsets fit.
+A pair with context (format v2) also shows the other road users of its clip over its
+time span in both panels: thin paths, a square where each is at its first sample.
 """
 
 from __future__ import annotations
@@ -27,6 +29,29 @@ matplotlib.use("Agg")  # files only; never a display
 import matplotlib.pyplot as plt  # noqa: E402
 from matplotlib.patches import Rectangle  # noqa: E402
 
+PixelMap = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
+_CONTEXT_STYLE = {"ped": ("darkgreen", "context pedestrians"), "veh": ("darkorange", "context vehicles")}
+
+
+def _identity(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    return x, y
+
+
+def _context(ax, p: Pair, to_xy: PixelMap = _identity) -> None:  # type: ignore[no-untyped-def]
+    """The pair's context tracks (if any), each a thin path with a square at its first sample;
+    the legend counts the tracks of each kind."""
+    c = p.context
+    if c is None:
+        return
+    labelled: set[str] = set()
+    for kind, _, rows in c.tracks():
+        colour, label = _CONTEXT_STYLE[kind]
+        x, y = to_xy(c.x[rows], c.y[rows])
+        ax.plot(x, y, "-", color=colour, lw=0.7, alpha=0.6, zorder=2,
+                label=None if kind in labelled else f"{label} ({c.of_kind(kind).n_tracks})")
+        ax.plot(x[:1], y[:1], "s", color=colour, ms=3, alpha=0.8, zorder=2)
+        labelled.add(kind)
+
 
 def _frame_panel(ax, p: Pair) -> None:  # type: ignore[no-untyped-def]
     s = p.site
@@ -41,6 +66,7 @@ def _frame_panel(ax, p: Pair) -> None:  # type: ignore[no-untyped-def]
     )
     for y in (s.kerb_near_y, s.kerb_far_y):
         ax.axhline(y, color="k", lw=1)
+    _context(ax, p)
     ax.plot(p.veh_x, p.veh_y, "r-", lw=2, label="vehicle")
     ax.plot(p.ped_x, p.ped_y, "b-", lw=2, label="pedestrian")
     step = max(1, int(round(1.0 / p.dt)))
@@ -56,9 +82,6 @@ def _frame_panel(ax, p: Pair) -> None:  # type: ignore[no-untyped-def]
     ax.set_ylabel("y (m, across)")
     ax.set_title(f"{p.pair_id}: crossing frame (dots every 1 s, circles = start)", fontsize=9)
     ax.legend(loc="upper left", fontsize=7)
-
-
-PixelMap = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
 
 
 class _ClipView(NamedTuple):
@@ -119,6 +142,7 @@ def _dut_panel(ax, p: Pair, root: str | None) -> bool:  # type: ignore[no-untype
     zy = np.array([site.zebra_y_min, site.zebra_y_min, site.zebra_y_max, site.zebra_y_max,
                    site.zebra_y_min]) + off[1]
     ax.plot(zx * ratio, zy * ratio, "c-", lw=1, label="annotated zebra")
+    _context(ax, p, to_px)
     vx, vy = to_px(p.veh_x, p.veh_y)
     px, py = to_px(p.ped_x, p.ped_y)
     ax.plot(vx, vy, "r-", lw=2, label="vehicle")
