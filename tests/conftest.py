@@ -21,7 +21,17 @@ import numpy as np
 import pytest
 
 from data.canonical.load import InteractionSet, Pair, make_set, write_set
+from data.readers import dut_read
 from pedmujoco.world.geometry import SiteGeometry
+
+# --------------------------------------------------------------------------- real data
+
+try:
+    DUT_ROOT: Path | None = dut_read.resolve_root()
+except FileNotFoundError:
+    DUT_ROOT = None
+needs_dut = pytest.mark.skipif(DUT_ROOT is None, reason="DUT data not found (../shared/data/dut)")
+"""Marks a test that reads the real DUT files; they are never in the repository."""
 
 # --------------------------------------------------------------------------- tiny training
 

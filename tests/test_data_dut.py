@@ -7,16 +7,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import DUT_ROOT, needs_dut
 
 from data.canonical.load import DataFormatError, load_set
 from data.extract import extract_pairs
 from data.readers import dut, dut_frame, dut_offset, dut_read
 
-try:
-    ROOT: Path | None = dut_read.resolve_root()
-except FileNotFoundError:
-    ROOT = None
-needs_dut = pytest.mark.skipif(ROOT is None, reason="DUT data not found")
+ROOT = DUT_ROOT
 
 
 @pytest.fixture(scope="module")

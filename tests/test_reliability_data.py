@@ -14,18 +14,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import synthetic_pair, synthetic_set
+from conftest import DUT_ROOT, needs_dut, synthetic_pair, synthetic_set
 
 from data.canonical.load import DataFormatError, load_set, make_set, meta_path, write_set
 from data.extract import extract_pairs, main
-from data.readers import dut, dut_frame, dut_offset, dut_read
+from data.readers import dut, dut_frame, dut_offset
 from pedmujoco.tools import atomic
 
-try:
-    ROOT: Path | None = dut_read.resolve_root()
-except FileNotFoundError:
-    ROOT = None
-needs_dut = pytest.mark.skipif(ROOT is None, reason="DUT data not found")
+ROOT = DUT_ROOT
 
 
 @pytest.fixture
