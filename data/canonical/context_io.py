@@ -22,7 +22,14 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from data.canonical.checks import ANGLE_TOL, check_header, location, parse_float, read_text
+from data.canonical.checks import (
+    ANGLE_TOL,
+    check_header,
+    is_number,
+    location,
+    parse_float,
+    read_text,
+)
 from data.canonical.context import CONTEXT_COLUMNS, CONTEXT_VALUE_COLUMNS, KINDS, ContextTracks
 from data.canonical.format import MAX_SPEED, DataFormatError, Pair, context_path
 
@@ -65,11 +72,38 @@ def context_record(data: bytes, pairs: Sequence[Pair]) -> dict[str, Any]:
 # --------------------------------------------------------------------------- loading
 
 
-def _check_record(mpath: Path, rec: Any) -> str:
+_RECORD_KEYS = ("rows", "tracks", "sha256")
+
+
+def _check_record(mpath: Path, rec: Any) -> dict[str, Any]:
+    """meta.json's ``context``: the file's sha256 (required), its rows and tracks (counts,
+    optional for a hand-made set; checked against the file when present)."""
     if not isinstance(rec, dict) or not isinstance(rec.get("sha256"), str):
         raise DataFormatError(f"{mpath}: key 'context' must be an object with a 'sha256' "
                               f"string (a v2 set names its context file's hash), got {rec!r}")
-    return str(rec["sha256"])
+    unknown = sorted(set(rec) - set(_RECORD_KEYS))
+    if unknown:
+        raise DataFormatError(f"{mpath}: key 'context': unknown key(s) {unknown}; "
+                              f"known: {list(_RECORD_KEYS)}")
+    for key in ("rows", "tracks"):
+        v = rec.get(key, 0)
+        if not (is_number(v) and isinstance(v, int) and v >= 0):
+            raise DataFormatError(f"{mpath}: key 'context': {key!r} must be a count (an "
+                                  f"integer >= 0), got {v!r}")
+    return rec
+
+
+def _check_counts(path: Path, mpath: Path, rec: dict[str, Any], rows: int, tracks: int) -> None:
+    for key, n in (("rows", rows), ("tracks", tracks)):
+        if key in rec and rec[key] != n:
+            raise DataFormatError(f"{mpath}: key 'context': {key!r} says {rec[key]}, but "
+                                  f"{path.name} holds {n}")
+
+
+def _raw_cell(text: str, header: list[str], row: int, column: str) -> str:
+    """The text of one cell (file row ``row``, header = 1), for an error message."""
+    line = text.split("\n", row)[row - 1]
+    return next(csv.reader([line]))[header.index(column)]
 
 
 def _row_by_row(path: Path, text: str, header: list[str]) -> None:
@@ -99,8 +133,11 @@ def _parse(path: Path, text: str, header: list[str], max_id_len: int) -> np.ndar
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", UserWarning)  # "input contained no data"
-            return np.loadtxt(io.StringIO(text), dtype=dtype, delimiter=",", skiprows=1,
-                              usecols=cols, ndmin=1, encoding=None)
+            # from the file, not from ``text``: numpy reads it in chunks, where a StringIO of
+            # the text would hold a second, 4-byte-per-character copy (60 MiB for DUT)
+            # (comments=None: a row starting with "#" is a bad row, not a skipped one)
+            return np.loadtxt(path, dtype=dtype, delimiter=",", skiprows=1, usecols=cols,
+                              ndmin=1, encoding="utf-8-sig", comments=None)
     except ValueError as e:
         _row_by_row(path, text, header)
         raise DataFormatError(f"{path}: cannot parse ({e})") from None
@@ -114,13 +151,17 @@ def _first_bad(path: Path, bad: np.ndarray, column: str, what: str, values: np.n
     if len(hits):
         i = int(hits[0])
         raise DataFormatError(f"{location(path, row0 + i + 2, column)}: {what} "
-                              f"(got {values[i]!r})")
+                              f"(got {values[i].item()!r})")
 
 
-def _check_cells(path: Path, a: np.ndarray) -> None:
+def _check_cells(path: Path, text: str, header: list[str], a: np.ndarray) -> None:
     for c in CONTEXT_VALUE_COLUMNS:
         _first_bad(path, ~np.isfinite(a[c]), c, "value is not finite", a[c])
-    _first_bad(path, ~np.isin(a["kind"], KINDS), "kind", f"kind must be one of {KINDS}", a["kind"])
+    bad = np.flatnonzero(~np.isin(a["kind"], KINDS))
+    if len(bad):  # the parsed kind is cut to 4 characters: name the cell as written
+        row = int(bad[0]) + 2
+        raise DataFormatError(f"{location(path, row, 'kind')}: kind must be one of {KINDS} "
+                              f"(got {_raw_cell(text, header, row, 'kind')!r})")
     sp = a["speed"]
     _first_bad(path, (sp < 0) | (sp > MAX_SPEED), "speed",
                f"speed outside [0, {MAX_SPEED}] m/s", sp)
@@ -164,11 +205,11 @@ def load_context(csv_path: Path, mpath: Path, record: Any,
                  spans: Mapping[str, PairSpan]) -> dict[str, ContextTracks]:
     """The context of every pair of a v2 set, checked; views of one array per column."""
     path = context_path(csv_path)
-    sha = _check_record(mpath, record)
+    rec = _check_record(mpath, record)
     if not path.is_file():
         raise DataFormatError(f"{path}: context file missing (meta.json {mpath.name} is "
                               "format v2: its pairs carry context tracks in this file)")
-    if hashlib.sha256(path.read_bytes()).hexdigest() != sha:
+    if hashlib.sha256(path.read_bytes()).hexdigest() != rec["sha256"]:
         raise DataFormatError(f"{path}: sha256 differs from the one in {mpath.name}: the file was "
                               "changed or belongs to another set (re-extract the set)")
     text = read_text(path, header_fields=True)
@@ -176,7 +217,7 @@ def load_context(csv_path: Path, mpath: Path, record: Any,
     if not text or header == [""]:
         raise DataFormatError(f"{location(path, 1)}: empty file, no header")
     a = _parse(path, text, header, max(map(len, spans), default=1))
-    _check_cells(path, a)
+    _check_cells(path, text, header, a)
     pid = a["pair_id"]
     runs = np.r_[0, np.flatnonzero(pid[1:] != pid[:-1]) + 1] if len(a) else np.zeros(0, int)
     cols = ContextTracks(np.ascontiguousarray(a["track_id"]), _kind_codes(a["kind"]),
@@ -192,4 +233,5 @@ def load_context(csv_path: Path, mpath: Path, record: Any,
                                   "are not contiguous")
         _check_pair_rows(path, a[lo:hi], int(lo), p, spans[p])
         out[p] = cols.rows(slice(int(lo), int(hi)))
+    _check_counts(path, mpath, rec, len(a), sum(c.n_tracks for c in out.values()))
     return {p: out.get(p, ContextTracks.empty()) for p in spans}
