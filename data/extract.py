@@ -56,8 +56,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--context", action="store_true",
                     help="each pair also carries its context tracks, the other pedestrians and "
                          "vehicles of its clip over its time span, in X.context.csv (format v2; "
-                         "without it the set is v1, as before). DUT and canonical sets only: "
-                         "CQUT-PVI records one pedestrian and one vehicle per event")
+                         "without it the set is v1, as before). DUT, and canonical sets that "
+                         "carry context: CQUT-PVI records one pedestrian and one vehicle per "
+                         "event")
     ap.add_argument("--out", required=True, help="canonical CSV to write (meta.json beside it)")
     args = ap.parse_args(argv)
     if args.context and args.source == "cqut":
@@ -80,7 +81,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         else:
             if not args.root:
                 ap.error("--source canonical needs --root PATH.csv")
-            src = load_set(args.root)
+            src = load_set(args.root, context=args.context)
+            if args.context and not src.has_context:
+                raise ValueError(f"{args.root}: --context: this set carries no context tracks "
+                                 "(format v1), so there are none to re-window; an empty "
+                                 "context would claim that its pairs were alone")
             # Each input pair holds one pedestrian and one vehicle that were already
             # matched: the one-to-one rule keeps every pair that still links. Relaxed
             # matching would ask again whether the pedestrian crosses inside the already

@@ -22,6 +22,10 @@ def context_of(others: Sequence[Track], k: np.ndarray, dt: float, fmap: FrameMap
     ``t = k * dt``), in the frame ``fmap``, sorted by kind and id; ``t`` counts from ``k[0]``.
     A track present at none of them is left out; one that starts or ends inside the window
     has rows only where its log has it."""
+    for tr in others:
+        if not isinstance(tr.track_id, (int, np.integer)) or isinstance(tr.track_id, bool):
+            raise ValueError(f"context: {tr.kind} track {tr.track_id!r}: a context track's id "
+                             "must be an integer (docs/data-format.md, context file)")
     parts: list[tuple[Track, np.ndarray]] = []
     for tr in sorted(others, key=lambda tr: (KINDS.index(tr.kind), int(tr.track_id))):
         _, _, b = np.intersect1d(k, tr.k, assume_unique=True, return_indices=True)
