@@ -5,14 +5,11 @@ The builders are plain functions (``from conftest import synthetic_pair``) becau
 modules call them at import time and inside their own module fixtures; the artefacts
 are session fixtures. With ``pytest -n 2`` a session is one xdist worker, so a shared
 artefact is made at most once per worker, and only by a worker that runs a test that
-asks for it; the smoke study, the slowest of them, is made once for all workers (the
-first to ask builds it under a file lock in the run's shared temporary folder, the
-others wait and read it).
+asks for it.
 """
 
 from __future__ import annotations
 
-import shutil
 import subprocess
 import sys
 from collections.abc import Callable, Mapping, Sequence
@@ -22,7 +19,6 @@ from typing import Any
 
 import numpy as np
 import pytest
-from filelock import FileLock
 
 from data.canonical.load import InteractionSet, Pair, make_set, write_set
 from data.readers import dut_read
@@ -200,30 +196,15 @@ class SmokeStudy:
         return [sys.executable, "-m", "fitting.study", *self.argv(out, *extra)]
 
 
-def _build_smoke_study(d: Path) -> SmokeStudy:
-    s = SmokeStudy(random_crossings(d / "main.csv", 6, 0), random_crossings(d / "other.csv", 4, 1), d / "out")
-    r = subprocess.run([*s.command(s.out), "--cpus", "2"], capture_output=True, text=True, timeout=600)
-    assert r.returncode == 0, r.stderr[-3000:]
-    (d / "built").write_text("ok")
-    return s
-
-
 @pytest.fixture(scope="session")
-def smoke_study(tmp_path_factory: pytest.TempPathFactory, worker_id: str) -> SmokeStudy:
+def smoke_study(tmp_path_factory: pytest.TempPathFactory) -> SmokeStudy:
     """The reference of tests/test_study.py and tests/test_reliability_study.py: NC and VMC,
     seed 0, 2 folds, one evaluation set (15 tasks). Why one for both modules: a smoke study
     is the slowest thing the suite makes (its evaluation draws the report's figures), and
-    each module's interrupted runs need an uninterrupted one to equal. The two modules are
-    two xdist groups that run side by side, so the study is made once per pytest run, not
-    per worker: under a file lock in the folder all workers' temporary folders share. It is
-    read only (a test that changes a file works on a copy, the data set's meta.json included)."""
-    if worker_id == "master":  # no xdist: this process is the whole session
-        return _build_smoke_study(tmp_path_factory.mktemp("smoke_study"))
-    d = tmp_path_factory.getbasetemp().parent / "smoke_study"
-    with FileLock(str(d) + ".lock"):
-        if (d / "built").is_file():
-            return SmokeStudy(d / "main.csv", d / "other.csv", d / "out")
-        if d.exists():  # a build that failed in another worker: build it again here
-            shutil.rmtree(d)
-        d.mkdir()
-        return _build_smoke_study(d)
+    each module's interrupted runs need an uninterrupted one to equal; both modules are one
+    xdist group, so the session makes it once."""
+    d = tmp_path_factory.mktemp("smoke_study")
+    s = SmokeStudy(random_crossings(d / "main.csv", 6, 0), random_crossings(d / "other.csv", 4, 1), d / "out")
+    r = subprocess.run([*s.command(s.out), "--cpus", "2"], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    return s

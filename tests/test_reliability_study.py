@@ -28,7 +28,7 @@ from conftest import SmokeStudy
 from fitting.study import run as study
 from fitting.study.run import main
 
-pytestmark = pytest.mark.xdist_group("study_reliability")  # its runs one after another
+pytestmark = pytest.mark.xdist_group("ray_study")  # one worker: the runs share 2 cores
 
 
 @pytest.fixture(scope="module")
@@ -74,8 +74,8 @@ def _without_later_stages(finished: Path, out: Path) -> int:
 def _relocated(smoke: SmokeStudy, finished: Path, where: Path) -> tuple[SmokeStudy, Path]:
     """The smoke study's data set (CSV and meta.json) copied to ``where/data`` and the
     finished study without its later stages to ``where/S``, its study.json pointing at the
-    copy: the same study on files this test may change (the reference's data set is read
-    by the other xdist worker's studies at the same time)."""
+    copy: the same study on files this test may change (the reference's data set is the
+    session's, read by the other study tests; a failure here must not leave it changed)."""
     (where / "data").mkdir(parents=True)
     main_csv = where / "data" / smoke.main.name
     for f in (smoke.main, smoke.main.with_name("main.meta.json")):

@@ -20,10 +20,9 @@ from data.canonical.load import Pair, make_set, write_set
 from fitting.study.run import main
 
 DT = 0.1  # s
-# One xdist worker runs this module (pyproject: --dist loadgroup), so its head node is made
-# once; tests/test_reliability_study.py is another group, on the other worker, and the
-# reference study (conftest's smoke_study) is made once for both.
-pytestmark = pytest.mark.xdist_group("study_head_node")
+# One xdist worker runs this module and tests/test_reliability_study.py (pyproject: --dist
+# loadgroup), so the reference study (conftest's smoke_study) and the head node are made once.
+pytestmark = pytest.mark.xdist_group("ray_study")
 MODEL_KEYS = {"NLL", "NLL_sd", "ADE", "ADE_sd", "FDE", "FDE_sd", "agreement", "features", "population"}
 
 
