@@ -20,6 +20,7 @@ from pedmujoco.sim.config import SimConfig
 from pedmujoco.task.observations import pedestrian_features, vehicle_features
 from pedmujoco.task.variants import get_variant
 from pedmujoco.tools.atomic import atomic_write_bytes
+from training.runfolder.hr_loss import BCTargetBuffer, regularise
 from training.settings.config import DEVICES, TrainConfig
 
 Spaces = dict[str, tuple[gym.spaces.Box, gym.spaces.Box]]
@@ -83,18 +84,33 @@ def _optimizer_kwargs(cfg: TrainConfig) -> dict[str, Any]:
     return {"optimizer_kwargs": {cfg.adam: True}}
 
 
+def _hr_kwargs(cfg: TrainConfig, bc_dims: int) -> dict[str, Any]:
+    """With ``hr_lambda`` > 0 the replay buffer that carries the BC targets and the
+    regulariser's settings (training.runfolder.hr_loss); with 0 nothing: SB3's own buffer,
+    so such a run is the run before issue 32 bit for bit."""
+    if cfg.hr_lambda == 0:
+        return {}
+    if bc_dims <= 0:
+        raise ValueError("hr_lambda > 0 needs the number of actions the BC policy gives (bc_dims)")
+    return {"replay_buffer_class": BCTargetBuffer,
+            "replay_buffer_kwargs": {"hr_lambda": cfg.hr_lambda, "hr_bc_sd": cfg.hr_bc_sd,
+                                     "bc_dims": bc_dims}}
+
+
 def make_model(cfg: TrainConfig, obs_space: gym.spaces.Box, act_space: gym.spaces.Box,
-               seed: int) -> SAC:
+               seed: int, bc_dims: int = 0) -> SAC:
     """The agent's SAC, with an in-memory logger so it can ``train()`` as built (SB3 sets
-    one only in ``learn()``, which the trainer never calls; training.sac.tb_log replaces it)."""
+    one only in ``learn()``, which the trainer never calls; training.sac.tb_log replaces it).
+    ``bc_dims``: the leading actions the BC policy gives, regularised when ``hr_lambda`` > 0."""
     model = SAC(
         "MlpPolicy", AgentSpaces(obs_space, act_space),
         learning_rate=cfg.learning_rate, buffer_size=cfg.buffer_size, batch_size=cfg.batch_size,
         gamma=cfg.gamma, tau=cfg.tau, ent_coef=_ent_coef(cfg), learning_starts=0,
         policy_kwargs={"net_arch": list(cfg.net_arch), **_optimizer_kwargs(cfg)}, seed=seed,
-        device=resolve_device(cfg.device), verbose=0,
+        device=resolve_device(cfg.device), verbose=0, **_hr_kwargs(cfg, bc_dims),
     )
     model.set_logger(configure(None, []))
+    regularise(model)
     return model
 
 

@@ -24,6 +24,7 @@ import torch
 from stable_baselines3 import SAC
 
 from training.runfolder.agents import AgentSpaces, resolve_device
+from training.runfolder.hr_loss import regularise
 from training.runfolder.run_dir import AGENTS, CHECKPOINT, RunError
 
 
@@ -150,6 +151,7 @@ def _read_models(tr: Trainer, ck: Path) -> dict[str, SAC]:
         except Exception as e:  # noqa: BLE001 - truncated pickle: EOFError, UnpicklingError, ...
             raise CheckpointUnreadable(
                 f"{ck / f'{a}_buffer.pkl'}: unreadable ({type(e).__name__}: {e or 'empty'})") from e
+        regularise(m)  # the human regulariser's hook, if the run has one (training.runfolder.hr_loss)
         models[a] = m
     return models
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 import numbers
 from collections.abc import Sequence
 from dataclasses import dataclass, fields
@@ -148,6 +149,15 @@ class TrainConfig:
     tensorboard: bool = True
     """Write SB3's and the trainer's scalars for both agents to RUN/tensorboard/<agent>
     (training.sac.tb_log); --no-tensorboard turns it off."""
+    hr_lambda: float = 0.0
+    """Human regulariser's weight (issue 32): each actor minimises SAC's loss + hr_lambda *
+    KL(pi || pi_BC), pi_BC the --hr-bc policy on the true state (docs/training.md "Human
+    regulariser"); one value for both agents. 0 = off: the run before the setting, bit for bit."""
+    hr_bc: str = ""
+    """BC folder (python -m training.bc, another site's allowed) the actors are kept near
+    when hr_lambda > 0; ignored at 0."""
+    hr_bc_sd: float = 0.2
+    """pi_BC's sd in the actor's pre-tanh action space (near a Box's centre, in SB3's [-1, 1] units)."""
 
     def __post_init__(self) -> None:
         get_variant(self.variant)  # raises with the known names
@@ -193,6 +203,12 @@ class TrainConfig:
             raise ValueError(f"setting tau must be in (0, 1], got {self.tau}")
         if self.learning_rate <= 0:
             raise ValueError(f"setting learning_rate must be > 0, got {self.learning_rate}")
+        if not (math.isfinite(self.hr_lambda) and self.hr_lambda >= 0):
+            raise ValueError(f"setting hr_lambda (--hr-lambda) must be a number >= 0, got {self.hr_lambda!r}")
+        if self.hr_lambda > 0 and not self.hr_bc:
+            raise ValueError("setting hr_lambda (--hr-lambda) > 0 needs a BC folder (--hr-bc PATH)")
+        if not (math.isfinite(self.hr_bc_sd) and self.hr_bc_sd > 0):
+            raise ValueError(f"setting hr_bc_sd (--hr-bc-sd) must be a number > 0, got {self.hr_bc_sd!r}")
         if self.ent_coef != "auto" and not self.ent_coef.startswith("auto_"):
             try:
                 float(self.ent_coef)
