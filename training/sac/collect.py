@@ -23,6 +23,7 @@ from pedmujoco.sim.batch import BatchSim, EpisodeDraws, draw_episode
 from training.runfolder.agents import Spaces
 from training.runfolder.run_dir import AGENTS
 from training.runfolder.site import Site
+from training.sac.hr_targets import BCTargets
 from training.sac.learners import Learner
 from training.sac.tb_log import TensorBoardLog
 from training.sac.timers import Timers
@@ -40,6 +41,7 @@ class Collection:
     models: dict[str, SAC]
     learners: dict[str, Learner]
     tb: TensorBoardLog
+    hr: BCTargets | None  # the human regulariser's BC targets (None: hr_lambda 0)
     timers: Timers
     master: np.random.Generator
     warmup_rng: np.random.Generator
@@ -84,6 +86,8 @@ class Collection:
         t0 = time.perf_counter()
         live = ~sim.ended
         was_live = {PED: live & ~sim.ped.done, VEH: live & ~sim.veh.done}
+        # BC on the true state the observations were taken in (before the step moves it on).
+        bc = self.hr.targets(sim) if self.hr is not None else None
         scaled: dict[str, np.ndarray] = {}
         for a in AGENTS:
             dim = self.spaces[a][1].shape[0]
@@ -105,7 +109,8 @@ class Collection:
             # objective makes the time limit part of the task (training.settings.time_preference).
             terminal = dones[a] if cut_ends else dones[a] & ~info.truncated
             for i in np.flatnonzero(was_live[a]):
-                self.learners[a].add(self.obs[a][i], nxt[a][i], scaled[a][i], rewards[a][i], terminal[i])
+                self.learners[a].add(self.obs[a][i], nxt[a][i], scaled[a][i], rewards[a][i], terminal[i],
+                                     None if bc is None else bc[a][i])
             self.ret[a] += np.where(was_live[a], info.ped_reward if a == PED else info.veh_reward, 0.0)
         self.tb.add_step(info, was_live)
         t3 = time.perf_counter()

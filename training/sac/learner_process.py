@@ -28,6 +28,7 @@ from stable_baselines3 import SAC
 from stable_baselines3.common.logger import configure
 
 from training.runfolder.agents import AgentSpaces, save_model_atomic
+from training.runfolder.hr_loss import BC_INFO, regularise
 from training.runfolder.run_dir import RunError
 from training.sac.learner_rng import RngState, global_rng, set_global_rng
 from training.sac.model_ops import load_into, model_bytes, save_with_buffer, train_model
@@ -49,7 +50,7 @@ class ProcessLearner:
         self.proc = ctx.Process(target=serve, args=(child,), daemon=True, name=f"learner-{name}")
         self.proc.start()
         child.close()
-        self.pending: list[tuple[np.ndarray, np.ndarray, np.ndarray, float, bool]] = []
+        self.pending: list[tuple[np.ndarray, np.ndarray, np.ndarray, float, bool, np.ndarray | None]] = []
         self._busy = False
         self.cpu_s = 0.0  # the child's CPU seconds so far (the trainer's CPU clock adds them)
         zip_bytes, buffer_bytes = model_bytes(model)
@@ -82,18 +83,21 @@ class ProcessLearner:
 
     # --- the learner --------------------------------------------------------------------
     def add(self, obs: np.ndarray, next_obs: np.ndarray, action: np.ndarray, reward: float,
-            terminal: bool) -> None:
+            terminal: bool, bc_mean: np.ndarray | None = None) -> None:
         # Copies: the trainer's arrays may be reused before the next training call sends these.
         self.pending.append((np.array(obs), np.array(next_obs), np.array(action), float(reward),
-                             bool(terminal)))
+                             bool(terminal), None if bc_mean is None else np.array(bc_mean)))
 
     def _flush(self) -> dict[str, np.ndarray]:
         p, self.pending = self.pending, []
         if not p:
             return {}
-        return {"obs": np.stack([t[0] for t in p]), "next_obs": np.stack([t[1] for t in p]),
-                "action": np.stack([t[2] for t in p]), "reward": np.array([t[3] for t in p]),
-                "terminal": np.array([t[4] for t in p])}
+        out = {"obs": np.stack([t[0] for t in p]), "next_obs": np.stack([t[1] for t in p]),
+               "action": np.stack([t[2] for t in p]), "reward": np.array([t[3] for t in p]),
+               "terminal": np.array([t[4] for t in p])}
+        if p[0][5] is not None:  # the human regulariser's BC targets (all or none of a run's)
+            out["bc_mean"] = np.stack([t[5] for t in p])  # type: ignore[misc]
+        return out
 
     def start_train(self, env_steps: int, total_steps: int, gradient_steps: int, batch_size: int) -> None:
         self._send(("train", self._flush(), env_steps, total_steps, gradient_steps, batch_size))
@@ -145,9 +149,10 @@ class ProcessLearner:
 def _add_all(model: SAC, tr: dict[str, np.ndarray]) -> None:
     buf = model.replay_buffer
     assert buf is not None  # SB3 builds it in _setup_model
+    bc = tr.get("bc_mean")
     for i in range(len(tr["reward"])):
         buf.add(tr["obs"][i], tr["next_obs"][i], tr["action"][i], tr["reward"][i:i + 1],
-                tr["terminal"][i:i + 1], [{}])
+                tr["terminal"][i:i + 1], [{} if bc is None else {BC_INFO: bc[i]}])
 
 
 def serve(conn: Any) -> None:
@@ -172,6 +177,7 @@ def serve(conn: Any) -> None:
                 model = SAC.load(io.BytesIO(zip_bytes), env=AgentSpaces(*spaces), device=device)
                 model.load_replay_buffer(io.BytesIO(buffer_bytes))
                 model.set_logger(configure(None, []))
+                regularise(model)  # the human regulariser's hook, if the run has one
                 set_global_rng(rng)
                 reply: Any = None
             else:

@@ -26,6 +26,7 @@ from stable_baselines3 import SAC
 
 from pedmujoco.envs.env import VEH
 from training.runfolder.agents import save_model_atomic
+from training.runfolder.hr_loss import BC_INFO
 from training.runfolder.run_dir import RunError
 from training.sac.learner_process import ProcessLearner
 from training.sac.learner_rng import RngState, global_rng, set_global_rng
@@ -37,7 +38,7 @@ class Learner(Protocol):
     remote: bool  # trains in a process of its own
 
     def add(self, obs: np.ndarray, next_obs: np.ndarray, action: np.ndarray, reward: float,
-            terminal: bool) -> None: ...
+            terminal: bool, bc_mean: np.ndarray | None = None) -> None: ...
 
     def start_train(self, env_steps: int, total_steps: int, gradient_steps: int, batch_size: int) -> None: ...
 
@@ -61,10 +62,12 @@ class LocalLearner:
         self.model, self.rng = model, rng
 
     def add(self, obs: np.ndarray, next_obs: np.ndarray, action: np.ndarray, reward: float,
-            terminal: bool) -> None:
+            terminal: bool, bc_mean: np.ndarray | None = None) -> None:
+        """One transition; ``bc_mean``: the human regulariser's BC target (hr_lambda > 0)."""
         buf = self.model.replay_buffer
         assert buf is not None
-        buf.add(obs, next_obs, action, np.array([reward]), np.array([terminal]), [{}])
+        buf.add(obs, next_obs, action, np.array([reward]), np.array([terminal]),
+                [{} if bc_mean is None else {BC_INFO: bc_mean}])
 
     def start_train(self, env_steps: int, total_steps: int, gradient_steps: int, batch_size: int) -> None:
         if self.rng is None:

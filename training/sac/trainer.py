@@ -39,6 +39,7 @@ from training.runfolder.agents import agent_spaces, make_model
 from training.runfolder.checkpoint import RECENT, load_checkpoint, save_checkpoint
 from training.runfolder.run_dir import AGENTS
 from training.runfolder.site import Site
+from training.sac.hr_targets import BC_DIMS, BCTargets
 from training.sac.learner_rng import learner_stream
 from training.sac.learners import Learner, LocalLearner, start_processes, stop_processes
 from training.sac.reporting import Reporting
@@ -96,10 +97,13 @@ class Trainer(Reporting):
         self._eval_draws = self._make_eval_draws()
         self.eval_sim = BatchSim(cfg.eval_episodes, self.variant, sc, self.scene)
         self.learner_rng: dict[str, Any] = {a: None for a in AGENTS}  # set by load_checkpoint
+        # The human regulariser's BC policy (issue 32), loaded and checked before any model.
+        self.hr = BCTargets(cfg.hr_bc, sc, self.spaces) if cfg.hr_lambda > 0 else None
         if resume:
             load_checkpoint(self)
         else:
-            self.models = {a: make_model(cfg, *self.spaces[a], seed=cfg.seed + k)
+            self.models = {a: make_model(cfg, *self.spaces[a], seed=cfg.seed + k,
+                                         bc_dims=BC_DIMS[a] if self.hr is not None else 0)
                            for k, a in enumerate(AGENTS)}
             if cfg.learner_rng == "own":
                 self.learner_rng = {a: learner_stream(cfg.seed, k) for k, a in enumerate(AGENTS)}
