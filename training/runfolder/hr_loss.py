@@ -15,11 +15,15 @@ it:
   SAC's forward pass of that step, so the step follows the gradient of
   ``L_SAC + lambda * KL`` exactly; SB3's code and its critic and entropy losses stay as they are.
 
-pi_BC is the tanh-squashed Gaussian with pre-tanh mean ``atanh(a_BC)`` (``a_BC`` the BC
-action in SB3's [-1, 1] units, kept within +-``BOUND``) and pre-tanh sd ``hr_bc_sd``; tanh
-is a bijection, so the KL between two squashed Gaussians is that of the Gaussians before
-the squash: closed form, no sampling. Only the action dimensions BC defines are
-regularised (the pedestrian's gaze of VC/VMC has no BC counterpart): the KL of those marginals.
+BC itself is deterministic (training.bc.model: an MLP fitted by MSE, one action per state),
+so pi_BC is defined here, in SAC's own family: the tanh-squashed diagonal Gaussian whose
+median is BC's action, pre-tanh mean ``atanh(a_BC)`` (``a_BC`` in SB3's [-1, 1] units, kept
+within +-``BOUND``) and a fixed pre-tanh sd ``hr_bc_sd``. Both distributions are the same
+bijection (tanh) of a Gaussian, and a KL is unchanged when one bijection is applied to both
+(the Jacobian terms cancel), so KL(pi || pi_BC) is exactly the closed-form KL of the two
+pre-tanh Gaussians: no sampling, so a regularised step draws nothing from torch's generator.
+Only the action dimensions BC defines are regularised (the pedestrian's gaze of VC/VMC has
+no BC counterpart): the KL of those marginals, exact too since both are diagonal.
 Runs with lambda 0 use none of this (SB3's own buffer, no hook), so they are today's runs bit for bit.
 """
 
@@ -94,12 +98,16 @@ class BCTargetBuffer(ReplayBuffer):
 
 def regularise(model: SAC) -> None:
     """Add the KL term to ``model``'s actor steps if its buffer is a :class:`BCTargetBuffer`
-    (once per optimiser; a model without one is left as it is)."""
+    (once per optimiser; a model without one is left as it is).
+
+    ``train/hr_kl`` in the model's logger is the mean KL over the gradient steps of the last
+    ``train()`` call, as SB3 logs its own losses: a new call is told by ``_n_updates``, which
+    SB3 advances only after its loop, so both kinds of learner log the same value."""
     opt = model.actor.optimizer
     if not isinstance(model.replay_buffer, BCTargetBuffer) or getattr(opt, "hr_regularised", False):
         return
     actor = model.actor
-    params = [p for group in opt.param_groups for p in group["params"]]
+    call = {"n_updates": -1, "sum": 0.0, "steps": 0}
 
     def add_kl_gradient(optimizer: torch.optim.Optimizer, args: Any, kwargs: Any) -> None:
         buf = model.replay_buffer  # looked up each step: loading a buffer replaces the object
@@ -109,15 +117,14 @@ def regularise(model: SAC) -> None:
             mean, log_std, _ = actor.get_action_dist_params(obs)
             k = buf.bc_dims
             kl = gaussian_kl(mean[:, :k], log_std[:, :k], bc_mean, math.log(buf.hr_bc_sd)).mean()
-            grads = torch.autograd.grad(buf.hr_lambda * kl, params, allow_unused=True)
-        for p, g in zip(params, grads, strict=True):
-            if g is None:
-                continue
-            if p.grad is None:
-                p.grad = g.detach().clone()
-            else:
-                p.grad.add_(g)
-        model.logger.record_mean("train/hr_kl", float(kl.detach()))
+            # Accumulates into the .grad SAC's actor_loss.backward() left: the step then follows
+            # the gradient of L_SAC + lambda KL. The graph is the actor's alone (no critic in it).
+            (buf.hr_lambda * kl).backward()
+        if call["n_updates"] != model._n_updates:
+            call.update(n_updates=model._n_updates, sum=0.0, steps=0)
+        call["sum"] += float(kl.detach())
+        call["steps"] += 1
+        model.logger.record("train/hr_kl", call["sum"] / call["steps"])
 
     opt.register_step_pre_hook(add_kl_gradient)
     opt.hr_regularised = True  # type: ignore[attr-defined]
