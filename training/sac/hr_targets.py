@@ -14,6 +14,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import torch
 
 from pedmujoco.envs.env import PED, VEH
 from pedmujoco.sim.batch import BatchSim
@@ -49,7 +50,10 @@ def load_hr_bc(path: str, sim_cfg: SimConfig) -> BCPolicy:
     the option and the folder (format, variant, feature names and widths, the time step)."""
     d = Path(path)
     try:
-        policy = load_bc(d, config=sim_cfg)
+        # Building the nets initialises them from torch's global generator, the stream the
+        # trainer's stochastic actions draw from: loading BC must not move it.
+        with torch.random.fork_rng(devices=[]):
+            policy = load_bc(d, config=sim_cfg)
     except (OSError, ValueError, KeyError, RuntimeError) as e:  # RuntimeError: a net of another width
         raise ValueError(f"--hr-bc {d}: not a usable BC folder: {e}") from e
     for agent, net, names in ((PED, policy.ped_net, PED_FEATURES), (VEH, policy.veh_net, VEH_FEATURES)):
