@@ -1,6 +1,6 @@
 """Training speed of ``training.sac.run`` on this machine (a benchmark, not a test).
 
-Three measurements:
+The measurements:
 
 ``throughput``  joint environment steps/s with no learning (uniform warm-up actions:
                 simulation + replay-buffer writes only), gradient steps/s per model,
@@ -23,6 +23,13 @@ Three measurements:
 ``processes``   the same short run (45k steps, 40k of them learning, no evaluation) with
                 one and with two learner processes, ``--repeats`` times each, alternating:
                 wall and CPU of each, to see what the second process gives on this machine.
+``hr``          the human regulariser's cost (issue 32: at most 1.3x): the same short run
+                (VMC, 20k steps, learning from 1k, no evaluation) without and with
+                ``--hr-lambda`` (default 1) and ``--hr-bc`` (default models/dut/BC),
+                ``--repeats`` times each, alternating; prints the CPU seconds per env step
+                of both (both learner processes counted) and their ratio.
+
+    python bench/train_speed.py hr [--repeats 3] [--hr-lambda 1] [--hr-bc models/dut/BC]
 """
 
 from __future__ import annotations
@@ -30,6 +37,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import os
+import statistics
 import sys
 import tempfile
 import time
@@ -176,16 +184,49 @@ def processes(seed: int, repeats: int, settings: dict[str, Any]) -> None:
         print(f"{lp} process(es): wall {min(w):.1f}-{max(w):.1f} s over {len(w)} runs")
 
 
+HR_BC = Path(__file__).resolve().parents[1] / "models" / "dut" / "BC"
+"""The BC folder ``hr`` regularises with unless ``--hr-bc`` names another (a published one)."""
+HR_STEPS, HR_LEARNING_STARTS = 20_000, 1_000
+"""``hr``'s run: nearly all of it learning, so the ratio is that of training, not of warm-up."""
+
+
+def human_regulariser(seed: int, repeats: int, settings: dict[str, Any]) -> float:
+    """CPU per env step without and with the regulariser, alternating (docs/training.md
+    "Human regulariser"); returns the ratio of the medians, with / without."""
+    hr = {"hr_lambda": settings.pop("hr_lambda", 1.0), "hr_bc": settings.pop("hr_bc", str(HR_BC)),
+          **({"hr_bc_sd": settings.pop("hr_bc_sd")} if "hr_bc_sd" in settings else {})}
+    per_step: dict[str, list[float]] = {"without": [], "with": []}
+    with tempfile.TemporaryDirectory() as d:
+        for r in range(repeats):
+            for name, extra in (("without", {}), ("with", hr)):
+                cfg = TrainConfig(**{**settings, **extra, "variant": "VMC", "seed": seed, "steps": HR_STEPS,
+                                     "learning_starts": HR_LEARNING_STARTS, "eval_every": 10**9,
+                                     "checkpoint_every": 10**9, "checkpoint_minutes": 0.0,
+                                     "tensorboard": False})
+                tr = start_run(cfg, Path(d) / f"r{r}-{name}", progress=False)
+                tr.run()
+                per_step[name].append(tr.cpu_s / tr.env_steps)
+                print(f"{name:<8} the regulariser: {tr.cpu_s:6.1f} CPU s over {tr.env_steps} env steps = "
+                      f"{1e3 * tr.cpu_s / tr.env_steps:.3f} ms per env step (wall {tr.wall_s:.1f} s, "
+                      f"gradient {tr.timers.t.get('gradient', 0.0):.1f} s)", flush=True)
+    without, with_hr = statistics.median(per_step["without"]), statistics.median(per_step["with"])
+    ratio = with_hr / without
+    print(f"CPU seconds per env step (median of {repeats}): without {without:.6f}, with "
+          f"{with_hr:.6f} (hr_lambda {hr['hr_lambda']}, BC {hr['hr_bc']}); ratio {ratio:.3f} "
+          f"(issue 32: at most 1.3); load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
+    return ratio
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("what", choices=("throughput", "quality", "compare", "processes"))
+    p.add_argument("what", choices=("throughput", "quality", "compare", "processes", "hr"))
     p.add_argument("--out", default="runs/bench-ttq")
     p.add_argument("--minutes", type=float, default=40.0,
                    help="budget of each run, wall-clock minutes")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threshold", type=float, default=0.95)
-    p.add_argument("--repeats", type=int, default=3, help="processes: runs of each count")
-    add_fields(p.add_argument_group("quality, processes: training settings over the defaults "
+    p.add_argument("--repeats", type=int, default=3, help="processes, hr: runs of each kind")
+    add_fields(p.add_argument_group("quality, processes, hr: training settings over the defaults "
                                     "(as training.sac.run)"), TrainConfig, given_only=True, skip=FIXED)
     a = p.parse_args(argv)
     given = {k: v for k, v in explicit_overrides(a).items() if k not in FIXED}  # --seed is the bench's
@@ -193,6 +234,8 @@ def main(argv: list[str] | None = None) -> int:
         throughput(a.seed)
     elif a.what == "processes":
         processes(a.seed, a.repeats, given)
+    elif a.what == "hr":
+        human_regulariser(a.seed, a.repeats, given)
     elif a.what == "compare":
         compare(Path(a.out), a.minutes, a.seed, a.threshold)
     else:
