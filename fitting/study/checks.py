@@ -21,6 +21,8 @@ from typing import Any
 
 from data.canonical.format import meta_path
 from data.canonical.load import load_set
+from fitting.study.hr_settings import hr_settings
+from fitting.study.hr_sweep import base_variant, is_hr
 from fitting.study.plan import train_config
 from fitting.study.profiles import StudySettings, profile_defaults, setting_differences
 from pedmujoco.task.variants import VARIANTS
@@ -78,10 +80,16 @@ def settings_from_args(a: argparse.Namespace) -> StudySettings:
     """Profile, then the explicit options; every value checked, nothing written."""
     d = profile_defaults(a.profile)
     variants = tuple(v.strip() for v in a.variants.split(",") if v.strip())
-    bad = [v for v in variants if v not in VARIANTS]
+    bad = [v for v in variants if base_variant(v) not in VARIANTS]
     if not variants or bad or len(set(variants)) != len(variants):
-        raise StudyError(f"--variants {a.variants!r}: unknown or repeated name(s) {bad or variants}; "
-                         f"known: {', '.join(VARIANTS)}")
+        why = "; ".join(f"{v}: unknown base variant {base_variant(v)!r}" for v in bad if is_hr(v))
+        raise StudyError(f"--variants {a.variants!r}: unknown or repeated name(s) {bad or variants}"
+                         f"{' (' + why + ')' if why else ''}; known: {', '.join(VARIANTS)}, each also "
+                         "as NAME_hr (with the human regulariser)")
+    try:
+        hr = hr_settings(a, variants, a.profile)
+    except ValueError as e:
+        raise StudyError(str(e)) from None
     for opt, lo in (("folds", 2), ("iters", 1), ("initial", 1), ("repeats", 1), ("cpus", 1),
                     ("train_steps", 1), ("train_batch_size", 1), ("train_gradient_steps", 1)):
         _at_least(getattr(a, opt), lo, f"--{opt.replace('_', '-')}")
@@ -120,8 +128,10 @@ def settings_from_args(a: argparse.Namespace) -> StudySettings:
     if not 2 <= d["folds"] <= n_pairs:
         raise StudyError(f"--folds must be in [2, {n_pairs}] (pairs in {a.data}), got {d['folds']}")
     for v in variants:  # every training run the study will start, checked as training.sac.run would
+        reg = {"hr_lambda": max(hr["lambdas"]), "hr_bc": "BC"} if is_hr(v) else {}
         try:
-            train_config({"variant": v, "seed": d["seeds"][0], "data": str(data), "train": d["train"]})
+            train_config({"variant": base_variant(v), "seed": d["seeds"][0], "data": str(data),
+                          "train": d["train"], **reg})
         except (ValueError, TypeError) as e:
             raise StudyError(f"the study's training settings (--profile {a.profile}, --train-*): {e}") from e
     evals = []
@@ -137,7 +147,7 @@ def settings_from_args(a: argparse.Namespace) -> StudySettings:
                          seeds=tuple(d["seeds"]), folds=d["folds"], iters=d["iters"], initial=d["initial"],
                          repeats=d["repeats"], eval_repeats=d["eval_repeats"],
                          bc_ped_epochs=d["bc_ped_epochs"], bc_veh_epochs=d["bc_veh_epochs"],
-                         train=d["train"], eval_data=tuple(evals))
+                         train=d["train"], eval_data=tuple(evals), hr=hr)
 
 
 def inputs(st: StudySettings) -> dict[str, dict[str, str]]:

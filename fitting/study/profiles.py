@@ -42,6 +42,14 @@ _TRAIN: dict[str, dict[str, Any]] = {
               "eval_episodes": 4, "log_every": 100, "checkpoint_every": 300},
 }
 
+#: The human regulariser's weights swept on the validation folds (issue 32; docs/study.md
+#: "Human regulariser"), per profile, when ``_hr`` variants are asked for (none otherwise).
+HR_LAMBDAS: dict[str, tuple[float, ...]] = {"paper": (0.0, 0.01, 0.03, 0.1, 0.3),
+                                           "quick": (0.0, 0.01, 0.03, 0.1, 0.3),
+                                           "smoke": (0.0, 0.1)}
+HR_SWEEP_VARIANT = "VMC"
+"""The variant the weight is swept on (``--hr-sweep-variant``)."""
+
 PROFILES: dict[str, dict[str, Any]] = {
     "paper": {"seeds": (0, 1, 2), "folds": 3, "iters": 500, "initial": 100, "repeats": 5,
               "eval_repeats": 5, "bc_ped_epochs": 200, "bc_veh_epochs": 15_000},
@@ -79,9 +87,16 @@ class StudySettings:
     segment_s: float = 2.0
     fold_seed: int = 0
     extra: dict[str, Any] = field(default_factory=dict)
+    hr: dict[str, Any] = field(default_factory=dict)
+    """The human regulariser's sweep, only with ``_hr`` variants (else empty, and absent from
+    :meth:`to_dict`, so a study folder made before the option is the same study):
+    ``lambdas`` (ascending, 0 first), ``sweep_variant``, ``bc`` (None: each seed's own BC
+    task; else ``{"path", "sha256"}`` of the ``--hr-bc`` folder)."""
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
+        if not self.hr:
+            d.pop("hr")
         d["variants"] = list(self.variants)
         d["seeds"] = list(self.seeds)
         d["eval_data"] = [list(e) for e in self.eval_data]

@@ -5,6 +5,7 @@
         [--train-batch-size N] [--train-gradient-steps N] [--train-tau X]
         [--train-time-preference P] [--train-stop-success X]
         [--initial 100] [--repeats 5] [--eval-data NAME=PATH ...]
+        [--hr-lambdas 0,0.01,...] [--hr-sweep-variant VMC] [--hr-bc PATH]
         [--ray-address ADDR] [--cpus N] --out DIR
 
 The tasks (``fitting.study.plan``) form a graph of Ray tasks (``fitting.study.graph``),
@@ -187,6 +188,14 @@ def build_parser() -> argparse.ArgumentParser:
                     help="the pedestrian's belief at an episode's start in training, hence in the "
                          "fits and evaluations of those runs (training.settings.config.TrainConfig."
                          "initial_belief; default: its default, 'fixation')")
+    ap.add_argument("--hr-lambdas", default=None,
+                    help="with _hr models in --variants: the human regulariser's weights swept on the "
+                         "validation folds, 0 among them (default: the profile's, quick 0,0.01,0.03,0.1,0.3)")
+    ap.add_argument("--hr-sweep-variant", default=None,
+                    help="with _hr models: the plain variant the weight is swept on (default: VMC)")
+    ap.add_argument("--hr-bc", default=None, metavar="PATH",
+                    help="with _hr models: the BC folder they are kept near (another site's allowed; "
+                         "default: each seed's own BC task, bc-sS)")
     ap.add_argument("--iters", type=int, default=None, help="BO evaluations per fit")
     ap.add_argument("--initial", type=int, default=None, help="initial random BO points per fit")
     ap.add_argument("--repeats", type=int, default=None, help="rollouts per 2 s segment in the fits")
