@@ -14,6 +14,8 @@ short and simply redone.
 
 from __future__ import annotations
 
+import csv
+import json
 import shutil
 from collections.abc import Callable
 from pathlib import Path
@@ -28,6 +30,7 @@ from fitting.optimise.bo_settings import BOSettings
 from fitting.optimise.folds import fit_one
 from fitting.optimise.setup import RunSpec, default_bounds, make_objective, policy_for_fit, subset
 from fitting.study import figures as study_figures
+from fitting.study import hr_sweep as hr
 from fitting.study.plan import train_config  # light: the driver checks the runs' settings with it
 from pedmujoco.task.scoring import scoring_population
 from pedmujoco.task.variants import get_variant
@@ -58,8 +61,13 @@ def train_task(work: Path, s: dict[str, Any]) -> dict[str, Any]:
     """SAC training of one (variant, seed) on the data's start states and site.
 
     Resumes from ``work/checkpoint`` when an earlier attempt left one; otherwise starts
-    afresh (a folder without a checkpoint holds nothing worth keeping)."""
-    cfg = train_config(s)
+    afresh (a folder without a checkpoint holds nothing worth keeping). A ``_hr`` model's
+    weight is the sweep's pick, read from its sweep.json now (its settings say so)."""
+    chosen = None
+    if s.get("hr_lambda") == hr.CHOSEN:
+        doc = json.loads((Path(s["hr_sweep"]) / hr.SWEEP_JSON).read_text(encoding="utf-8"))
+        chosen = float(doc["chosen"])
+    cfg = train_config(s, chosen)
     has_ckpt = has_checkpoint(work)
     if has_ckpt:
         tr = resume_run(work)
@@ -68,8 +76,9 @@ def train_task(work: Path, s: dict[str, Any]) -> dict[str, Any]:
             shutil.rmtree(p) if p.is_dir() else p.unlink()
         tr = start_run(cfg, work)
     reason = tr.run()
-    return {"stop": reason, "env_steps": int(tr.env_steps), "grad_steps": int(tr.grad_steps()),
-            "resumed": has_ckpt}
+    out = {"stop": reason, "env_steps": int(tr.env_steps), "grad_steps": int(tr.grad_steps()),
+           "resumed": has_ckpt}
+    return out if chosen is None else {**out, "hr_lambda": chosen}
 
 
 def train_cleanup(final: Path) -> None:
@@ -108,7 +117,7 @@ def fit_task(work: Path, s: dict[str, Any]) -> dict[str, Any]:
     context: dict[str, Any] = {k: s[k] for k in ("variant", "seed", "fold", "folds", "fold_seed", "repeats",
                                   "segment_s", "data_sha256") if k in s}
     res = fit_one(obj, s["variant"], default_bounds(s["variant"]), settings, work, resume=True,
-                  context=context, progress=False, label=s["variant"])
+                  context=context, progress=False, label=s.get("model", s["variant"]))
     return {"best": dict(res.best), "nll": float(res.nll), "evaluations": len(res.evaluations)}
 
 
@@ -153,15 +162,38 @@ def cv_score_task(work: Path, s: dict[str, Any]) -> dict[str, Any]:
     """Validation composite NLL (2 s segments, ``fitting.evaluation.objective.Objective``) of every
     model fitted on the other folds, on this fold's pairs."""
     val = _data(s["data"], s["fold"], s["folds"], s["fold_seed"], "test")
-    scores = {}
+    scores, collisions = {}, {}
     for name, (pol, pop, _) in _policies(s["models"], val).items():
         obj = make_objective(pol, val, int(s["repeats"]), int(s["seed"]), float(s["segment_s"]))
-        scores[name] = float(obj(pop))
-    doc = {"fold": s["fold"], "validation_nll": scores, "test_pairs": [p.pair_id for p in val.pairs]}
+        r = obj.details(pop)  # the value obj(pop) gives, and the rollouts behind it
+        scores[name] = float(r.nll)
+        collisions[name] = float(r.rollouts.collided.mean()) if r.rollouts.n else float("nan")
+    doc = {"fold": s["fold"], "validation_nll": scores, "test_pairs": [p.pair_id for p in val.pairs],
+           "collision_rate": collisions}
     atomic_write_json(work / "scores.json", doc)
     return doc
 
 
+def _final_success(run: str) -> float | None:
+    """The success rate of a training run's last evaluation (eval.csv), None without one."""
+    try:
+        with open(Path(run) / "eval.csv", newline="") as f:
+            rows = list(csv.DictReader(f))
+    except OSError:
+        return None
+    return float(rows[-1]["success_rate"]) if rows else None
+
+
+def hr_sweep_task(work: Path, s: dict[str, Any]) -> dict[str, Any]:
+    """The regulariser's weight: the curve of the sweep's validation scores (one per fold) and
+    trainings, and lambda* (``fitting.study.hr_sweep.sweep_curve``), into sweep.json."""
+    scores = [json.loads((Path(p) / "scores.json").read_text(encoding="utf-8")) for p in s["scores"]]
+    success = {k: [_final_success(r) for r in runs] for k, runs in s["runs"].items()}
+    doc = hr.sweep_curve(s["variant"], int(s["seed"]), s["lambdas"], scores, success)
+    atomic_write_json(work / hr.SWEEP_JSON, doc)
+    return {"chosen": doc["chosen"], "bc_like_from": doc["bc_like_from"]}
+
+
 TASKS: dict[str, TaskFn] = {"train": train_task, "bc": bc_task, "fit": fit_task,
-                            "evaluate": evaluate_task, "cv": cv_score_task}
+                            "evaluate": evaluate_task, "cv": cv_score_task, hr.SWEEP: hr_sweep_task}
 CLEANUP: dict[str, Callable[[Path], None]] = {"train": train_cleanup}
