@@ -21,6 +21,7 @@ from fitting.study.results import (
     PAPER_LEEDS,
     cv_folds,
     findings,
+    hr_results,
     model_table,
     read_task_doc,
     strict_json,
@@ -63,6 +64,8 @@ def write_report(out: Path, st: StudySettings, tasks: Sequence[Task], state: Map
            "findings": findings(main["models"], folds, main["real_outcomes"]),
            "incomplete": incomplete, "settings": st.to_dict(),
            "training": training_table(tdir, st, ok)}
+    if st.hr:  # only with _hr models: the results.json of a study without them is as before
+        res["hr"] = hr_results(tdir, st, ok, main["models"], folds)
     res = strict_json(res)
     figdir = out / "figures"
     figdir.mkdir(parents=True, exist_ok=True)

@@ -61,6 +61,49 @@ def training_lines(runs: Mapping[str, Any], st: StudySettings) -> list[str]:
     return L + [""]
 
 
+def hr_lines(h: Mapping[str, Any]) -> list[str]:
+    """REPORT.md's section on the human regulariser: the sweep's curve, lambda*, where the
+    variant turns into BC, and each ``_hr`` model beside its plain variant."""
+    sw = h.get("sweep")
+    bc = h.get("bc")
+    L = ["## Human regulariser (issue 32)", "",
+         f"The `_hr` models are their variant trained with the human regulariser towards "
+         f"{'each seed' + chr(39) + 's own BC (`bc-sS`)' if bc is None else '`' + bc['path'] + '`'}, "
+         f"one weight lambda for all of them, chosen on {h['sweep_variant']} (seed "
+         f"{(sw or {}).get('seed', 'n/a')}) from {', '.join(f'{x:g}' for x in h['lambdas'])}.", ""]
+    if not sw:
+        return L + ["**The sweep did not finish**: no lambda was chosen and no `_hr` model was trained."]
+    L += [f"Chosen: **lambda* = {sw['chosen']:g}** ({sw['rule']}).", "",
+          "| lambda | " + " | ".join(f"fold {f}" for f in sw["folds"]) + " | mean ± sd | share of the gap "
+          "to BC closed | collision rate (validation rollouts) | final training success |",
+          "|---|" + "---|" * (len(sw["folds"]) + 4)]
+    for r in sw["rows"]:
+        sd = "" if r["sd"] is None else f" ± {_f(r['sd'])}"
+        mark = " **(chosen)**" if r["lambda"] == sw["chosen"] else ""
+        L.append(f"| {r['lambda']:g}{mark} | " + " | ".join(_f(v) for v in r["validation_nll"]) +
+                 f" | {_f(r['mean'])}{sd} | {_f(r['gap_to_bc_closed'])} | {_f(r['collision_rate'])} | "
+                 + (", ".join(_f(x) for x in r["final_success"]) or "n/a") + " |")
+    L.append("| BC | " + " | ".join(_f(v) for v in sw["BC"]["validation_nll"]) +
+             f" | {_f(sw['BC']['mean'])} | 1.00 | | |")
+    like = sw["bc_like_from"]
+    L += ["", "Validation NLL on each fold's validation pairs of the fold's fit (lambda 0: the plain "
+          f"{sw['variant']}; lambda > 0: a training towards the fold's BC, fitted on the fold's "
+          "training pairs). "
+          f"A lambda turns {sw['variant']} into BC here once its mean is within {sw['bc_margin']:.0%} of the "
+          f"lambda 0 model's distance to BC (share of the gap closed >= {1 - sw['bc_margin']:.2f}): "
+          + (f"**from lambda {like:g} on**." if like is not None else "**no swept lambda does**.")]
+    if h.get("vs_plain"):
+        L += ["", "| model | plain | NLL plain / _hr | ADE plain / _hr | FDE plain / _hr "
+              "| fold mean plain / _hr |", "|---|---|---|---|---|---|"]
+        for v, r in h["vs_plain"].items():
+            L.append(f"| {v} | {r['base']} | " + " | ".join(f"{_f(r[k][0])} / {_f(r[k][1])}"
+                                                          for k in ("NLL", "ADE", "FDE", "cv_mean")) + " |")
+        if bc is None:
+            L += ["", "The `_hr` models' own fold scores use a regulariser towards the all-pairs BC (it "
+                  "saw the validation pairs); the leak-free comparison is the sweep's table above."]
+    return L
+
+
 def report_markdown(st: StudySettings, res: Mapping[str, Any], state: Mapping[str, Any],
                     figs: Sequence[str]) -> str:
     models = res["models"]
@@ -131,6 +174,8 @@ def report_markdown(st: StudySettings, res: Mapping[str, Any], state: Mapping[st
         for k in ("NLL", "ADE", "FDE"):
             L.append(f"| {k} | " + " | ".join(_pm(em[n], k) for n in en) + " |")
         L.append("| agreement | " + " | ".join(_pm(em[n], "agreement") for n in en) + " |")
+    if res.get("hr"):
+        L += [""] + hr_lines(res["hr"])
     if res.get("training"):
         L += [""] + training_lines(res["training"], st)
     L += ["", "## Figures", ""] + [f"![{f}](figures/{f})" for f in figs]

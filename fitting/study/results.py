@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from fitting.measures.folds import fold_summary
+from fitting.study import hr_sweep as hr
 from fitting.study.plan import BC
 from fitting.study.profiles import StudySettings
 from pedmujoco.task.variants import VARIANTS
@@ -119,7 +120,8 @@ def cv_folds(cv: Mapping[int, Sequence[Mapping[str, Any]]]) -> dict[str, Any]:
 
 def findings(models: Mapping[str, Any], folds: Mapping[str, Any], real: Mapping[str, float]) -> list[dict]:
     """The paper's claims, each with whether it holds on this data and by how much."""
-    cand = {n: m for n, m in models.items() if n != "replay"}
+    # the paper's claims are about its variants and BC: the _hr models are this study's ablation
+    cand = {n: m for n, m in models.items() if n != "replay" and not hr.is_hr(n)}
     out: list[dict[str, Any]] = []
     if "VMC" not in cand:
         return out
@@ -143,9 +145,11 @@ def findings(models: Mapping[str, Any], folds: Mapping[str, Any], real: Mapping[
                           + (", ".join(n for n, v in repro.items() if v) or "none")})
     if folds.get("per_fold"):
         full = sorted(cand, key=lambda n: (cand[n]["NLL"], n))
+        keep = lambda r: [n for n in r if n in cand]  # noqa: E731 - the same list without _hr models
+        per, by_mean = [keep(p["ranking"]) for p in folds["per_fold"]], keep(folds["ranking"])
         out.append({"finding": "the ranking is stable across folds (and equals the full-data ranking)",
-                    "holds": bool(folds["rankings_agree"]) and folds["ranking"] == full,
-                    "detail": f"fold rankings {[p['ranking'] for p in folds['per_fold']]}; full data {full}"})
+                    "holds": all(r == by_mean for r in per) and by_mean == full,
+                    "detail": f"fold rankings {per}; full data {full}"})
     return out
 
 
@@ -174,3 +178,21 @@ def training_table(tdir: Path, st: StudySettings, ok: set[str]) -> dict[str, Any
                         "stop": result.get("stop"), "final_success": success,
                         "converged": success is not None and success >= CONVERGED}
     return out
+
+
+def hr_results(tdir: Path, st: StudySettings, ok: set[str], models: Mapping[str, Any],
+               folds: Mapping[str, Any]) -> dict[str, Any]:
+    """The human regulariser's part of results.json: the sweep's document (its curve, lambda*,
+    where it turns into BC; None until the sweep finished) and each ``_hr`` model beside its
+    plain variant (Table 2's NLL, ADE, FDE and the folds' mean validation NLL)."""
+    sweep = read_task_doc(tdir / hr.SWEEP / hr.SWEEP_JSON) if hr.SWEEP in ok else None
+    vs = {}
+    for v in (v for v in st.variants if hr.is_hr(v)):
+        b = hr.base_variant(v)
+        row: dict[str, Any] = {"base": b}
+        for k in ("NLL", "ADE", "FDE"):
+            row[k] = [models.get(b, {}).get(k), models.get(v, {}).get(k)]
+        row["cv_mean"] = [folds.get("mean", {}).get(b), folds.get("mean", {}).get(v)]
+        vs[v] = row
+    return {"lambdas": list(st.hr["lambdas"]), "sweep_variant": st.hr["sweep_variant"],
+            "bc": st.hr.get("bc"), "sweep": sweep, "chosen": (sweep or {}).get("chosen"), "vs_plain": vs}
