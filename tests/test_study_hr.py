@@ -289,3 +289,23 @@ def test_a_study_folder_made_before_the_option_is_the_same_study(data: Path, tmp
     assert check_out(out, _st(data, out)) is not None
     with pytest.raises(StudyError, match="hr: None in .*variants:"):
         check_out(out, _st(data, out, "--variants", "NC,MC,VC,VMC,VMC_hr"))
+
+
+def test_an_hr_training_reads_lambda_star_when_it_runs_and_records_it(data: Path, tmp_path: Path) -> None:
+    """The smoke profile's BC and one regularised training run through the study's own task
+    runner (no Ray): the training's settings say "chosen by hr-sweep"; its run's config.json
+    says the lambda sweep.json holds, and the BC of its seed."""
+    from fitting.study import store
+
+    st = _st(data, tmp_path / "o", "--variants", "NC,NC_hr", "--hr-sweep-variant", "NC",
+             "--hr-lambdas", "0,0.1", profile="smoke")
+    tasks_dir = (tmp_path / "o" / "tasks").resolve()
+    p = {t.id: t for t in plan(st, tasks_dir)}
+    bc = p["bc-s0"]
+    store.execute(str(tasks_dir), bc.id, bc.kind, bc.settings)
+    atomic_write_json(tasks_dir / hr.SWEEP / hr.SWEEP_JSON, {"chosen": 0.1})  # as the pick writes it
+    t = p["train-NC_hr-s0"]
+    doc = store.execute(str(tasks_dir), t.id, t.kind, t.settings)
+    assert doc["settings"]["hr_lambda"] == hr.CHOSEN and doc["result"]["hr_lambda"] == 0.1
+    cfg = json.loads((tasks_dir / t.id / "config.json").read_text())["settings"]
+    assert (cfg["variant"], cfg["hr_lambda"], cfg["hr_bc"]) == ("NC", 0.1, str(tasks_dir / "bc-s0"))
