@@ -289,6 +289,14 @@ def test_a_study_folder_made_before_the_option_is_the_same_study(data: Path, tmp
     assert check_out(out, _st(data, out)) is not None
     with pytest.raises(StudyError, match="hr: None in .*variants:"):
         check_out(out, _st(data, out, "--variants", "NC,MC,VC,VMC,VMC_hr"))
+    # a study.json published before the option: its settings, read back, are the same study
+    from fitting.study.profiles import setting_differences
+
+    pub = json.loads((Path(__file__).parents[1] / "docs/results/cqut/study.json").read_text())["settings"]
+    assert "hr" not in pub
+    back = StudySettings(**{**pub, "variants": tuple(pub["variants"]), "seeds": tuple(pub["seeds"]),
+                            "eval_data": tuple(tuple(e) for e in pub["eval_data"])})
+    assert setting_differences(pub, back.to_dict()) == []
 
 
 def test_an_hr_training_reads_lambda_star_when_it_runs_and_records_it(data: Path, tmp_path: Path) -> None:
