@@ -18,12 +18,17 @@ import mujoco
 import numpy as np
 
 from pedmujoco.tools.numeric import any_true, const
+from pedmujoco.world.context import KIND_PED, KIND_VEH
 from pedmujoco.world.geometry import AgentDims, SiteGeometry
 
 _KERB_WIDTH = 0.2  # m, across the road
 _KERB_HEIGHT = 0.15  # m
 _LINE_WIDTH = 0.1  # m, painted lane edge
 _BROADPHASE_MARGIN = 0.5  # m, added to the bodies' half extents before asking MuJoCo
+CONTEXT_CONTYPE, CONTEXT_CONAFFINITY = 4, 2
+"""Context bodies touch the vehicle (contype 2) only: not the pedestrian (contype 1,
+conaffinity 2), not each other, not the scenery (MuJoCo's contype/conaffinity bit test)."""
+_PARKED = (1000.0, 1000.0, -50.0)  # m: where an unused context body waits, out of every view
 
 
 def scene_xml_path() -> Path:
@@ -41,11 +46,14 @@ def scene_xml_path() -> Path:
 
 
 def build_spec(
-    geometry: SiteGeometry | None = None, dims: AgentDims | None = None, stripes: bool = True
+    geometry: SiteGeometry | None = None, dims: AgentDims | None = None, stripes: bool = True,
+    context_slots: int = 0,
 ) -> mujoco.MjSpec:
     """Load the MJCF and rewrite every dimension from ``geometry`` and ``dims``. ``stripes``
     False: a plain road without zebra stripes (``SimConfig.right_of_way == "none"``); the
-    stripes have no contacts, so only the picture changes."""
+    stripes have no contacts, so only the picture changes. ``context_slots``: that many
+    replayed pedestrian bodies and as many vehicle bodies (``add_context_slots``); 0, the
+    scene of a run without context, is the MJCF's scene alone."""
     g = geometry or SiteGeometry()
     a = dims or AgentDims()
     spec = mujoco.MjSpec.from_file(str(scene_xml_path()))
@@ -100,7 +108,27 @@ def build_spec(
     veh.pos = [0.0, 0.0, a.veh_height / 2]
     spec.site("vehicle_front").pos = [-a.veh_length / 2, 0.0, a.veh_height / 3]
     spec.camera("driver_eye").pos = [-a.veh_length / 2 - 0.05, 0.0, a.driver_eye_height]
+    add_context_slots(spec, a, context_slots)
     return spec
+
+
+def add_context_slots(spec: mujoco.MjSpec, a: AgentDims, n: int) -> None:
+    """``n`` pedestrian capsules ``context_ped_<j>`` and ``n`` vehicle boxes ``context_veh_<j>``,
+    the agents' shapes, each on a free joint whose ``qpos`` is written (kinematic exactly as
+    the agents are, not mocap: docs/design.md "Contacts"). Parked out of view until a
+    collision test places them."""
+    mat = spec.geom("pedestrian_body").material, spec.geom("vehicle_body").material
+    for j in range(n):
+        for kind, gtype, size, z in (
+                ("ped", mujoco.mjtGeom.mjGEOM_CAPSULE, [a.ped_radius, a.ped_height / 2 - a.ped_radius, 0.0],
+                 a.ped_height / 2),
+                ("veh", mujoco.mjtGeom.mjGEOM_BOX, [a.veh_length / 2, a.veh_width / 2, a.veh_height / 2],
+                 a.veh_height / 2)):
+            body = spec.worldbody.add_body(name=f"context_{kind}_{j}", pos=list(_PARKED))
+            body.add_freejoint(name=f"context_{kind}_{j}_root")
+            body.add_geom(name=f"context_{kind}_{j}_body", type=gtype, size=size, pos=[0.0, 0.0, z],
+                          contype=CONTEXT_CONTYPE, conaffinity=CONTEXT_CONAFFINITY,
+                          material=mat[kind == "veh"], mass=70.0 if kind == "ped" else 1500.0)
 
 
 def _yaw_quat(yaw: float) -> tuple[float, float, float, float]:
@@ -114,10 +142,11 @@ class CrossingScene:
     """
 
     def __init__(self, geometry: SiteGeometry | None = None, dims: AgentDims | None = None,
-                 stripes: bool = True):
+                 stripes: bool = True, context_slots: int = 0):
         self.geometry = geometry or SiteGeometry()
         self.dims = dims or AgentDims()
-        self.spec = build_spec(self.geometry, self.dims, stripes)
+        self.context_slots = int(context_slots)
+        self.spec = build_spec(self.geometry, self.dims, stripes, self.context_slots)
         self.model = self.spec.compile()
         self.data = mujoco.MjData(self.model)
         m = self.model
@@ -128,6 +157,11 @@ class CrossingScene:
         gid = lambda n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, n)  # noqa: E731
         self.ped_geom = gid("pedestrian_body")
         self.veh_geom = gid("vehicle_body")
+        # Per kind (KIND_PED, KIND_VEH): each context slot's qpos address and geom id.
+        self._ctx_adr = [[int(m.jnt_qposadr[jid(f"context_{k}_{j}_root")]) for j in range(self.context_slots)]
+                         for k in ("ped", "veh")]
+        self._ctx_geom = [[gid(f"context_{k}_{j}_body") for j in range(self.context_slots)]
+                          for k in ("ped", "veh")]
         # Broad phase: only ask MuJoCo when the bodies' padded footprints overlap.
         self._reach_x = const(self.dims.veh_length / 2 + self.dims.ped_radius + _BROADPHASE_MARGIN)
         self._reach_y = const(self.dims.veh_width / 2 + self.dims.ped_radius + _BROADPHASE_MARGIN)
@@ -195,4 +229,45 @@ class CrossingScene:
             self.set_pedestrian(float(ped_x.flat[i]), float(ped_y.flat[i]), 0.0)
             self.set_vehicle(float(veh_x.flat[i]), float(veh_y.flat[i]))
             out.flat[i] = self.agents_in_contact()
+        return out
+
+    # --- context road users (docs/environment.md "Context road users") ------------------
+    def _place_context(self, kind: int, slot: int, x: float, y: float, yaw: float) -> None:
+        """Put context slot ``slot`` of ``kind`` at (x, y) m with MuJoCo yaw ``yaw`` (rad)."""
+        a = self._ctx_adr[kind][slot]
+        self.data.qpos[a : a + 3] = (x, y, 0.0)
+        self.data.qpos[a + 3 : a + 7] = _yaw_quat(yaw)
+
+    def park_context(self) -> None:
+        """Every context slot back out of view."""
+        for kind in (KIND_PED, KIND_VEH):
+            for a in self._ctx_adr[kind]:
+                self.data.qpos[a : a + 3] = _PARKED
+                self.data.qpos[a + 3 : a + 7] = (1.0, 0.0, 0.0, 0.0)
+
+    def context_contacts(self, veh_x: float, veh_y: float, kind: np.ndarray, x: np.ndarray,
+                         y: np.ndarray, heading: np.ndarray) -> np.ndarray:
+        """(k,) bool: which of k context bodies (kind codes, positions m, math headings rad)
+        MuJoCo finds touching the vehicle at (veh_x, veh_y); at most ``context_slots`` of
+        each kind per ``mj_collision``, the rest in further rounds."""
+        out = np.zeros(len(kind), dtype=bool)
+        n = self.context_slots
+        if not n or not len(kind):
+            return out
+        self.set_vehicle(veh_x, veh_y)
+        by_kind = (np.flatnonzero(kind == KIND_PED), np.flatnonzero(kind == KIND_VEH))
+        for first in range(0, max(map(len, by_kind)), n):
+            placed: dict[int, int] = {}  # geom id -> index into the arguments
+            for k, rows in enumerate(by_kind):
+                for slot, i in enumerate(rows[first:first + n]):
+                    self._place_context(k, slot, float(x[i]), float(y[i]), float(heading[i]))
+                    placed[self._ctx_geom[k][slot]] = int(i)
+            self.forward()
+            d = self.data
+            for c in range(d.ncon):
+                g1, g2 = int(d.contact.geom1[c]), int(d.contact.geom2[c])
+                other = g2 if g1 == self.veh_geom else g1 if g2 == self.veh_geom else -1
+                if other in placed and d.contact.dist[c] <= 0.0:
+                    out[placed[other]] = True
+            self.park_context()
         return out

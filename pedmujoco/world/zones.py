@@ -58,3 +58,14 @@ def ped_near_crossing(
         & (y >= g.kerb_near_y - dy)
         & (y < g.lane_far_y)
     )
+
+
+def ahead_in_lane(x: npt.ArrayLike, y: npt.ArrayLike, veh_x: npt.ArrayLike, g: SiteGeometry,
+                  dims: AgentDims) -> np.ndarray:
+    """A pedestrian at (x, y) m is ahead of the vehicle's front bumper (``x < veh_x - L/2``) and
+    its body overlaps the driving lane (``lane_near_y - r <= y <= lane_far_y + r``): a context
+    pedestrian the driver lists (docs/environment.md "Context road users")."""
+    x, y = np.asarray(x), np.asarray(y)
+    r = dims.ped_radius
+    front = np.asarray(veh_x) - dims.veh_length / 2
+    return (x < front) & (y >= g.lane_near_y - r) & (y <= g.lane_far_y + r)
