@@ -24,6 +24,7 @@ from pettingzoo import ParallelEnv
 from pedmujoco.humans.params import Population
 from pedmujoco.sim.batch import BatchSim, EpisodeDraws, SimConfig, action_bounds, draw_episode
 from pedmujoco.task.variants import Variant, get_variant
+from pedmujoco.world.context import ContextReplay
 from pedmujoco.world.scene import CrossingScene
 from pedmujoco.world.start_states import (
     EmbeddedStartSampler,
@@ -72,7 +73,7 @@ def check_seed(seed: object) -> int | None:
     return int(seed)
 
 
-RESET_OPTIONS = ("start_state", "population")
+RESET_OPTIONS = ("start_state", "population", "context")
 """The keys ``reset(options=...)`` understands."""
 PROBE_OPTIONS = ("options",)
 """Keys tolerated and ignored: PettingZoo's API test probes ``reset(options={"options": 1})``."""
@@ -93,6 +94,18 @@ def check_reset_options(options: object) -> Mapping[str, Any]:
         if key not in RESET_OPTIONS and key not in PROBE_OPTIONS:
             raise ValueError(f"unknown reset option {key!r}; known: {', '.join(RESET_OPTIONS)}")
     return options
+
+
+def _check_context(context: object, context_k: int) -> ContextReplay | None:
+    """``reset(options={"context": ...})``: a ``ContextReplay``, only in a run with context."""
+    if context is None:
+        return None
+    if not context_k:
+        raise ValueError("reset option 'context' in a run without context: set SimConfig.context_k > 0")
+    if not isinstance(context, ContextReplay):
+        raise ValueError(f"reset option 'context' must be a ContextReplay, got {type(context).__name__}")
+    context.check()
+    return context
 
 
 class CrossingEnv(ParallelEnv):
@@ -166,8 +179,9 @@ class CrossingEnv(ParallelEnv):
 
     # ------------------------------------------------------------------------------
     def reset(self, seed: int | None = None, options: dict | None = None):
-        """Options: ``start_state`` (a StartState, checked by ``check_start_state``) and
-        ``population`` (a Population). ``seed``: None or an integer >= 0.
+        """Options: ``start_state`` (a StartState, checked by ``check_start_state``),
+        ``population`` (a Population) and, in a run with context (``SimConfig.context_k > 0``),
+        ``context`` (a ``ContextReplay`` on this env's grid). ``seed``: None or an integer >= 0.
 
         Everything is checked before anything changes (``check_reset_options``): a refused
         reset leaves the episode under way, and the random stream, as they were.
@@ -180,12 +194,13 @@ class CrossingEnv(ParallelEnv):
         start = opts.get("start_state")
         if start is not None:
             start = check_start_state(as_start_state(start))
+        context = _check_context(opts.get("context"), self.config.context_k)
         if seed is not None or self.draws is None:
             self.rng = np.random.default_rng(seed)
         draws = self.draws = draw_episode(self.rng, self.start_sampler, self.config.max_steps,
-                                  population=pop,
-                                  start=start)
-        self.sim.reset_one(0, draws)
+                                  population=pop, start=start,
+                                  n_context=context.n_tracks if context is not None else 0)
+        self.sim.reset_one(0, draws, context)
         ind = draws.individual  # constant over the episode: built once for the infos
         self._params = {PED: {"nu_ped": ind["nu_ped"], "w_ped": ind["w_ped"]},
                         VEH: {"nu_veh": ind["nu_veh"], "w_veh": ind["w_veh"]}}
@@ -232,6 +247,8 @@ class CrossingEnv(ParallelEnv):
             "ped_at_goal": bool(s.ped.done[0] and not s.collided[0]),
             "veh_at_goal": bool(s.veh.done[0] and not s.collided[0]),
         }
+        if s.context is not None:  # runs with context: the vehicle hit a replayed road user
+            common["context_collision"] = bool(s.context.collided[0])
         ped = dict(common, params=dict(self._params[PED]))
         veh = dict(common, params=dict(self._params[VEH]))
         if info is not None:

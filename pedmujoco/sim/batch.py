@@ -6,8 +6,8 @@ All randomness of an episode is drawn at reset, from that episode's own
 generator, by :func:`draw_episode` (population, individual parameters, start
 state, initial-belief and observation noise), so stepping draws nothing.
 
-``step()`` is a fixed pipeline: actuate -> move -> collide -> perceive -> reward ->
-terminate.
+``step()`` is a fixed pipeline: actuate -> move -> collide (the agents, then the context
+road users of a run with context) -> perceive -> reward -> terminate.
 """
 
 from __future__ import annotations
@@ -20,7 +20,9 @@ from pedmujoco.humans.driver import integrate_vehicle, lowpass_accel
 from pedmujoco.humans.perception import BatchKalman
 from pedmujoco.humans.vision import fixation_gaze
 from pedmujoco.humans.walking import BallisticGait
+from pedmujoco.sim.checkpoint import load_sim_state, sim_state
 from pedmujoco.sim.config import ActionBounds, EpisodeDraws, SimConfig, action_bounds, draw_episode
+from pedmujoco.sim.context import ContextBank, context_slots
 from pedmujoco.sim.perceive import Percept, belief_percept, observation_sd, true_positions, true_velocities
 from pedmujoco.sim.rows import EPISODE_ROW, EPISODE_ROWS, NU_ROWS, PERCEIVED, RAW_ROWS, RAW_SIGN
 from pedmujoco.task.observations import Normaliser, observation_plan, pedestrian_features, vehicle_features
@@ -28,24 +30,16 @@ from pedmujoco.task.outcome import detect_events, episode_costs, reward_terms, t
 from pedmujoco.task.rewards import total
 from pedmujoco.task.variants import Variant
 from pedmujoco.tools.numeric import ONE, PI, TWO_PI, ZERO, any_true, clip, const
-from pedmujoco.tools.state_dict import get_arrays, set_arrays
 from pedmujoco.world import zones
+from pedmujoco.world.context import ContextReplay
 from pedmujoco.world.scene import CrossingScene
 from pedmujoco.world.state import Live, PedState, VehState
 
-# Re-exported from pedmujoco.sim.config, .rows, .perceive and pedmujoco.world.state: every caller
+# Re-exported from pedmujoco.sim.config, .rows, .perceive and pedmujoco.world.state, .context: every caller
 # of the simulator needs them with it.
-__all__ = ["EPISODE_ROWS", "PERCEIVED", "RAW_ROWS", "ActionBounds", "BatchSim", "EpisodeDraws", "PedState",
-           "Percept", "SimConfig", "StepInfo", "VehState", "action_bounds", "draw_episode"]
-
-SIM_STATE_VERSION = 2  # 2: the opt-in parameters' rows in ``episode``
-"""Version of :meth:`BatchSim.state_dict`'s layout; bump it when the named arrays change."""
-_SIM_ARRAYS = {"t": "t", "ped_x": "ped.x", "ped_y": "ped.y", "ped_heading": "ped.heading", "gaze": "ped.gaze",
-               "veh_x": "veh.x", "veh_y": "veh.y", "veh_speed": "veh.speed", "veh_accel": "veh.accel",
-               "veh_target": "veh.target", "steps": "steps", "ped_done": "ped.done", "veh_done": "veh.done",
-               "ended": "ended", "collided": "collided", "nonyield_given": "veh.nonyield_given",
-               "veh_in_zone": "veh.in_zone", "noise_z": "noise_z", "episode": "episode"}
-"""The checkpoint's key of each state array -> where it lives (the keys of before the records)."""
+__all__ = ["EPISODE_ROWS", "PERCEIVED", "RAW_ROWS", "ActionBounds", "BatchSim", "ContextReplay",
+           "EpisodeDraws", "PedState", "Percept", "SimConfig", "StepInfo", "VehState", "action_bounds",
+           "draw_episode"]
 
 
 class StepInfo(NamedTuple):
@@ -58,6 +52,7 @@ class StepInfo(NamedTuple):
     collided: np.ndarray
     truncated: np.ndarray
     ended: np.ndarray
+    context_collided: np.ndarray | None = None  # the vehicle hit a context body (runs with context)
 
 
 class BatchSim:
@@ -68,15 +63,16 @@ class BatchSim:
 
     def __init__(self, n: int, variant: Variant, config: SimConfig | None = None,
                  scene: CrossingScene | None = None) -> None:
-        self.n = n
-        self.variant = variant
-        self.cfg = config or SimConfig()
+        self.n, self.variant, self.cfg = n, variant, config or SimConfig()
         c = self.cfg
-        self.scene = scene or CrossingScene(c.geometry, c.dims)
+        self.scene = scene or CrossingScene(c.geometry, c.dims, context_slots=context_slots(c))
         self.ped_norm = Normaliser(pedestrian_features(variant, c.extent))
-        self.veh_norm = Normaliser(vehicle_features(variant, c.extent))
+        main_veh = Normaliser(vehicle_features(variant, c.extent))
         self._obs_scale, self._obs_offset, self._ped_rows, self._veh_rows = observation_plan(
-            RAW_ROWS, RAW_SIGN[:, 0], self.ped_norm, self.veh_norm)
+            RAW_ROWS, RAW_SIGN[:, 0], self.ped_norm, main_veh)
+        # Runs with context only (context_k > 0): the replayed road users, K listed after the driver's own.
+        self.context = ContextBank(n, variant, c, self.scene) if c.context_k else None
+        self.veh_norm = Normaliser(main_veh.features + (self.context.features if self.context else []))
         self.gait = BallisticGait(n, dt=c.dt)
         # Per-step constants as arrays (pedmujoco.tools.numeric): action bounds, dt.
         self.action_bounds = action_bounds(variant, c)
@@ -102,8 +98,9 @@ class BatchSim:
         self.percept = Percept(zeros3, zeros3, zeros3, zeros3)  # set by _perceive
 
     # --- reset ---------------------------------------------------------------------
-    def reset_one(self, i: int, d: EpisodeDraws) -> None:
-        """Start episode ``i`` from its draws."""
+    def reset_one(self, i: int, d: EpisodeDraws, context: ContextReplay | None = None) -> None:
+        """Start episode ``i`` from its draws, replaying ``context`` (runs with context only;
+        its noise drawn by ``draw_episode(..., n_context=context.n_tracks)``)."""
         s, ped, veh = d.start, self.ped, self.veh
         self.t[i] = 0.0
         self.steps[i] = 0
@@ -124,6 +121,14 @@ class BatchSim:
             self._reset_belief(i, d.belief_z)
         else:  # the percept is a function of the state (and of noise_z[i, 0] at step 0)
             self._perceive()
+        self.load_context(i, d, context)
+
+    def load_context(self, i: int, d: EpisodeDraws, context: ContextReplay | None) -> None:
+        """Episode ``i`` (just reset) replays ``context``; refused in a run without context."""
+        if self.context is not None:
+            self.context.load(i, context, d, self.veh.x[i], self.veh.y[i], self.episode_value("nu_veh")[i])
+        elif context is not None:
+            raise ValueError("context given to a run without context: set SimConfig.context_k > 0")
 
     def _reset_belief(self, i: int, bz: np.ndarray) -> None:
         """Initial beliefs drawn around the truth (paper, "Bayesian visual perception"):
@@ -149,8 +154,9 @@ class BatchSim:
         self._actuate_vehicle(veh_action, live.veh)
         dy = self._move(live)
         collided = self._collide(episode)
+        hit = self._collide_context(live.veh)
         self._perceive()
-        return self._reward_and_terminate(live, dy, effort, collided)
+        return self._reward_and_terminate(live, dy, effort, collided, hit)
 
     def _actuate_pedestrian(self, a: np.ndarray, ped_live: np.ndarray) -> np.ndarray:
         """Speed command through the gait, heading change, gaze; returns the weighted effort."""
@@ -199,6 +205,10 @@ class BatchSim:
         """MuJoCo decides: a contact between the two agent bodies."""
         return self.scene.collides(self.ped.x, self.ped.y, self.veh.x, self.veh.y) & live
 
+    def _collide_context(self, live: np.ndarray) -> np.ndarray | None:
+        """MuJoCo decides: the vehicle touches a replayed body (None in a run without context)."""
+        return None if self.context is None else self.context.collide(self.steps, self.veh, live)
+
     # --- perception ---------------------------------------------------------------
     def _observation_sd(self) -> np.ndarray:
         """Eq. (1) [x eq. (2)]: sd (m) of each observed coordinate, (N, 3) (``sim/perceive.py``)."""
@@ -208,6 +218,8 @@ class BatchSim:
     def _perceive(self) -> None:
         """Set the percept of every env: truth, raw observation or Kalman belief."""
         v, ped, veh = self.variant, self.ped, self.veh
+        if self.context is not None:  # the driver's percept of the context pedestrians, same path
+            self.context.perceive(self.steps, veh.x, veh.y, self.episode[EPISODE_ROW["nu_veh"]])
         if not v.noise:
             zeros = np.zeros((self.n, len(PERCEIVED)))
             self.percept = Percept(true_positions(ped, veh), true_velocities(ped, veh, self.gait.speed),
@@ -224,20 +236,23 @@ class BatchSim:
 
     # --- reward and termination -----------------------------------------------------
     def _reward_and_terminate(self, live: Live, dy: np.ndarray, effort: np.ndarray,
-                              collided: np.ndarray) -> StepInfo:
-        """Events -> reward terms -> termination (pedmujoco.task.outcome), then the latches."""
+                              collided: np.ndarray, hit: np.ndarray | None = None) -> StepInfo:
+        """Events -> reward terms -> termination (pedmujoco.task.outcome), then the latches;
+        ``hit``: the vehicle touched a context body (runs with context)."""
         c, ped, veh = self.cfg, self.ped, self.veh
-        ev = detect_events(c.geometry, c.dims, ped, veh, collided, live)
+        ev = detect_events(c.geometry, c.dims, ped, veh, collided, live, hit)
         costs = episode_costs(self.variant, self.episode_value, veh.accel, c.dt, live.veh)
         ped_terms, veh_terms = reward_terms(self._reward, self.t, ev, dy, effort, live, costs)
         end = terminate(ev, live, ped, veh, self.steps, c.max_steps, self.collided, self.ended)
         veh.in_zone, veh.nonyield_given = ev.veh_in_zone, ev.nonyield_given
         ped.done, veh.done, self.collided, self.ended = end.ped_done, end.veh_done, end.collided, end.ended
+        if hit is not None and self.context is not None:
+            self.context.collided = self.context.collided | hit
         return StepInfo(
             ped_reward=total(ped_terms), veh_reward=total(veh_terms),
             ped_terms=ped_terms, veh_terms=veh_terms, ped_done=end.ped_left_now,
             veh_done=end.veh_left_now, collided=collided, truncated=end.truncated, ended=end.ended_now,
-        )
+            context_collided=hit)
 
     # --- observations -------------------------------------------------------------
     def episode_value(self, name: str) -> np.ndarray:
@@ -247,30 +262,16 @@ class BatchSim:
         except KeyError:
             raise KeyError(f"unknown per-episode value {name!r}; known: {', '.join(EPISODE_ROWS)}") from None
 
-    # --- checkpoints ---------------------------------------------------------------
+    # --- checkpoints (sim/checkpoint.py) ------------------------------------------------
     def state_dict(self) -> dict[str, object]:
         """Everything that changes while stepping, by name (copies): what a checkpoint saves.
-
         Construction inputs (variant, config, scene) are not state: the loader builds the
         sim from the run's saved settings and then loads this into it."""
-        p = self.percept
-        return {"version": SIM_STATE_VERSION, "n": self.n, "variant": self.variant.name,
-                "arrays": get_arrays(self, _SIM_ARRAYS),
-                "percept": {k: np.array(v, copy=True) for k, v in p._asdict().items()},
-                "gait": self.gait.state_dict(), "belief": self.belief.state_dict()}
+        return sim_state(self)
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Inverse of :meth:`state_dict`; a state of another version, size or variant is refused."""
-        if state.get("version") != SIM_STATE_VERSION:
-            raise ValueError(f"BatchSim state version {state.get('version')!r}, this code reads "
-                             f"{SIM_STATE_VERSION}")
-        if state.get("n") != self.n or state.get("variant") != self.variant.name:
-            raise ValueError(f"BatchSim state of {state.get('n')} {state.get('variant')} episodes, "
-                             f"this sim has {self.n} {self.variant.name}")
-        set_arrays(self, _SIM_ARRAYS, state["arrays"], "BatchSim")
-        self.percept = Percept(**{k: np.array(v, dtype=float) for k, v in state["percept"].items()})
-        self.gait.load_state_dict(state["gait"])
-        self.belief.load_state_dict(state["belief"])
+        load_sim_state(self, state)
 
     def _raw_matrix(self) -> np.ndarray:
         """(len(RAW_ROWS), N): every observable quantity, rows as RAW_ROWS."""
@@ -282,11 +283,18 @@ class BatchSim:
 
     def raw_features(self) -> dict[str, np.ndarray]:
         """Every observable feature of both agents by name, physical units, (N,) each."""
-        return dict(zip(RAW_ROWS, self._raw_matrix() * RAW_SIGN, strict=True))
+        raw = dict(zip(RAW_ROWS, self._raw_matrix() * RAW_SIGN, strict=True))
+        if self.context is not None:  # the K listed context pedestrians, slot by slot
+            names = self.veh_norm.names[len(self._veh_rows):]
+            raw.update(zip(names, self.context.raw(self.veh.x).reshape(self.n, -1).T, strict=True))
+        return raw
 
     def observe(self) -> tuple[np.ndarray, np.ndarray]:
         """Normalised observations (N, k_ped), (N, k_veh), columns as ``ped_norm`` and
         ``veh_norm`` name them, clipped to [0, 1]."""
         x = self._raw_matrix() * self._obs_scale + self._obs_offset
         x = clip(x, ZERO, ONE)
-        return np.ascontiguousarray(x[self._ped_rows].T), np.ascontiguousarray(x[self._veh_rows].T)
+        o_veh = np.ascontiguousarray(x[self._veh_rows].T)
+        if self.context is not None:
+            o_veh = np.concatenate([o_veh, self.context.observe(self.veh.x)], axis=1)
+        return np.ascontiguousarray(x[self._ped_rows].T), o_veh

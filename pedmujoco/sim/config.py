@@ -63,8 +63,16 @@ class SimConfig:
     penalty, the pedestrian's off-zebra cost; every run before the setting), "none" = nobody
     (both terms 0, no stripes drawn: a plain road). Not observed: each setting is trained on
     its own (docs/environment.md "Right of way")."""
+    context_k: int = 0
+    """How many context pedestrians (replayed road users, issue 31) the driver observes: the
+    nearest ``context_k`` ahead in its lane, padded and masked. 0 = a run without context (no
+    context features, no context bodies; ``reset`` refuses context); saved only when > 0, so
+    a run without context saves the settings of before (docs/environment.md "Context road users")."""
 
     def __post_init__(self) -> None:
+        if isinstance(self.context_k, bool) or int(self.context_k) != self.context_k or self.context_k < 0:
+            raise ValueError(f"SimConfig.context_k must be an integer >= 0, got {self.context_k!r}")
+        object.__setattr__(self, "context_k", int(self.context_k))
         if self.initial_belief not in INITIAL_BELIEFS:
             raise ValueError(f"SimConfig.initial_belief must be one of {INITIAL_BELIEFS}, "
                              f"got {self.initial_belief!r}")
@@ -85,8 +93,12 @@ class SimConfig:
         return dataclasses.replace(self.reward, nonyield=0.0, off_crossing=0.0)
 
     def to_dict(self) -> dict[str, Any]:
-        """Every field, the nested geometry / dims / reward as their own mappings (JSON-ready)."""
-        return dataclasses.asdict(self)
+        """Every field, the nested geometry / dims / reward as their own mappings (JSON-ready);
+        ``context_k`` only when > 0 (a run without context saves what it saved before)."""
+        d = dataclasses.asdict(self)
+        if not self.context_k:
+            del d["context_k"]
+        return d
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any], where: str = "sim config") -> SimConfig:
@@ -111,6 +123,10 @@ class SimConfig:
                 if value not in RIGHTS_OF_WAY:
                     raise ValueError(f"{where}.right_of_way: expected one of {RIGHTS_OF_WAY}, "
                                      f"got {value!r}")
+                kw[name] = value
+            elif name == "context_k":
+                if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                    raise ValueError(f"{where}.context_k: expected an integer >= 0, got {value!r}")
                 kw[name] = value
             elif name in nested:
                 kw[name] = _nested_from_dict(nested[name], value, f"{where}.{name}")
@@ -167,6 +183,9 @@ class EpisodeDraws(NamedTuple):
     start: StartState
     belief_z: np.ndarray  # (6,) standard normals for the initial beliefs
     noise_z: np.ndarray  # (max_steps + 1, 3) observation noise per step, columns as PERCEIVED
+    context_noise_z: np.ndarray | None = None  # (M, max_steps + 1, 2): the driver's observation
+    # noise of each of M context tracks per step (x, y); None: drawn without context
+    context_belief_z: np.ndarray | None = None  # (M, 2): its initial velocity belief (vx, vy)
 
     def value(self, name: str) -> float:
         """A parameter (``nu_ped``) or a population statistic (``mu_nu_ped``, ``sigma_w_veh``)."""
@@ -182,8 +201,11 @@ def draw_episode(
     n_steps: int,
     population: Population | None = None,
     start: StartState | None = None,
+    n_context: int = 0,
 ) -> EpisodeDraws:
-    """Draw one episode in a fixed order from its generator (seeding contract)."""
+    """Draw one episode in a fixed order from its generator (seeding contract). ``n_context``:
+    the number of context tracks the episode replays; their noise is drawn after everything
+    else, so the draws of an episode without context are unchanged."""
     pop = population if population is not None else Population.sample(rng)
     indiv = pop.draw_individual(rng)
     st = start if start is not None else sampler.sample(rng)
@@ -193,4 +215,7 @@ def draw_episode(
     if population is None:
         pop = pop.with_sampled_extras(rng)
     indiv = {**indiv, **pop.draw_individual(rng, EXTRA_PARAM_NAMES)}
-    return EpisodeDraws(pop, indiv, st, belief_z, noise_z)
+    if not n_context:
+        return EpisodeDraws(pop, indiv, st, belief_z, noise_z)
+    ctx_z = rng.standard_normal((n_context, n_steps + 1, 2))
+    return EpisodeDraws(pop, indiv, st, belief_z, noise_z, ctx_z, rng.standard_normal((n_context, 2)))

@@ -133,6 +133,26 @@ def vehicle_features(v: Variant, extent: ScenarioExtent = DEFAULT_EXTENT) -> lis
     return f
 
 
+def context_slot_features(v: Variant, extent: ScenarioExtent, j: int) -> list[Feature]:
+    """The driver's features of the ``j``-th nearest context pedestrian ahead in its lane
+    (1-based): present (the mask), its x, y, vx, vy and, with noise, their variances, each with
+    the range of the main pedestrian's same feature (x: the approach, where the lane ahead is)."""
+    p = f"ctx{j}_"
+    f = [Feature(p + "present", 0.0, 1.0, "1 = listed, 0 = padding"), _veh_x(extent, p + "x_est"),
+         Feature(p + "y_est", -12.0, 8.0, "m"), Feature(p + "vx_est", -2.5, 2.5, "m/s"),
+         Feature(p + "vy_est", -2.5, 2.5, "m/s")]
+    if v.noise:
+        f += [Feature(p + "x_var", 0.0, 4.0, "m^2"), Feature(p + "y_var", 0.0, 4.0, "m^2"),
+              Feature(p + "vx_var", 0.0, 4.0, "(m/s)^2"), Feature(p + "vy_var", 0.0, 4.0, "(m/s)^2")]
+    return f
+
+
+def context_features(v: Variant, extent: ScenarioExtent, k: int) -> list[Feature]:
+    """``k`` slots of ``context_slot_features``, nearest first, appended to the driver's table
+    in runs with context (``SimConfig.context_k``); none for k = 0 (a run without context)."""
+    return [f for j in range(1, k + 1) for f in context_slot_features(v, extent, j)]
+
+
 class Normaliser:
     """Maps a dict of raw feature arrays (N,) to a (N, k) array in [0, 1]."""
 

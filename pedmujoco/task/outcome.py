@@ -32,6 +32,13 @@ class Events(NamedTuple):
     collided: np.ndarray  # contact this step (live episodes only)
     veh_in_zone: np.ndarray  # latch: the vehicle is in the non-yield zone now
     nonyield_given: np.ndarray  # latch: the non-yield penalty has been given in this episode
+    context_collided: np.ndarray | None = None  # the vehicle touched a context body this step
+    # (live episodes; None in a run without context)
+
+    @property
+    def veh_collided(self) -> np.ndarray:
+        """The vehicle hit someone this step: the pedestrian or a context body."""
+        return self.collided if self.context_collided is None else self.collided | self.context_collided
 
 
 class Termination(NamedTuple):
@@ -46,12 +53,14 @@ class Termination(NamedTuple):
 
 
 def detect_events(g: SiteGeometry, dims: AgentDims, ped: PedState, veh: VehState, collided: np.ndarray,
-                  live: Live) -> Events:
+                  live: Live, context_collided: np.ndarray | None = None) -> Events:
     """Events of a step from the new positions (m) and the previous latches (``ped.done``,
-    ``veh.in_zone``, ``veh.nonyield_given``); the records are read, not changed."""
+    ``veh.in_zone``, ``veh.nonyield_given``); the records are read, not changed.
+    ``context_collided``: the vehicle touched a context body (runs with context)."""
     no_collision = ~collided
     ped_arrived = live.ped & zones.ped_at_goal(ped.y, g) & no_collision
-    veh_arrived = live.veh & zones.veh_at_goal(veh.x, g, dims) & no_collision
+    veh_free = no_collision if context_collided is None else ~(collided | context_collided)
+    veh_arrived = live.veh & zones.veh_at_goal(veh.x, g, dims) & veh_free
     in_zone = zones.veh_in_nonyield_zone(veh.x, g, dims)
     entering = in_zone & ~veh.in_zone & live.veh & ~veh.nonyield_given
     if any_true(entering):  # rare: only the step the vehicle enters the zone
@@ -59,7 +68,8 @@ def detect_events(g: SiteGeometry, dims: AgentDims, ped: PedState, veh: VehState
     else:
         nonyield = entering
     off = live.ped & zones.ped_on_road_off_crossing(ped.x, ped.y, g)
-    return Events(ped_arrived, veh_arrived, nonyield, off, collided, in_zone, veh.nonyield_given | nonyield)
+    return Events(ped_arrived, veh_arrived, nonyield, off, collided, in_zone, veh.nonyield_given | nonyield,
+                  context_collided)
 
 
 class EpisodeCosts(NamedTuple):
@@ -92,7 +102,8 @@ def reward_terms(cfg: RewardConfig, t: np.ndarray, ev: Events, dy: np.ndarray, e
     already 0 for a pedestrian who has left; ``costs``: the opt-in coefficients."""
     ped = pedestrian_terms(cfg, t, ev.ped_arrived, dy, effort, ev.off_crossing, ev.collided & live.ped,
                            costs.ped_time)
-    veh = vehicle_terms(cfg, t, ev.veh_arrived, ev.nonyield, ev.collided & live.veh, costs.veh_time,
+    # A context collision costs the driver what hitting the pedestrian does (one term, "collision").
+    veh = vehicle_terms(cfg, t, ev.veh_arrived, ev.nonyield, ev.veh_collided & live.veh, costs.veh_time,
                         costs.veh_comfort)
     return ped, veh
 
@@ -100,13 +111,14 @@ def reward_terms(cfg: RewardConfig, t: np.ndarray, ev: Events, dy: np.ndarray, e
 def terminate(ev: Events, live: Live, ped: PedState, veh: VehState, steps: np.ndarray, max_steps: int,
               collided: np.ndarray, ended: np.ndarray) -> Termination:
     """New done/ended latches from the previous ones (``ped.done``, ``veh.done``, ``collided``,
-    ``ended``): a collision ends the episode, both at their goals end it, and the time limit
-    truncates it."""
+    ``ended``): a collision (with the pedestrian or a context body) ends the episode, both at
+    their goals end it, and the time limit truncates it. ``collided`` latches the pedestrian's."""
     ped_done = ped.done | ev.ped_arrived
     veh_done = veh.done | ev.veh_arrived
     both_done = ped_done & veh_done
-    truncated = live.episode & ~ev.collided & (steps >= max_steps) & ~both_done
-    ended_now = live.episode & (ev.collided | truncated | both_done)
+    hit = ev.veh_collided
+    truncated = live.episode & ~hit & (steps >= max_steps) & ~both_done
+    ended_now = live.episode & (hit | truncated | both_done)
     return Termination(ped_done, veh_done, collided | ev.collided, ended | ended_now,
                        live.ped & (ev.ped_arrived | ended_now), live.veh & (ev.veh_arrived | ended_now),
                        truncated, ended_now)
