@@ -29,11 +29,11 @@ def standing(points: list[tuple[float, float]], kinds: list[int] | None = None,
              until_step: list[int | None] | None = None) -> ContextReplay:
     """Context bodies standing at ``points`` (m), their log ending before ``until_step``."""
     m = len(points)
-    pos = np.repeat(np.array(points, dtype=float)[:, None, :], T, axis=1)
-    valid = np.ones((m, T), dtype=bool)
+    pos = np.repeat(np.array(points, dtype=float)[None], T, axis=0)
+    valid = np.ones((T, m), dtype=bool)
     for j, end in enumerate(until_step or [None] * m):
         if end is not None:
-            valid[j, end:] = False
+            valid[end:, j] = False
     return ContextReplay.make(kinds or [KIND_PED] * m, pos, CFG.dt, valid)
 
 
@@ -224,7 +224,7 @@ def test_context_noise_is_drawn_after_every_other_draw() -> None:
     ctx = draw_episode(np.random.default_rng(5), sampler, 200, n_context=3)
     np.testing.assert_array_equal(plain.noise_z, ctx.noise_z)
     assert plain.individual == ctx.individual and plain.context_noise_z is None
-    assert ctx.context_noise_z is not None and ctx.context_noise_z.shape == (3, 201, 2)
+    assert ctx.context_noise_z is not None and ctx.context_noise_z.shape == (201, 3, 2)
 
 
 def test_context_k_is_saved_only_when_set() -> None:

@@ -38,30 +38,30 @@ def test_on_the_canonical_grid_the_replay_is_the_samples() -> None:
     c = _tracks()
     r = _replay(c, 0.1, 25)
     assert r.kind.tolist() == [KIND_PED, KIND_VEH]
-    assert r.valid[0].tolist() == [k in range(3, 11) for k in range(25)]
-    np.testing.assert_allclose(r.pos[0, 3:11, 1], c.y[:8], atol=1e-12)
-    np.testing.assert_allclose(r.vel[0, 5], [0.0, 1.0], atol=1e-12)  # from speed and heading
-    assert r.heading[1, 0] == pytest.approx(np.pi)
+    assert r.valid[:, 0].tolist() == [k in range(3, 11) for k in range(25)]
+    np.testing.assert_allclose(r.pos[3:11, 0, 1], c.y[:8], atol=1e-12)
+    np.testing.assert_allclose(r.vel[5, 0], [0.0, 1.0], atol=1e-12)  # from speed and heading
+    assert r.heading[0, 1] == pytest.approx(np.pi)
 
 
 def test_a_track_vanishes_where_its_log_ends_and_in_a_long_gap() -> None:
     r = _replay(_tracks(), 0.1, 25)
     assert 1.3 > CONTEXT_MAX_GAP_S
-    assert r.valid[1].tolist() == [k in (0, 1, 2) or 15 <= k <= 20 for k in range(25)]
+    assert r.valid[:, 1].tolist() == [k in (0, 1, 2) or 15 <= k <= 20 for k in range(25)]
 
 
 def test_a_finer_grid_is_interpolated_linearly() -> None:
     r = _replay(_tracks(), 0.05, 50)
-    assert r.valid[0, 6:21].all() and not r.valid[0, 5] and not r.valid[0, 21]
-    np.testing.assert_allclose(r.pos[0, 7, 1], -2.0 + 0.05, atol=1e-12)  # t = 0.35 s, half way
+    assert r.valid[6:21, 0].all() and not r.valid[5, 0] and not r.valid[21, 0]
+    np.testing.assert_allclose(r.pos[7, 0, 1], -2.0 + 0.05, atol=1e-12)  # t = 0.35 s, half way
 
 
 def test_an_empty_context_and_bad_arrays() -> None:
     e = ContextTracks.empty()
     assert _replay(e, 0.1, 10).n_tracks == 0
     with pytest.raises(ValueError, match="pos must be"):
-        ContextReplay.make([0], np.zeros((1, 5)), 0.1)
+        ContextReplay.make([0], np.zeros((5, 1)), 0.1)
     with pytest.raises(ValueError, match="kind codes"):
-        ContextReplay.make([3], np.zeros((1, 5, 2)), 0.1)
+        ContextReplay.make([3], np.zeros((5, 1, 2)), 0.1)
     with pytest.raises(ValueError, match="NaN"):
-        ContextReplay.make([0], np.full((1, 5, 2), np.nan), 0.1)
+        ContextReplay.make([0], np.full((5, 1, 2), np.nan), 0.1)

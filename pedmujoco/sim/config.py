@@ -183,8 +183,8 @@ class EpisodeDraws(NamedTuple):
     start: StartState
     belief_z: np.ndarray  # (6,) standard normals for the initial beliefs
     noise_z: np.ndarray  # (max_steps + 1, 3) observation noise per step, columns as PERCEIVED
-    context_noise_z: np.ndarray | None = None  # (M, max_steps + 1, 2): the driver's observation
-    # noise of each of M context tracks per step (x, y); None: drawn without context
+    context_noise_z: np.ndarray | None = None  # (max_steps + 1, M, 2): the driver's observation
+    # noise per step of each of M context tracks (x, y); None: drawn without context
     context_belief_z: np.ndarray | None = None  # (M, 2): its initial velocity belief (vx, vy)
 
     def value(self, name: str) -> float:
@@ -217,5 +217,5 @@ def draw_episode(
     indiv = {**indiv, **pop.draw_individual(rng, EXTRA_PARAM_NAMES)}
     if not n_context:
         return EpisodeDraws(pop, indiv, st, belief_z, noise_z)
-    ctx_z = rng.standard_normal((n_context, n_steps + 1, 2))
+    ctx_z = rng.standard_normal((n_steps + 1, n_context, 2))
     return EpisodeDraws(pop, indiv, st, belief_z, noise_z, ctx_z, rng.standard_normal((n_context, 2)))

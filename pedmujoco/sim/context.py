@@ -32,8 +32,22 @@ from pedmujoco.world.scene import CrossingScene
 from pedmujoco.world.state import VehState
 
 _MIN_SD = 1e-3  # m, the floor of pedmujoco.sim.perceive on the observation noise
-_BROADPHASE_MARGIN = 0.5  # m, as the agents' broad phase (pedmujoco.world.scene)
+_BROADPHASE_MARGIN = 0.05  # m: the reach below is already a bound no contact lies beyond
 CONTEXT_SLOTS = 8  # context bodies of each kind in the scene per mj_collision (more: more rounds)
+
+
+_BY_STEP = ("pos", "vel", "heading", "valid", "noise_z")
+"""The arrays with a step axis (axis 1) before the track axis (axis 2)."""
+
+
+def _layout(n: int, t: int, m: int, n_feat: int = 0) -> dict[str, tuple[tuple[int, ...], type]]:
+    """Shape and dtype of each array of a bank of N episodes, T steps, M tracks, ``n_feat``
+    perceived features per track."""
+    f, b = float, bool
+    return {"kind": ((n, m), np.int8), "is_ped": ((n, m), b), "reach": ((n, m, 2), f),
+            "pos": ((n, t, m, 2), f), "vel": ((n, t, m, 2), f), "heading": ((n, t, m), f),
+            "valid": ((n, t, m), b), "noise_z": ((n, t, m, 2), f), "belief_z": ((n, m, 2), f),
+            "present": ((n, m), b), "feat": ((n, m, n_feat), f)}
 
 
 def context_slots(cfg: SimConfig) -> int:
@@ -44,20 +58,20 @@ def context_slots(cfg: SimConfig) -> int:
 class ContextBank:
     """M context tracks of each of N episodes (M grows to the largest replay loaded)."""
 
-    # The replays (set by load), per episode and track [and step]:
+    # The replays (set by load), per episode [and step] and track, step before track so that
+    # one step's gather, ``pos[rows, steps]``, reads contiguous memory:
     kind: np.ndarray  # (N, M) int8, KIND_PED or KIND_VEH
-    pos: np.ndarray  # (N, M, T, 2) m
-    vel: np.ndarray  # (N, M, T, 2) m/s
-    heading: np.ndarray  # (N, M, T) rad, math convention
-    valid: np.ndarray  # (N, M, T) bool
-    noise_z: np.ndarray  # (N, M, T, 2) the driver's observation noise (standard normals)
+    is_ped: np.ndarray  # (N, M) bool, kind == KIND_PED
+    reach: np.ndarray  # (N, M, 2) m, the broad phase's reach along x and y by the track's kind
+    pos: np.ndarray  # (N, T, M, 2) m
+    vel: np.ndarray  # (N, T, M, 2) m/s
+    heading: np.ndarray  # (N, T, M) rad, math convention
+    valid: np.ndarray  # (N, T, M) bool
+    noise_z: np.ndarray  # (N, T, M, 2) the driver's observation noise (standard normals)
     belief_z: np.ndarray  # (N, M, 2) its initial velocity belief's (standard normals)
     # The driver's percept now, per episode and track:
     present: np.ndarray  # (N, M) bool: a context pedestrian exists now
-    est_pos: np.ndarray  # (N, M, 2) m
-    est_vel: np.ndarray  # (N, M, 2) m/s
-    pos_var: np.ndarray  # (N, M, 2) m^2
-    vel_var: np.ndarray  # (N, M, 2) (m/s)^2
+    feat: np.ndarray  # (N, M, F - 1): x, y (m), vx, vy (m/s)[, their variances]: slot_features[1:]
     belief: BatchKalman  # (N * M) beliefs of 2 axes, Kalman variants only
 
     def __init__(self, n: int, variant: Variant, cfg: SimConfig, scene: CrossingScene) -> None:
@@ -81,15 +95,11 @@ class ContextBank:
     def _allocate(self, m: int) -> None:
         """Storage for ``m`` tracks per episode, the tracks loaded so far kept."""
         n, t, old = self.n, self.n_steps, getattr(self, "m", 0)
-        new: dict[str, np.ndarray] = {"kind": np.zeros((n, m), np.int8), "pos": np.zeros((n, m, t, 2)),
-               "vel": np.zeros((n, m, t, 2)), "heading": np.zeros((n, m, t)),
-               "valid": np.zeros((n, m, t), dtype=bool), "noise_z": np.zeros((n, m, t, 2)),
-               "belief_z": np.zeros((n, m, 2)), "present": np.zeros((n, m), dtype=bool),
-               "est_pos": np.zeros((n, m, 2)), "est_vel": np.zeros((n, m, 2)),
-               "pos_var": np.zeros((n, m, 2)), "vel_var": np.zeros((n, m, 2))}
-        for name, a in new.items():
-            if old:
-                a[:, :old] = getattr(self, name)
+        for name, (shape, dtype) in _layout(n, t, m, len(self.slot_features) - 1).items():
+            a: np.ndarray = np.zeros(shape, dtype)
+            if old:  # the old tracks along the track axis
+                axis = 2 if name in _BY_STEP else 1
+                a[(slice(None),) * axis + (slice(0, old),)] = getattr(self, name)
             setattr(self, name, a)
         self.m = m
         if self.variant.kalman:
@@ -106,19 +116,22 @@ class ContextBank:
         """Episode ``i`` replays ``replay`` (None: no context) with the context noise of ``d``;
         its percept at step 0 is set."""
         r = replay if replay is not None else ContextReplay.empty(self.n_steps)
-        r.check()
-        if r.n_tracks > self.m:
-            self._allocate(r.n_tracks)
         mt, t = r.n_tracks, min(r.n_steps, self.n_steps)
+        if mt and self.variant.noise and (d.context_noise_z is None or d.context_belief_z is None
+                                          or d.context_noise_z.shape != (self.n_steps, mt, 2)):
+            raise ValueError(f"context of {mt} tracks needs draws from draw_episode(..., n_context={mt})")
+        if mt > self.m:
+            self._allocate(mt)
         self.valid[i] = False
-        self.kind[i, :mt] = r.kind
-        self.pos[i, :mt, :t], self.vel[i, :mt, :t] = r.pos[:, :t], r.vel[:, :t]
-        self.heading[i, :mt, :t], self.valid[i, :mt, :t] = r.heading[:, :t], r.valid[:, :t]
+        self.kind[i, :mt], self.is_ped[i] = r.kind, False
+        self.is_ped[i, :mt] = r.kind == KIND_PED
+        self.reach[i, :mt] = self._reach[r.kind]
+        self.pos[i, :t, :mt], self.vel[i, :t, :mt] = r.pos[:t], r.vel[:t]
+        self.heading[i, :t, :mt], self.valid[i, :t, :mt] = r.heading[:t], r.valid[:t]
         if mt and self.variant.noise:
-            if d.context_noise_z is None or d.context_belief_z is None or len(d.context_noise_z) != mt:
-                raise ValueError(f"context of {mt} tracks needs draws made with draw_episode(..., "
-                                 f"n_context={mt})")
-            self.noise_z[i, :mt], self.belief_z[i, :mt] = d.context_noise_z, d.context_belief_z
+            assert d.context_noise_z is not None and d.context_belief_z is not None  # checked above
+            self.noise_z[i, :, :mt] = d.context_noise_z
+            self.belief_z[i, :mt] = d.context_belief_z
         self.collided[i] = False
         self.present[i] = False
         row = np.array([i])
@@ -133,8 +146,8 @@ class ContextBank:
         if not self.m:
             return out
         r = self._rows
-        pos, valid = self.pos[r, :, steps], self.valid[r, :, steps]  # (N, M, 2), (N, M)
-        reach = self._reach[self.kind]  # (N, M, 2)
+        pos, valid = self.pos[r, steps], self.valid[r, steps]  # (N, M, 2), (N, M)
+        reach = self.reach
         near = valid & live[:, None] & (np.abs(pos[..., 0] - veh_x[:, None]) < reach[..., 0]) \
             & (np.abs(pos[..., 1] - veh_y[:, None]) < reach[..., 1])
         if not any_true(near):  # the common case: every body metres from the vehicle
@@ -143,7 +156,7 @@ class ContextBank:
             cols = np.flatnonzero(near[i])
             hits = self.scene.context_contacts(float(veh_x[i]), float(veh_y[i]), self.kind[i, cols],
                                                pos[i, cols, 0], pos[i, cols, 1],
-                                               self.heading[i, cols, steps[i]])
+                                               self.heading[i, steps[i], cols])
             out[i] = bool(hits.any())
         return out
 
@@ -159,62 +172,57 @@ class ContextBank:
         ``restart``: the episodes start (every present track's belief begins now)."""
         if not self.m:
             return
-        v = self.variant
-        pos, vel = self.pos[rows, :, steps], self.vel[rows, :, steps]  # (R, M, 2)
-        present = self.valid[rows, :, steps] & (self.kind[rows] == KIND_PED)
+        v, f = self.variant, self.feat
+        sel = rows if restart else slice(None)  # every row: slices, not gathers, to write
+        pos, vel = self.pos[rows, steps], self.vel[rows, steps]  # (R, M, 2)
+        present = self.valid[rows, steps] & self.is_ped[rows]
         if not v.noise:
-            self.est_pos[rows], self.est_vel[rows] = pos, vel
-            self.present[rows] = present
+            f[sel, :, 0:2], f[sel, :, 2:4], self.present[sel] = pos, vel, present
             return
         d = np.hypot(pos[..., 0] - veh_x[:, None], pos[..., 1] - veh_y[:, None])
         sd = np.maximum(position_noise_sd(pos[..., 1], d, self._eye_height, nu_veh[:, None]), _MIN_SD)
-        z = pos + sd[..., None] * self.noise_z[rows, :, steps]
-        var = np.repeat((sd * sd)[..., None], 2, axis=2)
+        z = pos + sd[..., None] * self.noise_z[rows, steps]
+        var = (sd * sd)[..., None]
         if not v.kalman:  # noise only: the raw observation, its variance, the true velocity
-            self.est_pos[rows], self.est_vel[rows], self.pos_var[rows] = z, vel, var
-            self.present[rows] = present
+            f[sel, :, 0:2], f[sel, :, 2:4], f[sel, :, 4:6], self.present[sel] = z, vel, var, present
             return
         b, m = self.belief, self.m
         if not restart:  # every row: one fused step of the whole bank
             b.predict_update(z.reshape(-1, 2), sd.reshape(-1))
-        new = present & (~self.present[rows] | restart)  # tracks that appear now: a fresh belief
+        new = present & (~self.present[sel] | restart)  # tracks that appear now: a fresh belief
         if any_true(new):
             ri, ti = np.nonzero(new)
             vel_sd = self.cfg.ped_speed_belief_sd
             mean = np.concatenate([z[ri, ti], vel[ri, ti] + vel_sd * self.belief_z[rows[ri], ti]], axis=1)
             cov = np.zeros((len(ri), 4, 4))
-            cov[:, [0, 1, 2, 3], [0, 1, 2, 3]] = np.c_[var[ri, ti], np.full((len(ri), 2), vel_sd**2)]
+            cov[:, [0, 1, 2, 3], [0, 1, 2, 3]] = np.c_[np.repeat(var[ri, ti], 2, axis=1),
+                                                       np.full((len(ri), 2), vel_sd**2)]
             b.reset(rows[ri] * m + ti, mean, cov)
-        self.present[rows] = present
+        self.present[sel] = present
         shape = (self.n, m, 2)
-        for name, src in (("est_pos", b.pos), ("est_vel", b.vel), ("pos_var", b.pos_var),
-                          ("vel_var", b.vel_var)):
-            getattr(self, name)[rows] = src.reshape(shape)[rows]
+        for c, src in ((0, b.pos), (2, b.vel), (4, b.pos_var), (6, b.vel_var)):
+            f[sel, :, c:c + 2] = src.reshape(shape)[sel]
 
     # --- observation --------------------------------------------------------------------
     def listed(self, veh_x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(N, K) track indices of the nearest K perceived pedestrians ahead in the lane,
         nearest first (by the perceived x), and (N, K) bool: the slot holds one (else padding)."""
         g, dims = self.cfg.geometry, self.cfg.dims
-        x, y = self.est_pos[..., 0], self.est_pos[..., 1]
+        x, y = self.feat[..., 0], self.feat[..., 1]
         ok = self.present & zones.ahead_in_lane(x, y, veh_x[:, None], g, dims)
         gap = np.where(ok, veh_x[:, None] - dims.veh_length / 2 - x, np.inf)  # m, ahead of the front
         if self.m < self.k:
             gap = np.concatenate([gap, np.full((self.n, self.k - self.m), np.inf)], axis=1)
         order = np.argsort(gap, axis=1, kind="stable")[:, :self.k]
-        return np.minimum(order, max(self.m - 1, 0)), np.isfinite(np.take_along_axis(gap, order, axis=1))
+        return np.minimum(order, max(self.m - 1, 0)), np.isfinite(gap[self._rows[:, None], order])
 
     def raw(self, veh_x: np.ndarray) -> np.ndarray:
         """(N, K, F) the listed pedestrians' features in physical units, as ``slot_features``
         (a padded slot holds each feature's low end, which normalises to 0)."""
         idx, mask = self.listed(veh_x)
-        cols = [self.est_pos, self.est_vel] + ([self.pos_var, self.vel_var] if self.variant.noise else [])
+        raw = np.ones((self.n, self.k, len(self.slot_features)))
         if self.m:
-            per_track = np.concatenate(cols, axis=2)  # (N, M, F - 1)
-            feats = np.take_along_axis(per_track, idx[..., None], axis=1)
-        else:
-            feats = np.zeros((self.n, self.k, len(self.slot_features) - 1))
-        raw = np.concatenate([np.ones((self.n, self.k, 1)), feats], axis=2)
+            raw[..., 1:] = self.feat.reshape(self.n * self.m, -1)[idx + self._rows[:, None] * self.m]
         return np.where(mask[..., None], raw, self._low)
 
     def observe(self, veh_x: np.ndarray) -> np.ndarray:
@@ -223,8 +231,7 @@ class ContextBank:
         return x.reshape(self.n, -1)
 
     # --- checkpoints -----------------------------------------------------------------
-    _STATE = ("kind", "pos", "vel", "heading", "valid", "noise_z", "belief_z", "present", "est_pos",
-              "est_vel", "pos_var", "vel_var", "collided")
+    _STATE = (*_layout(0, 0, 0), "collided")
 
     def state_dict(self) -> dict[str, object]:
         out: dict[str, object] = {"m": self.m, "arrays": get_arrays(self, self._STATE)}

@@ -23,13 +23,14 @@ _T_TOL_S = 1e-6  # s: the canonical writer rounds times to 1e-6 s
 
 
 class ContextReplay(NamedTuple):
-    """M replayed road users over T control steps (step ``k`` at ``t = k * dt``)."""
+    """M replayed road users over T control steps (step ``k`` at ``t = k * dt``), step-major
+    (one row per step, as the simulator reads them: a reset copies contiguous blocks)."""
 
     kind: np.ndarray  # (M,) int8, KIND_PED or KIND_VEH
-    pos: np.ndarray  # (M, T, 2) m, crossing frame (x, y)
-    vel: np.ndarray  # (M, T, 2) m/s, along +x, +y
-    heading: np.ndarray  # (M, T) rad, math convention (from +x, counter-clockwise)
-    valid: np.ndarray  # (M, T) bool: the track exists at that step (False: it has vanished)
+    pos: np.ndarray  # (T, M, 2) m, crossing frame (x, y)
+    vel: np.ndarray  # (T, M, 2) m/s, along +x, +y
+    heading: np.ndarray  # (T, M) rad, math convention (from +x, counter-clockwise)
+    valid: np.ndarray  # (T, M) bool: the track exists at that step (False: it has vanished)
 
     @property
     def n_tracks(self) -> int:
@@ -38,13 +39,13 @@ class ContextReplay(NamedTuple):
     @property
     def n_steps(self) -> int:
         """T, the number of grid times (steps 0..T-1)."""
-        return self.valid.shape[1]
+        return self.valid.shape[0]
 
     @classmethod
     def empty(cls, n_steps: int) -> ContextReplay:
         """No other road user."""
-        return cls(np.zeros(0, np.int8), np.zeros((0, n_steps, 2)), np.zeros((0, n_steps, 2)),
-                   np.zeros((0, n_steps)), np.zeros((0, n_steps), dtype=bool))
+        return cls(np.zeros(0, np.int8), np.zeros((n_steps, 0, 2)), np.zeros((n_steps, 0, 2)),
+                   np.zeros((n_steps, 0)), np.zeros((n_steps, 0), dtype=bool))
 
     @classmethod
     def make(cls, kind: npt.ArrayLike, pos: npt.ArrayLike, dt: float, valid: npt.ArrayLike | None = None,
@@ -54,15 +55,15 @@ class ContextReplay(NamedTuple):
         repeated), ``heading`` to the velocity's direction (0 where the track stands still)."""
         k = np.asarray(kind, dtype=np.int8).reshape(-1)
         p = np.asarray(pos, dtype=float)
-        if p.ndim != 3 or p.shape[0] != len(k) or p.shape[2] != 2:
-            raise ValueError(f"context: pos must be (M, T, 2) with M = {len(k)}, got {p.shape}")
+        if p.ndim != 3 or p.shape[1] != len(k) or p.shape[2] != 2:
+            raise ValueError(f"context: pos must be (T, M, 2) with M = {len(k)}, got {p.shape}")
         shape = p.shape[:2]
         ok = np.ones(shape, dtype=bool) if valid is None else np.asarray(valid, dtype=bool)
         if vel is None:
             v = np.zeros_like(p)
-            if shape[1] > 1:
-                v[:, :-1] = np.diff(p, axis=1) / dt
-                v[:, -1] = v[:, -2]
+            if shape[0] > 1:
+                v[:-1] = np.diff(p, axis=0) / dt
+                v[-1] = v[-2]
             vel = v
         v = np.asarray(vel, dtype=float)
         h = np.arctan2(v[..., 1], v[..., 0]) if heading is None else np.asarray(heading, dtype=float)
@@ -72,9 +73,9 @@ class ContextReplay(NamedTuple):
 
     def check(self) -> None:
         """Shapes agree, kinds are known, valid positions are finite."""
-        m, t = self.valid.shape
-        for name, a, shape in (("kind", self.kind, (m,)), ("pos", self.pos, (m, t, 2)),
-                               ("vel", self.vel, (m, t, 2)), ("heading", self.heading, (m, t))):
+        t, m = self.valid.shape
+        for name, a, shape in (("kind", self.kind, (m,)), ("pos", self.pos, (t, m, 2)),
+                               ("vel", self.vel, (t, m, 2)), ("heading", self.heading, (t, m))):
             if a.shape != shape:
                 raise ValueError(f"context: {name} has shape {a.shape}, expected {shape}")
         if m and not np.isin(self.kind, (KIND_PED, KIND_VEH)).all():
@@ -106,15 +107,15 @@ def replay_from_samples(track_id: npt.ArrayLike, kind: npt.ArrayLike, t: npt.Arr
     ends = np.r_[starts[1:], n]
     m = len(starts)
     grid = np.arange(n_steps) * float(dt)
-    pos, vel = np.zeros((m, n_steps, 2)), np.zeros((m, n_steps, 2))
-    head, valid = np.zeros((m, n_steps)), np.zeros((m, n_steps), dtype=bool)
+    pos, vel = np.zeros((n_steps, m, 2)), np.zeros((n_steps, m, 2))
+    head, valid = np.zeros((n_steps, m)), np.zeros((n_steps, m), dtype=bool)
     for j, (a, b) in enumerate(zip(starts, ends, strict=True)):
         tt, xx, yy, ss, hh = (c[a:b] for c in cols)
-        valid[j] = _present(tt, grid, max_gap)
+        valid[:, j] = _present(tt, grid, max_gap)
         hu = np.unwrap(hh)
-        for out, values in ((pos[j, :, 0], xx), (pos[j, :, 1], yy), (vel[j, :, 0], ss * np.cos(hh)),
-                            (vel[j, :, 1], ss * np.sin(hh)), (head[j], hu)):
-            out[:] = np.interp(grid, tt, values)
+        for dst, values in ((pos[:, j, 0], xx), (pos[:, j, 1], yy), (vel[:, j, 0], ss * np.cos(hh)),
+                            (vel[:, j, 1], ss * np.sin(hh)), (head[:, j], hu)):
+            dst[:] = np.interp(grid, tt, values)
     out = ContextReplay(kd[starts], pos, vel, head, valid)
     out.check()
     return out

@@ -28,7 +28,14 @@ _BROADPHASE_MARGIN = 0.5  # m, added to the bodies' half extents before asking M
 CONTEXT_CONTYPE, CONTEXT_CONAFFINITY = 4, 2
 """Context bodies touch the vehicle (contype 2) only: not the pedestrian (contype 1,
 conaffinity 2), not each other, not the scenery (MuJoCo's contype/conaffinity bit test)."""
-_PARKED = (1000.0, 1000.0, -50.0)  # m: where an unused context body waits, out of every view
+_PARKED = (1000.0, 1000.0, -50.0)  # m: where unused context bodies wait, out of every view, ...
+_PARKED_STEP = 10.0  # m: ... 10 m apart along x, so MuJoCo's broad phase pairs none of them
+
+
+def _parked_qpos(kind: int, slot: int) -> np.ndarray:
+    """The free joint's qpos (position, unit quaternion) of a parked context slot."""
+    x, y, z = _PARKED
+    return np.array([x + _PARKED_STEP * (2 * slot + kind), y, z, 1.0, 0.0, 0.0, 0.0])
 
 
 def scene_xml_path() -> Path:
@@ -124,7 +131,8 @@ def add_context_slots(spec: mujoco.MjSpec, a: AgentDims, n: int) -> None:
                  a.ped_height / 2),
                 ("veh", mujoco.mjtGeom.mjGEOM_BOX, [a.veh_length / 2, a.veh_width / 2, a.veh_height / 2],
                  a.veh_height / 2)):
-            body = spec.worldbody.add_body(name=f"context_{kind}_{j}", pos=list(_PARKED))
+            body = spec.worldbody.add_body(name=f"context_{kind}_{j}",
+                                           pos=list(_parked_qpos(kind == "veh", j)[:3]))
             body.add_freejoint(name=f"context_{kind}_{j}_root")
             body.add_geom(name=f"context_{kind}_{j}_body", type=gtype, size=size, pos=[0.0, 0.0, z],
                           contype=CONTEXT_CONTYPE, conaffinity=CONTEXT_CONAFFINITY,
@@ -162,6 +170,7 @@ class CrossingScene:
                          for k in ("ped", "veh")]
         self._ctx_geom = [[gid(f"context_{k}_{j}_body") for j in range(self.context_slots)]
                           for k in ("ped", "veh")]
+        self._parked = [[_parked_qpos(k, j) for j in range(self.context_slots)] for k in (KIND_PED, KIND_VEH)]
         # Broad phase: only ask MuJoCo when the bodies' padded footprints overlap.
         self._reach_x = const(self.dims.veh_length / 2 + self.dims.ped_radius + _BROADPHASE_MARGIN)
         self._reach_y = const(self.dims.veh_width / 2 + self.dims.ped_radius + _BROADPHASE_MARGIN)
@@ -238,12 +247,13 @@ class CrossingScene:
         self.data.qpos[a : a + 3] = (x, y, 0.0)
         self.data.qpos[a + 3 : a + 7] = _yaw_quat(yaw)
 
-    def park_context(self) -> None:
-        """Every context slot back out of view."""
-        for kind in (KIND_PED, KIND_VEH):
-            for a in self._ctx_adr[kind]:
-                self.data.qpos[a : a + 3] = _PARKED
-                self.data.qpos[a + 3 : a + 7] = (1.0, 0.0, 0.0, 0.0)
+    def park_context(self, slots: list[tuple[int, int]] | None = None) -> None:
+        """Context slots ``(kind, slot)`` (default: every one) back out of view."""
+        todo = slots if slots is not None else [(k, j) for k in (KIND_PED, KIND_VEH)
+                                                for j in range(self.context_slots)]
+        for kind, slot in todo:
+            a = self._ctx_adr[kind][slot]
+            self.data.qpos[a : a + 7] = self._parked[kind][slot]
 
     def context_contacts(self, veh_x: float, veh_y: float, kind: np.ndarray, x: np.ndarray,
                          y: np.ndarray, heading: np.ndarray) -> np.ndarray:
@@ -258,10 +268,12 @@ class CrossingScene:
         by_kind = (np.flatnonzero(kind == KIND_PED), np.flatnonzero(kind == KIND_VEH))
         for first in range(0, max(map(len, by_kind)), n):
             placed: dict[int, int] = {}  # geom id -> index into the arguments
+            used: list[tuple[int, int]] = []
             for k, rows in enumerate(by_kind):
                 for slot, i in enumerate(rows[first:first + n]):
                     self._place_context(k, slot, float(x[i]), float(y[i]), float(heading[i]))
                     placed[self._ctx_geom[k][slot]] = int(i)
+                    used.append((k, slot))
             self.forward()
             d = self.data
             for c in range(d.ncon):
@@ -269,5 +281,5 @@ class CrossingScene:
                 other = g2 if g1 == self.veh_geom else g1 if g2 == self.veh_geom else -1
                 if other in placed and d.contact.dist[c] <= 0.0:
                     out[placed[other]] = True
-            self.park_context()
+            self.park_context(used)
         return out
