@@ -42,7 +42,7 @@ def drive(context: ContextReplay, variant: str = "NC", steps: int = 60, cfg: Sim
     """One episode: the vehicle at constant speed (target acceleration 0), the pedestrian still."""
     sim = BatchSim(1, get_variant(variant), cfg)
     d = draw_episode(np.random.default_rng(0), EmbeddedStartSampler(), cfg.max_steps, start=START,
-                     n_context=context.n_tracks)
+                     n_context_peds=context.n_peds)
     sim.reset_one(0, d, context)
     infos = []
     ped_action = np.zeros((1, len(sim.action_bounds.ped_low)))
@@ -142,7 +142,7 @@ def _listed_sim(variant: str = "NC", k: int = 4) -> BatchSim:
     cfg = SimConfig(context_k=k)
     sim = BatchSim(1, get_variant(variant), cfg)
     d = draw_episode(np.random.default_rng(0), EmbeddedStartSampler(), cfg.max_steps, start=START,
-                     n_context=ctx.n_tracks)
+                     n_context_peds=ctx.n_peds)
     sim.reset_one(0, d, ctx)
     return sim
 
@@ -210,7 +210,7 @@ def test_the_observation_width_changes_only_with_context_k(variant: str) -> None
 
 def test_context_in_a_run_without_context_is_refused() -> None:
     sim = BatchSim(1, get_variant("NC"))
-    d = draw_episode(np.random.default_rng(0), EmbeddedStartSampler(), sim.cfg.max_steps, n_context=1)
+    d = draw_episode(np.random.default_rng(0), EmbeddedStartSampler(), sim.cfg.max_steps, n_context_peds=1)
     with pytest.raises(ValueError, match="context_k"):
         sim.reset_one(0, d, standing([(0.0, 0.0)]))
     env = CrossingEnv("NC")
@@ -221,7 +221,7 @@ def test_context_in_a_run_without_context_is_refused() -> None:
 def test_context_noise_is_drawn_after_every_other_draw() -> None:
     sampler = EmbeddedStartSampler()
     plain = draw_episode(np.random.default_rng(5), sampler, 200)
-    ctx = draw_episode(np.random.default_rng(5), sampler, 200, n_context=3)
+    ctx = draw_episode(np.random.default_rng(5), sampler, 200, n_context_peds=3)
     np.testing.assert_array_equal(plain.noise_z, ctx.noise_z)
     assert plain.individual == ctx.individual and plain.context_noise_z is None
     assert ctx.context_noise_z is not None and ctx.context_noise_z.shape == (201, 3, 2)

@@ -199,7 +199,7 @@ class CrossingEnv(ParallelEnv):
             self.rng = np.random.default_rng(seed)
         draws = self.draws = draw_episode(self.rng, self.start_sampler, self.config.max_steps,
                                   population=pop, start=start,
-                                  n_context=context.n_tracks if context is not None else 0)
+                                  n_context_peds=context.n_peds if context is not None else 0)
         self.sim.reset_one(0, draws, context)
         ind = draws.individual  # constant over the episode: built once for the infos
         self._params = {PED: {"nu_ped": ind["nu_ped"], "w_ped": ind["w_ped"]},

@@ -178,6 +178,13 @@ class BatchKalman:
         self._p01[idx] = c[:, ia, ia + dp]
         self._p11[idx] = c[:, ia + dp, ia + dp]
 
+    def reset_diagonal(self, idx: npt.NDArray[np.intp], pos: FloatArray, vel: FloatArray,
+                       pos_var: FloatArray, vel_var: FloatArray) -> None:
+        """``reset(idx, [pos, vel], diag(pos_var, vel_var))`` without building (k, n, n) matrices
+        (context tracks start beliefs every step); each (k, dim_pos), m, m/s, m^2, (m/s)^2."""
+        self._xp[idx], self._xv[idx] = pos, vel
+        self._p00[idx], self._p01[idx], self._p11[idx] = pos_var, 0.0, vel_var
+
     def predict(self) -> None:
         """Propagate beliefs one dt (x += v dt; P = F P F' + Q).
 

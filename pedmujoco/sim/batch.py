@@ -100,10 +100,9 @@ class BatchSim:
     # --- reset ---------------------------------------------------------------------
     def reset_one(self, i: int, d: EpisodeDraws, context: ContextReplay | None = None) -> None:
         """Start episode ``i`` from its draws, replaying ``context`` (runs with context only;
-        its noise drawn by ``draw_episode(..., n_context=context.n_tracks)``)."""
+        its noise drawn by ``draw_episode(..., n_context_peds=context.n_peds)``)."""
         s, ped, veh = d.start, self.ped, self.veh
-        self.t[i] = 0.0
-        self.steps[i] = 0
+        self.t[i], self.steps[i] = 0.0, 0
         ped.x[i], ped.y[i], ped.heading[i] = s.ped_x, s.ped_y, s.ped_heading
         veh.x[i], veh.y[i] = s.veh_x, 0.0
         # The gaze at reset: a look at the vehicle, or straight ahead (SimConfig.initial_belief).
@@ -120,7 +119,7 @@ class BatchSim:
         if self.variant.kalman:
             self._reset_belief(i, d.belief_z)
         else:  # the percept is a function of the state (and of noise_z[i, 0] at step 0)
-            self._perceive()
+            self._perceive(context=False)
         self.load_context(i, d, context)
 
     def load_context(self, i: int, d: EpisodeDraws, context: ContextReplay | None) -> None:
@@ -215,10 +214,11 @@ class BatchSim:
         nu = self.episode[NU_ROWS]  # rad, rows nu_ped, nu_veh: (observer, N)
         return observation_sd(self.ped, self.veh, nu, self._eye_height, self.variant.acuity)
 
-    def _perceive(self) -> None:
-        """Set the percept of every env: truth, raw observation or Kalman belief."""
+    def _perceive(self, context: bool = True) -> None:
+        """Set the percept of every env: truth, raw observation or Kalman belief (``context``:
+        and of the context pedestrians, except at a reset, where ``load_context`` sets it)."""
         v, ped, veh = self.variant, self.ped, self.veh
-        if self.context is not None:  # the driver's percept of the context pedestrians, same path
+        if self.context is not None and context:  # the driver's percept of the context, same path
             self.context.perceive(self.steps, veh.x, veh.y, self.episode[EPISODE_ROW["nu_veh"]])
         if not v.noise:
             zeros = np.zeros((self.n, len(PERCEIVED)))

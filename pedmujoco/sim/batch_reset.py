@@ -26,15 +26,19 @@ from pedmujoco.sim.config import EpisodeDraws
 from pedmujoco.sim.perceive import belief_percept, true_positions, true_velocities
 from pedmujoco.sim.rows import EPISODE_ROWS
 from pedmujoco.world import zones
+from pedmujoco.world.context import ContextReplay
 
 _START_FIELDS = ("ped_x", "ped_y", "ped_speed", "ped_heading", "veh_x", "veh_speed", "veh_accel")
 
 
-def reset_many(sim: BatchSim, idx: npt.ArrayLike, draws: Sequence[EpisodeDraws]) -> None:
-    """Start episodes ``idx`` (distinct indices into the batch) from ``draws``, one each."""
+def reset_many(sim: BatchSim, idx: npt.ArrayLike, draws: Sequence[EpisodeDraws],
+               contexts: Sequence[ContextReplay | None] | None = None) -> None:
+    """Start episodes ``idx`` (distinct indices into the batch) from ``draws``, one each, each
+    replaying its ``contexts`` entry (runs with context; ``BatchSim.load_context``)."""
     rows = np.asarray(idx, dtype=np.intp).reshape(-1)
-    if len(rows) != len(draws):
-        raise ValueError(f"reset_many: {len(rows)} indices but {len(draws)} draws")
+    if len(rows) != len(draws) or (contexts is not None and len(contexts) != len(draws)):
+        raise ValueError(f"reset_many: {len(rows)} indices but {len(draws)} draws"
+                         + (f" and {len(contexts)} contexts" if contexts is not None else ""))
     if len(rows) == 0:
         return
     if len(np.unique(rows)) != len(rows) or rows.min() < 0 or rows.max() >= sim.n:
@@ -62,7 +66,9 @@ def reset_many(sim: BatchSim, idx: npt.ArrayLike, draws: Sequence[EpisodeDraws])
     if sim.variant.kalman:
         _reset_beliefs(sim, rows, np.stack([d.belief_z for d in draws]))
     else:  # the percept is a function of the state (and of noise_z[i, 0] at step 0)
-        sim._perceive()
+        sim._perceive(context=False)
+    for i, d, ctx in zip(rows, draws, contexts if contexts is not None else [None] * len(draws), strict=True):
+        sim.load_context(int(i), d, ctx)
 
 
 def _row_source(name: str) -> tuple[int, str]:

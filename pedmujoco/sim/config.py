@@ -183,9 +183,9 @@ class EpisodeDraws(NamedTuple):
     start: StartState
     belief_z: np.ndarray  # (6,) standard normals for the initial beliefs
     noise_z: np.ndarray  # (max_steps + 1, 3) observation noise per step, columns as PERCEIVED
-    context_noise_z: np.ndarray | None = None  # (max_steps + 1, M, 2): the driver's observation
-    # noise per step of each of M context tracks (x, y); None: drawn without context
-    context_belief_z: np.ndarray | None = None  # (M, 2): its initial velocity belief (vx, vy)
+    context_noise_z: np.ndarray | None = None  # (max_steps + 1, P, 2): the driver's observation
+    # noise per step of each of P context pedestrians (x, y); None: drawn without context
+    context_belief_z: np.ndarray | None = None  # (P, 2): its initial velocity belief (vx, vy)
 
     def value(self, name: str) -> float:
         """A parameter (``nu_ped``) or a population statistic (``mu_nu_ped``, ``sigma_w_veh``)."""
@@ -201,11 +201,12 @@ def draw_episode(
     n_steps: int,
     population: Population | None = None,
     start: StartState | None = None,
-    n_context: int = 0,
+    n_context_peds: int = 0,
 ) -> EpisodeDraws:
-    """Draw one episode in a fixed order from its generator (seeding contract). ``n_context``:
-    the number of context tracks the episode replays; their noise is drawn after everything
-    else, so the draws of an episode without context are unchanged."""
+    """Draw one episode in a fixed order from its generator (seeding contract).
+    ``n_context_peds``: the number of context pedestrians the episode replays
+    (``ContextReplay.n_peds``); their noise is drawn after everything else, so the draws of an
+    episode without context are unchanged."""
     pop = population if population is not None else Population.sample(rng)
     indiv = pop.draw_individual(rng)
     st = start if start is not None else sampler.sample(rng)
@@ -215,7 +216,7 @@ def draw_episode(
     if population is None:
         pop = pop.with_sampled_extras(rng)
     indiv = {**indiv, **pop.draw_individual(rng, EXTRA_PARAM_NAMES)}
-    if not n_context:
+    if not n_context_peds:
         return EpisodeDraws(pop, indiv, st, belief_z, noise_z)
-    ctx_z = rng.standard_normal((n_steps + 1, n_context, 2))
-    return EpisodeDraws(pop, indiv, st, belief_z, noise_z, ctx_z, rng.standard_normal((n_context, 2)))
+    ctx_z = rng.standard_normal((n_steps + 1, n_context_peds, 2))
+    return EpisodeDraws(pop, indiv, st, belief_z, noise_z, ctx_z, rng.standard_normal((n_context_peds, 2)))

@@ -36,18 +36,15 @@ _BROADPHASE_MARGIN = 0.05  # m: the reach below is already a bound no contact li
 CONTEXT_SLOTS = 8  # context bodies of each kind in the scene per mj_collision (more: more rounds)
 
 
-_BY_STEP = ("pos", "vel", "heading", "valid", "noise_z")
-"""The arrays with a step axis (axis 1) before the track axis (axis 2)."""
-
-
-def _layout(n: int, t: int, m: int, n_feat: int = 0) -> dict[str, tuple[tuple[int, ...], type]]:
-    """Shape and dtype of each array of a bank of N episodes, T steps, M tracks, ``n_feat``
-    perceived features per track."""
+def _layout(n: int, t: int, m: int, mp: int) -> dict[str, tuple[tuple[int, ...], type]]:
+    """Shape and dtype of each array of a bank of N episodes, T steps, M tracks of which the
+    first Mp columns are perceived."""
     f, b = float, bool
     return {"kind": ((n, m), np.int8), "is_ped": ((n, m), b), "reach": ((n, m, 2), f),
             "pos": ((n, t, m, 2), f), "vel": ((n, t, m, 2), f), "heading": ((n, t, m), f),
-            "valid": ((n, t, m), b), "noise_z": ((n, t, m, 2), f), "belief_z": ((n, m, 2), f),
-            "present": ((n, m), b), "feat": ((n, m, n_feat), f)}
+            "valid": ((n, t, m), b), "noise_z": ((n, t, mp, 2), f), "belief_z": ((n, mp, 2), f),
+            "present": ((n, mp), b), "est_pos": ((n, mp, 2), f), "est_vel": ((n, mp, 2), f),
+            "pos_var": ((n, mp, 2), f), "vel_var": ((n, mp, 2), f)}
 
 
 def context_slots(cfg: SimConfig) -> int:
@@ -59,7 +56,8 @@ class ContextBank:
     """M context tracks of each of N episodes (M grows to the largest replay loaded)."""
 
     # The replays (set by load), per episode [and step] and track, step before track so that
-    # one step's gather, ``pos[rows, steps]``, reads contiguous memory:
+    # one step's gather, ``pos[rows, steps]``, reads contiguous memory; each episode's
+    # pedestrians first, so that the driver's percept covers only the first Mp columns:
     kind: np.ndarray  # (N, M) int8, KIND_PED or KIND_VEH
     is_ped: np.ndarray  # (N, M) bool, kind == KIND_PED
     reach: np.ndarray  # (N, M, 2) m, the broad phase's reach along x and y by the track's kind
@@ -67,12 +65,15 @@ class ContextBank:
     vel: np.ndarray  # (N, T, M, 2) m/s
     heading: np.ndarray  # (N, T, M) rad, math convention
     valid: np.ndarray  # (N, T, M) bool
-    noise_z: np.ndarray  # (N, T, M, 2) the driver's observation noise (standard normals)
-    belief_z: np.ndarray  # (N, M, 2) its initial velocity belief's (standard normals)
-    # The driver's percept now, per episode and track:
-    present: np.ndarray  # (N, M) bool: a context pedestrian exists now
-    feat: np.ndarray  # (N, M, F - 1): x, y (m), vx, vy (m/s)[, their variances]: slot_features[1:]
-    belief: BatchKalman  # (N * M) beliefs of 2 axes, Kalman variants only
+    noise_z: np.ndarray  # (N, T, Mp, 2) the driver's observation noise (standard normals)
+    belief_z: np.ndarray  # (N, Mp, 2) its initial velocity belief's (standard normals)
+    # The driver's percept now, per episode and pedestrian column (slot_features[1:]):
+    present: np.ndarray  # (N, Mp) bool: a context pedestrian exists now
+    est_pos: np.ndarray  # (N, Mp, 2) m
+    est_vel: np.ndarray  # (N, Mp, 2) m/s
+    pos_var: np.ndarray  # (N, Mp, 2) m^2
+    vel_var: np.ndarray  # (N, Mp, 2) (m/s)^2
+    belief: BatchKalman  # (N * Mp) beliefs of 2 axes, Kalman variants only
 
     def __init__(self, n: int, variant: Variant, cfg: SimConfig, scene: CrossingScene) -> None:
         self.n, self.k, self.variant, self.cfg, self.scene = n, cfg.context_k, variant, cfg, scene
@@ -88,27 +89,28 @@ class ContextBank:
             [[d.veh_length / 2 + d.ped_radius, d.veh_width / 2 + d.ped_radius],
              [d.veh_length / 2 + half_diag, d.veh_width / 2 + half_diag]])
         self._eye_height = d.driver_eye_height
-        self._rows = np.arange(n)
+        self._rows, self._slot = np.arange(n), np.arange(self.k)
         self.collided = np.zeros(n, dtype=bool)  # latch: the vehicle hit a context body
-        self._allocate(0)
+        self.m = self.mp = 0
+        self._allocate(0, 0)
 
-    def _allocate(self, m: int) -> None:
-        """Storage for ``m`` tracks per episode, the tracks loaded so far kept."""
-        n, t, old = self.n, self.n_steps, getattr(self, "m", 0)
-        for name, (shape, dtype) in _layout(n, t, m, len(self.slot_features) - 1).items():
+    def _allocate(self, m: int, mp: int) -> None:
+        """Storage for ``m`` tracks, ``mp`` of them perceived, per episode; what is loaded kept."""
+        n, old_mp = self.n, self.mp
+        for name, (shape, dtype) in _layout(n, self.n_steps, m, mp).items():
             a: np.ndarray = np.zeros(shape, dtype)
-            if old:  # the old tracks along the track axis
-                axis = 2 if name in _BY_STEP else 1
-                a[(slice(None),) * axis + (slice(0, old),)] = getattr(self, name)
+            if self.m:  # the old arrays in the new ones' leading corner
+                old = getattr(self, name)
+                a[tuple(slice(0, k) for k in old.shape)] = old
             setattr(self, name, a)
-        self.m = m
         if self.variant.kalman:
-            belief = BatchKalman(n * m, 2, self.cfg.dt, self.cfg.ped_accel_sd)
-            if old:
+            belief = BatchKalman(n * mp, 2, self.cfg.dt, self.cfg.ped_accel_sd)
+            if old_mp:
                 for key, a in self.belief.state_dict().items():
-                    full: np.ndarray = getattr(belief, key).reshape(n, m, 2)
-                    full[:, :old] = a.reshape(n, old, 2)
+                    full: np.ndarray = getattr(belief, key).reshape(n, mp, 2)
+                    full[:, :old_mp] = a.reshape(n, old_mp, 2)
             self.belief = belief
+        self.m, self.mp = m, mp
 
     # --- reset ---------------------------------------------------------------------
     def load(self, i: int, replay: ContextReplay | None, d: EpisodeDraws, veh_x: float, veh_y: float,
@@ -116,22 +118,28 @@ class ContextBank:
         """Episode ``i`` replays ``replay`` (None: no context) with the context noise of ``d``;
         its percept at step 0 is set."""
         r = replay if replay is not None else ContextReplay.empty(self.n_steps)
-        mt, t = r.n_tracks, min(r.n_steps, self.n_steps)
-        if mt and self.variant.noise and (d.context_noise_z is None or d.context_belief_z is None
-                                          or d.context_noise_z.shape != (self.n_steps, mt, 2)):
-            raise ValueError(f"context of {mt} tracks needs draws from draw_episode(..., n_context={mt})")
-        if mt > self.m:
-            self._allocate(mt)
+        mt, n_ped, t = r.n_tracks, r.n_peds, min(r.n_steps, self.n_steps)
+        if n_ped and self.variant.noise and (d.context_noise_z is None or d.context_belief_z is None
+                                             or d.context_noise_z.shape != (self.n_steps, n_ped, 2)):
+            raise ValueError(f"context of {n_ped} pedestrians needs draws from draw_episode(..., "
+                             f"n_context_peds={n_ped})")
+        if mt > self.m or n_ped > self.mp:
+            self._allocate(max(mt, self.m), max(n_ped, self.mp))
+        is_veh = r.kind != KIND_PED
+        # The pedestrians first, in order (the canonical format already orders them so: no copy).
+        ordered = not is_veh[:n_ped].any()
+        cols: slice | np.ndarray = slice(None) if ordered else np.argsort(is_veh, kind="stable")
+        kind = r.kind[cols]
         self.valid[i] = False
-        self.kind[i, :mt], self.is_ped[i] = r.kind, False
-        self.is_ped[i, :mt] = r.kind == KIND_PED
-        self.reach[i, :mt] = self._reach[r.kind]
-        self.pos[i, :t, :mt], self.vel[i, :t, :mt] = r.pos[:t], r.vel[:t]
-        self.heading[i, :t, :mt], self.valid[i, :t, :mt] = r.heading[:t], r.valid[:t]
-        if mt and self.variant.noise:
+        self.kind[i, :mt], self.is_ped[i] = kind, False
+        self.is_ped[i, :mt] = kind == KIND_PED
+        self.reach[i, :mt] = self._reach[kind]
+        self.pos[i, :t, :mt], self.vel[i, :t, :mt] = r.pos[:t, cols], r.vel[:t, cols]
+        self.heading[i, :t, :mt], self.valid[i, :t, :mt] = r.heading[:t, cols], r.valid[:t, cols]
+        if n_ped and self.variant.noise:
             assert d.context_noise_z is not None and d.context_belief_z is not None  # checked above
-            self.noise_z[i, :, :mt] = d.context_noise_z
-            self.belief_z[i, :mt] = d.context_belief_z
+            self.noise_z[i, :, :n_ped] = d.context_noise_z
+            self.belief_z[i, :n_ped] = d.context_belief_z
         self.collided[i] = False
         self.present[i] = False
         row = np.array([i])
@@ -169,79 +177,97 @@ class ContextBank:
     def _perceive_rows(self, rows: np.ndarray, steps: np.ndarray, veh_x: np.ndarray, veh_y: np.ndarray,
                        nu_veh: np.ndarray, restart: bool) -> None:
         """Truth, raw observation or Kalman belief of the tracks of ``rows`` at ``steps``;
-        ``restart``: the episodes start (every present track's belief begins now)."""
-        if not self.m:
+        ``restart``: the episodes start (every present track's belief begins now). A step of
+        every row rebinds the percept's arrays (no copy); a restart writes its rows."""
+        if not self.mp:
             return
-        v, f = self.variant, self.feat
-        sel = rows if restart else slice(None)  # every row: slices, not gathers, to write
-        pos, vel = self.pos[rows, steps], self.vel[rows, steps]  # (R, M, 2)
-        present = self.valid[rows, steps] & self.is_ped[rows]
+        v, mp = self.variant, self.mp
+        pos = self.pos[rows, steps, :mp]  # (R, Mp, 2)
+        present = self.valid[rows, steps, :mp] & self.is_ped[rows, :mp]
         if not v.noise:
-            f[sel, :, 0:2], f[sel, :, 2:4], self.present[sel] = pos, vel, present
+            self._set(rows, restart, present=present, est_pos=pos, est_vel=self.vel[rows, steps, :mp])
             return
         d = np.hypot(pos[..., 0] - veh_x[:, None], pos[..., 1] - veh_y[:, None])
         sd = np.maximum(position_noise_sd(pos[..., 1], d, self._eye_height, nu_veh[:, None]), _MIN_SD)
         z = pos + sd[..., None] * self.noise_z[rows, steps]
-        var = (sd * sd)[..., None]
         if not v.kalman:  # noise only: the raw observation, its variance, the true velocity
-            f[sel, :, 0:2], f[sel, :, 2:4], f[sel, :, 4:6], self.present[sel] = z, vel, var, present
+            self._set(rows, restart, present=present, est_pos=z, est_vel=self.vel[rows, steps, :mp],
+                      pos_var=np.repeat((sd * sd)[..., None], 2, axis=2))
             return
-        b, m = self.belief, self.m
+        b = self.belief
         if not restart:  # every row: one fused step of the whole bank
             b.predict_update(z.reshape(-1, 2), sd.reshape(-1))
-        new = present & (~self.present[sel] | restart)  # tracks that appear now: a fresh belief
+        new = present & ~self.present[rows] if not restart else present  # appear now: a fresh belief
         if any_true(new):
             ri, ti = np.nonzero(new)
-            vel_sd = self.cfg.ped_speed_belief_sd
-            mean = np.concatenate([z[ri, ti], vel[ri, ti] + vel_sd * self.belief_z[rows[ri], ti]], axis=1)
-            cov = np.zeros((len(ri), 4, 4))
-            cov[:, [0, 1, 2, 3], [0, 1, 2, 3]] = np.c_[np.repeat(var[ri, ti], 2, axis=1),
-                                                       np.full((len(ri), 2), vel_sd**2)]
-            b.reset(rows[ri] * m + ti, mean, cov)
-        self.present[sel] = present
-        shape = (self.n, m, 2)
-        for c, src in ((0, b.pos), (2, b.vel), (4, b.pos_var), (6, b.vel_var)):
-            f[sel, :, c:c + 2] = src.reshape(shape)[sel]
+            ei, vel_sd = rows[ri], self.cfg.ped_speed_belief_sd
+            vel0 = self.vel[ei, steps[ri], ti] + vel_sd * self.belief_z[ei, ti]  # m/s, around the truth
+            var0 = np.repeat((sd[ri, ti] ** 2)[:, None], 2, axis=1)  # m^2, the first observation's
+            b.reset_diagonal(ei * mp + ti, z[ri, ti], vel0, var0, np.full((len(ri), 2), vel_sd**2))
+        self._set(rows, restart, present=present)
+        shape = (self.n, mp, 2)  # the bank's arrays, viewed per episode and track (no copy)
+        self.est_pos, self.est_vel = b.pos.reshape(shape), b.vel.reshape(shape)
+        self.pos_var, self.vel_var = b.pos_var.reshape(shape), b.vel_var.reshape(shape)
+
+    def _set(self, rows: np.ndarray, restart: bool, **values: np.ndarray) -> None:
+        """The percept's arrays: rebound to ``values`` (every row), or their ``rows`` written."""
+        for name, a in values.items():
+            if restart:
+                getattr(self, name)[rows] = a
+            else:
+                setattr(self, name, a)
 
     # --- observation --------------------------------------------------------------------
     def listed(self, veh_x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(N, K) track indices of the nearest K perceived pedestrians ahead in the lane,
         nearest first (by the perceived x), and (N, K) bool: the slot holds one (else padding)."""
         g, dims = self.cfg.geometry, self.cfg.dims
-        x, y = self.feat[..., 0], self.feat[..., 1]
+        x, y = self.est_pos[..., 0], self.est_pos[..., 1]
         ok = self.present & zones.ahead_in_lane(x, y, veh_x[:, None], g, dims)
         gap = np.where(ok, veh_x[:, None] - dims.veh_length / 2 - x, np.inf)  # m, ahead of the front
-        if self.m < self.k:
-            gap = np.concatenate([gap, np.full((self.n, self.k - self.m), np.inf)], axis=1)
+        if self.mp < self.k:
+            gap = np.concatenate([gap, np.full((self.n, self.k - self.mp), np.inf)], axis=1)
         order = np.argsort(gap, axis=1, kind="stable")[:, :self.k]
-        return np.minimum(order, max(self.m - 1, 0)), np.isfinite(gap[self._rows[:, None], order])
+        listed = np.count_nonzero(ok, axis=1)  # the slots beyond are padding
+        return np.minimum(order, max(self.mp - 1, 0)), self._slot < listed[:, None]
+
+    def _listed_features(self, veh_x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(N, K, F) the listed pedestrians' features in physical units (the mask column 1),
+        whatever a padded slot holds, and the (N, K) mask."""
+        idx, mask = self.listed(veh_x)
+        n, k = self.n, self.k
+        if not self.mp:
+            return np.ones((n, k, len(self.slot_features))), mask
+        flat = (idx + self._rows[:, None] * self.mp).reshape(-1)  # (N K,) into (N Mp)
+        cols = (self.est_pos, self.est_vel) + ((self.pos_var, self.vel_var) if self.variant.noise else ())
+        parts = [np.ones((n * k, 1))] + [np.take(a.reshape(-1, 2), flat, axis=0) for a in cols]
+        return np.concatenate(parts, axis=1).reshape(n, k, -1), mask
 
     def raw(self, veh_x: np.ndarray) -> np.ndarray:
         """(N, K, F) the listed pedestrians' features in physical units, as ``slot_features``
         (a padded slot holds each feature's low end, which normalises to 0)."""
-        idx, mask = self.listed(veh_x)
-        raw = np.ones((self.n, self.k, len(self.slot_features)))
-        if self.m:
-            raw[..., 1:] = self.feat.reshape(self.n * self.m, -1)[idx + self._rows[:, None] * self.m]
-        return np.where(mask[..., None], raw, self._low)
+        feats, mask = self._listed_features(veh_x)
+        return np.where(mask[..., None], feats, self._low)
 
     def observe(self, veh_x: np.ndarray) -> np.ndarray:
-        """(N, K * F) normalised to [0, 1], slot by slot (``context_features``' order)."""
-        x = clip((self.raw(veh_x) - self._low) * self._inv_span, ZERO, ONE)
+        """(N, K * F) normalised to [0, 1], slot by slot (``context_features``' order); a padded
+        slot is all 0 (the normalised ``raw``)."""
+        feats, mask = self._listed_features(veh_x)
+        x = clip((feats - self._low) * self._inv_span, ZERO, ONE) * mask[..., None]
         return x.reshape(self.n, -1)
 
     # --- checkpoints -----------------------------------------------------------------
-    _STATE = (*_layout(0, 0, 0), "collided")
+    _STATE = (*_layout(0, 0, 0, 0), "collided")
 
     def state_dict(self) -> dict[str, object]:
-        out: dict[str, object] = {"m": self.m, "arrays": get_arrays(self, self._STATE)}
+        out: dict[str, object] = {"m": self.m, "mp": self.mp, "arrays": get_arrays(self, self._STATE)}
         if self.variant.kalman:
             out["belief"] = self.belief.state_dict()
         return out
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.m = 0  # fresh storage of the saved size (set_arrays checks the shapes)
-        self._allocate(int(state["m"]))
+        self.m = self.mp = 0  # fresh storage of the saved size (set_arrays checks the shapes)
+        self._allocate(int(state["m"]), int(state["mp"]))
         set_arrays(self, self._STATE, state["arrays"], "ContextBank")
         if self.variant.kalman:
             self.belief.load_state_dict(state["belief"])

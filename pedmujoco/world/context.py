@@ -37,6 +37,12 @@ class ContextReplay(NamedTuple):
         return len(self.kind)
 
     @property
+    def n_peds(self) -> int:
+        """The number of pedestrian tracks (the driver perceives those; ``draw_episode``'s
+        ``n_context_peds``)."""
+        return int(np.count_nonzero(self.kind == KIND_PED))
+
+    @property
     def n_steps(self) -> int:
         """T, the number of grid times (steps 0..T-1)."""
         return self.valid.shape[0]
