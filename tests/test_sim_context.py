@@ -9,8 +9,10 @@ import numpy as np
 import pytest
 
 from pedmujoco import CrossingEnv
+from pedmujoco.humans.perception import BatchKalman
 from pedmujoco.humans.vision import position_noise_sd
 from pedmujoco.sim.batch import BatchSim, SimConfig, draw_episode
+from pedmujoco.sim.batch_reset import reset_many
 from pedmujoco.task.observations import context_features, vehicle_features
 from pedmujoco.task.variants import VARIANTS, get_variant
 from pedmujoco.world.context import KIND_PED, KIND_VEH, ContextReplay
@@ -246,3 +248,30 @@ def test_a_checkpoint_with_context_continues_exactly() -> None:
     np.testing.assert_array_equal(sim.observe()[1], twin.observe()[1])
     with pytest.raises(ValueError, match="context"):
         BatchSim(1, get_variant("VMC")).load_state_dict(sim.state_dict())
+
+
+def test_reset_many_with_contexts_is_reset_one_per_episode() -> None:
+    ctxs = [standing([(5.0, 1.5), (9.0, -1.5)]), None, standing([(2.0, 3.0)], kinds=[KIND_VEH])]
+    draws = [draw_episode(np.random.default_rng(i), EmbeddedStartSampler(), CFG.max_steps,
+                          n_context_peds=c.n_peds if c else 0) for i, c in enumerate(ctxs)]
+    one, many = BatchSim(3, get_variant("VMC"), CFG), BatchSim(3, get_variant("VMC"), CFG)
+    for i, (d, c) in enumerate(zip(draws, ctxs, strict=True)):
+        one.reset_one(i, d, c)
+    reset_many(many, [0, 1, 2], draws, ctxs)
+    for _ in range(5):
+        a, b = one.step(np.zeros((3, 3)), np.zeros((3, 1))), many.step(np.zeros((3, 3)), np.zeros((3, 1)))
+        np.testing.assert_array_equal(a.veh_reward, b.veh_reward)
+    np.testing.assert_array_equal(one.observe()[1], many.observe()[1])
+
+
+def test_reset_diagonal_is_reset_with_a_diagonal_covariance() -> None:
+    a, b = BatchKalman(4, 2, 0.1, 1.0), BatchKalman(4, 2, 0.1, 1.0)
+    idx = np.array([1, 3])
+    pos, vel = np.array([[1.0, 2.0], [3.0, 4.0]]), np.array([[0.1, 0.2], [0.3, 0.4]])
+    pv, vv = np.array([[0.5, 0.5], [0.2, 0.2]]), np.array([[0.09, 0.09], [0.09, 0.09]])
+    a.reset_diagonal(idx, pos, vel, pv, vv)
+    cov = np.zeros((2, 4, 4))
+    cov[:, [0, 1, 2, 3], [0, 1, 2, 3]] = np.c_[pv, vv]
+    b.reset(idx, np.c_[pos, vel], cov)
+    np.testing.assert_array_equal(a.x, b.x)
+    np.testing.assert_array_equal(a.P, b.P)
