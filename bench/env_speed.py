@@ -26,6 +26,7 @@ import numpy as np
 
 from pedmujoco import CrossingEnv, get_variant
 from pedmujoco.sim.batch import BatchSim, SimConfig, draw_episode
+from pedmujoco.sim.context import context_noise_count
 from pedmujoco.world.context import KIND_PED, KIND_VEH, ContextReplay
 from pedmujoco.world.start_states import EmbeddedStartSampler
 
@@ -94,7 +95,7 @@ def batch_rate(variant: str, n_steps: int, n_envs: int, context_k: int = 0, cont
 
     def reset(i: int) -> None:
         ctx = pool[i % len(pool)]
-        d = draw_episode(rngs[i], sampler, sim.cfg.max_steps, n_context_peds=ctx.n_peds if ctx else 0)
+        d = draw_episode(rngs[i], sampler, sim.cfg.max_steps, n_context_peds=context_noise_count(v, ctx))
         sim.reset_one(i, d, ctx)
 
     for i in range(n_envs):

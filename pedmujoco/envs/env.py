@@ -23,6 +23,7 @@ from pettingzoo import ParallelEnv
 
 from pedmujoco.humans.params import Population
 from pedmujoco.sim.batch import BatchSim, EpisodeDraws, SimConfig, action_bounds, draw_episode
+from pedmujoco.sim.context import context_noise_count
 from pedmujoco.task.variants import Variant, get_variant
 from pedmujoco.world.context import ContextReplay
 from pedmujoco.world.scene import CrossingScene
@@ -199,7 +200,7 @@ class CrossingEnv(ParallelEnv):
             self.rng = np.random.default_rng(seed)
         draws = self.draws = draw_episode(self.rng, self.start_sampler, self.config.max_steps,
                                   population=pop, start=start,
-                                  n_context_peds=context.n_peds if context is not None else 0)
+                                  n_context_peds=context_noise_count(self.variant, context))
         self.sim.reset_one(0, draws, context)
         ind = draws.individual  # constant over the episode: built once for the infos
         self._params = {PED: {"nu_ped": ind["nu_ped"], "w_ped": ind["w_ped"]},

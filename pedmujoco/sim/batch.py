@@ -100,7 +100,7 @@ class BatchSim:
     # --- reset ---------------------------------------------------------------------
     def reset_one(self, i: int, d: EpisodeDraws, context: ContextReplay | None = None) -> None:
         """Start episode ``i`` from its draws, replaying ``context`` (runs with context only;
-        its noise drawn by ``draw_episode(..., n_context_peds=context.n_peds)``)."""
+        its noise drawn by ``draw_episode(..., n_context_peds=context_noise_count(...))``)."""
         s, ped, veh = d.start, self.ped, self.veh
         self.t[i], self.steps[i] = 0.0, 0
         ped.x[i], ped.y[i], ped.heading[i] = s.ped_x, s.ped_y, s.ped_heading

@@ -33,6 +33,7 @@ from pedmujoco.world.state import VehState
 
 _MIN_SD = 1e-3  # m, the floor of pedmujoco.sim.perceive on the observation noise
 _BROADPHASE_MARGIN = 0.05  # m: the reach below is already a bound no contact lies beyond
+_FAR = 1e9  # m: the broad phase's position of a track that does not exist at a step
 CONTEXT_SLOTS = 8  # context bodies of each kind in the scene per mj_collision (more: more rounds)
 
 
@@ -40,11 +41,19 @@ def _layout(n: int, t: int, m: int, mp: int) -> dict[str, tuple[tuple[int, ...],
     """Shape and dtype of each array of a bank of N episodes, T steps, M tracks of which the
     first Mp columns are perceived."""
     f, b = float, bool
-    return {"kind": ((n, m), np.int8), "is_ped": ((n, m), b), "reach": ((n, m, 2), f),
-            "pos": ((n, t, m, 2), f), "vel": ((n, t, m, 2), f), "heading": ((n, t, m), f),
-            "valid": ((n, t, m), b), "noise_z": ((n, t, mp, 2), f), "belief_z": ((n, mp, 2), f),
+    return {"kind": ((n, m), np.int8), "reach_x": ((n, m), f),
+            "reach_y": ((n, m), f), "x": ((n, t, m), f), "y": ((n, t, m), f),
+            "pos": ((n, t, mp, 2), f), "vel": ((n, t, mp, 2), f), "heading": ((n, t, m), f),
+            "valid": ((n, t, mp), b), "noise_z": ((n, t, mp, 2), f), "belief_z": ((n, mp, 2), f),
             "present": ((n, mp), b), "est_pos": ((n, mp, 2), f), "est_vel": ((n, mp, 2), f),
             "pos_var": ((n, mp, 2), f), "vel_var": ((n, mp, 2), f)}
+
+
+def context_noise_count(variant: Variant, replay: ContextReplay | None) -> int:
+    """``draw_episode``'s ``n_context_peds`` for an episode replaying ``replay``: its pedestrians
+    in variants with visual noise, else 0 (nothing reads the noise there; the context's draws
+    come last, so the episode's other draws are the same either way)."""
+    return replay.n_peds if replay is not None and variant.noise else 0
 
 
 def context_slots(cfg: SimConfig) -> int:
@@ -59,12 +68,14 @@ class ContextBank:
     # one step's gather, ``pos[rows, steps]``, reads contiguous memory; each episode's
     # pedestrians first, so that the driver's percept covers only the first Mp columns:
     kind: np.ndarray  # (N, M) int8, KIND_PED or KIND_VEH
-    is_ped: np.ndarray  # (N, M) bool, kind == KIND_PED
-    reach: np.ndarray  # (N, M, 2) m, the broad phase's reach along x and y by the track's kind
-    pos: np.ndarray  # (N, T, M, 2) m
-    vel: np.ndarray  # (N, T, M, 2) m/s
+    reach_x: np.ndarray  # (N, M) m, the broad phase's reach along x by the track's kind
+    reach_y: np.ndarray  # (N, M) m, ... along y
+    x: np.ndarray  # (N, T, M) m, _FAR where the track does not exist (the broad phase skips it)
+    y: np.ndarray  # (N, T, M) m, as x
+    pos: np.ndarray  # (N, T, Mp, 2) m, the pedestrian columns' positions (perception)
+    vel: np.ndarray  # (N, T, Mp, 2) m/s
     heading: np.ndarray  # (N, T, M) rad, math convention
-    valid: np.ndarray  # (N, T, M) bool
+    valid: np.ndarray  # (N, T, Mp) bool: the pedestrian of that column exists at that step
     noise_z: np.ndarray  # (N, T, Mp, 2) the driver's observation noise (standard normals)
     belief_z: np.ndarray  # (N, Mp, 2) its initial velocity belief's (standard normals)
     # The driver's percept now, per episode and pedestrian column (slot_features[1:]):
@@ -73,7 +84,7 @@ class ContextBank:
     est_vel: np.ndarray  # (N, Mp, 2) m/s
     pos_var: np.ndarray  # (N, Mp, 2) m^2
     vel_var: np.ndarray  # (N, Mp, 2) (m/s)^2
-    belief: BatchKalman  # (N * Mp) beliefs of 2 axes, Kalman variants only
+    belief: BatchKalman  # (N * Mp * 2) one-axis beliefs, x and y of each track (Kalman variants)
 
     def __init__(self, n: int, variant: Variant, cfg: SimConfig, scene: CrossingScene) -> None:
         self.n, self.k, self.variant, self.cfg, self.scene = n, cfg.context_k, variant, cfg, scene
@@ -82,6 +93,7 @@ class ContextBank:
         self.features: list[Feature] = context_features(variant, cfg.extent, self.k)  # the K slots
         self._low = np.array([f.low for f in self.slot_features])
         self._inv_span = 1.0 / np.array([f.high - f.low for f in self.slot_features])
+        self._low1, self._inv_span1 = self._low[1:].copy(), self._inv_span[1:].copy()  # without the mask
         d = cfg.dims
         half_diag = np.hypot(d.veh_length, d.veh_width) / 2  # m, a context vehicle at any yaw
         # m, per kind (ped, veh): centre distance beyond which no contact is possible, per axis
@@ -98,13 +110,15 @@ class ContextBank:
         """Storage for ``m`` tracks, ``mp`` of them perceived, per episode; what is loaded kept."""
         n, old_mp = self.n, self.mp
         for name, (shape, dtype) in _layout(n, self.n_steps, m, mp).items():
-            a: np.ndarray = np.zeros(shape, dtype)
+            a: np.ndarray = np.full(shape, _FAR) if name in ("x", "y") else np.zeros(shape, dtype)
             if self.m:  # the old arrays in the new ones' leading corner
                 old = getattr(self, name)
                 a[tuple(slice(0, k) for k in old.shape)] = old
             setattr(self, name, a)
         if self.variant.kalman:
-            belief = BatchKalman(n * mp, 2, self.cfg.dt, self.cfg.ped_accel_sd)
+            # Each track's x and y as two one-axis filters: the CV model never couples the axes,
+            # so this is the two-axis filter's arithmetic, without broadcasting one sd over two.
+            belief = BatchKalman(n * mp * 2, 1, self.cfg.dt, self.cfg.ped_accel_sd)
             if old_mp:
                 for key, a in self.belief.state_dict().items():
                     full: np.ndarray = getattr(belief, key).reshape(n, mp, 2)
@@ -130,12 +144,14 @@ class ContextBank:
         ordered = not is_veh[:n_ped].any()
         cols: slice | np.ndarray = slice(None) if ordered else np.argsort(is_veh, kind="stable")
         kind = r.kind[cols]
-        self.valid[i] = False
-        self.kind[i, :mt], self.is_ped[i] = kind, False
-        self.is_ped[i, :mt] = kind == KIND_PED
-        self.reach[i, :mt] = self._reach[kind]
-        self.pos[i, :t, :mt], self.vel[i, :t, :mt] = r.pos[:t, cols], r.vel[:t, cols]
-        self.heading[i, :t, :mt], self.valid[i, :t, :mt] = r.heading[:t, cols], r.valid[:t, cols]
+        self.valid[i], self.x[i], self.y[i] = False, _FAR, _FAR
+        self.kind[i, :mt] = kind
+        self.reach_x[i, :mt], self.reach_y[i, :mt] = self._reach[kind].T
+        pos, valid = r.pos[:t, cols], r.valid[:t, cols]
+        self.x[i, :t, :mt] = np.where(valid, pos[..., 0], _FAR)
+        self.y[i, :t, :mt] = np.where(valid, pos[..., 1], _FAR)
+        self.pos[i, :t, :n_ped], self.vel[i, :t, :n_ped] = pos[:, :n_ped], r.vel[:t, cols][:, :n_ped]
+        self.heading[i, :t, :mt], self.valid[i, :t, :n_ped] = r.heading[:t, cols], valid[:, :n_ped]
         if n_ped and self.variant.noise:
             assert d.context_noise_z is not None and d.context_belief_z is not None  # checked above
             self.noise_z[i, :, :n_ped] = d.context_noise_z
@@ -153,18 +169,14 @@ class ContextBank:
         veh_x, veh_y = veh.x, veh.y
         if not self.m:
             return out
-        r = self._rows
-        pos, valid = self.pos[r, steps], self.valid[r, steps]  # (N, M, 2), (N, M)
-        reach = self.reach
-        near = valid & live[:, None] & (np.abs(pos[..., 0] - veh_x[:, None]) < reach[..., 0]) \
-            & (np.abs(pos[..., 1] - veh_y[:, None]) < reach[..., 1])
+        x, y = self.x[self._rows, steps], self.y[self._rows, steps]  # (N, M) m, _FAR if absent
+        near = (np.abs(x - veh_x[:, None]) < self.reach_x) & (np.abs(y - veh_y[:, None]) < self.reach_y)
         if not any_true(near):  # the common case: every body metres from the vehicle
             return out
-        for i in np.flatnonzero(near.any(axis=1)):
+        for i in np.flatnonzero(near.any(axis=1) & live):
             cols = np.flatnonzero(near[i])
             hits = self.scene.context_contacts(float(veh_x[i]), float(veh_y[i]), self.kind[i, cols],
-                                               pos[i, cols, 0], pos[i, cols, 1],
-                                               self.heading[i, steps[i], cols])
+                                               x[i, cols], y[i, cols], self.heading[i, steps[i], cols])
             out[i] = bool(hits.any())
         return out
 
@@ -182,28 +194,30 @@ class ContextBank:
         if not self.mp:
             return
         v, mp = self.variant, self.mp
-        pos = self.pos[rows, steps, :mp]  # (R, Mp, 2)
-        present = self.valid[rows, steps, :mp] & self.is_ped[rows, :mp]
+        pos = self.pos[rows, steps]  # (R, Mp, 2)
+        present = self.valid[rows, steps]
         if not v.noise:
-            self._set(rows, restart, present=present, est_pos=pos, est_vel=self.vel[rows, steps, :mp])
+            self._set(rows, restart, present=present, est_pos=pos, est_vel=self.vel[rows, steps])
             return
         d = np.hypot(pos[..., 0] - veh_x[:, None], pos[..., 1] - veh_y[:, None])
         sd = np.maximum(position_noise_sd(pos[..., 1], d, self._eye_height, nu_veh[:, None]), _MIN_SD)
         z = pos + sd[..., None] * self.noise_z[rows, steps]
         if not v.kalman:  # noise only: the raw observation, its variance, the true velocity
-            self._set(rows, restart, present=present, est_pos=z, est_vel=self.vel[rows, steps, :mp],
+            self._set(rows, restart, present=present, est_pos=z, est_vel=self.vel[rows, steps],
                       pos_var=np.repeat((sd * sd)[..., None], 2, axis=2))
             return
         b = self.belief
         if not restart:  # every row: one fused step of the whole bank
-            b.predict_update(z.reshape(-1, 2), sd.reshape(-1))
+            b.predict_update(z.reshape(-1, 1), np.repeat(sd.reshape(-1), 2))
         new = present & ~self.present[rows] if not restart else present  # appear now: a fresh belief
         if any_true(new):
             ri, ti = np.nonzero(new)
             ei, vel_sd = rows[ri], self.cfg.ped_speed_belief_sd
             vel0 = self.vel[ei, steps[ri], ti] + vel_sd * self.belief_z[ei, ti]  # m/s, around the truth
             var0 = np.repeat((sd[ri, ti] ** 2)[:, None], 2, axis=1)  # m^2, the first observation's
-            b.reset_diagonal(ei * mp + ti, z[ri, ti], vel0, var0, np.full((len(ri), 2), vel_sd**2))
+            axes = ((ei * mp + ti) * 2)[:, None] + np.arange(2)  # (k, 2): the x and y filters
+            b.reset_diagonal(axes.reshape(-1), z[ri, ti].reshape(-1, 1), vel0.reshape(-1, 1),
+                             var0.reshape(-1, 1), np.full((2 * len(ri), 1), vel_sd**2))
         self._set(rows, restart, present=present)
         shape = (self.n, mp, 2)  # the bank's arrays, viewed per episode and track (no copy)
         self.est_pos, self.est_vel = b.pos.reshape(shape), b.vel.reshape(shape)
@@ -228,33 +242,36 @@ class ContextBank:
         if self.mp < self.k:
             gap = np.concatenate([gap, np.full((self.n, self.k - self.mp), np.inf)], axis=1)
         order = np.argsort(gap, axis=1, kind="stable")[:, :self.k]
-        listed = np.count_nonzero(ok, axis=1)  # the slots beyond are padding
+        listed = ok.sum(axis=1)  # the slots beyond are padding
         return np.minimum(order, max(self.mp - 1, 0)), self._slot < listed[:, None]
 
     def _listed_features(self, veh_x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(N, K, F) the listed pedestrians' features in physical units (the mask column 1),
-        whatever a padded slot holds, and the (N, K) mask."""
+        """(N, K, F - 1) the listed pedestrians' perceived features in physical units
+        (``slot_features[1:]``), whatever a padded slot holds, and the (N, K) mask."""
         idx, mask = self.listed(veh_x)
         n, k = self.n, self.k
         if not self.mp:
-            return np.ones((n, k, len(self.slot_features))), mask
-        flat = (idx + self._rows[:, None] * self.mp).reshape(-1)  # (N K,) into (N Mp)
+            return np.zeros((n, k, len(self.slot_features) - 1)), mask
         cols = (self.est_pos, self.est_vel) + ((self.pos_var, self.vel_var) if self.variant.noise else ())
-        parts = [np.ones((n * k, 1))] + [np.take(a.reshape(-1, 2), flat, axis=0) for a in cols]
-        return np.concatenate(parts, axis=1).reshape(n, k, -1), mask
+        per_track = np.concatenate(cols, axis=2).reshape(n * self.mp, -1)
+        return np.take(per_track, (idx + self._rows[:, None] * self.mp).reshape(-1), axis=0
+                       ).reshape(n, k, -1), mask
 
     def raw(self, veh_x: np.ndarray) -> np.ndarray:
         """(N, K, F) the listed pedestrians' features in physical units, as ``slot_features``
-        (a padded slot holds each feature's low end, which normalises to 0)."""
+        (the mask 1, then the features; a padded slot holds each feature's low end, which
+        normalises to 0)."""
         feats, mask = self._listed_features(veh_x)
-        return np.where(mask[..., None], feats, self._low)
+        raw = np.concatenate([np.ones(mask.shape + (1,)), feats], axis=2)
+        return np.where(mask[..., None], raw, self._low)
 
     def observe(self, veh_x: np.ndarray) -> np.ndarray:
         """(N, K * F) normalised to [0, 1], slot by slot (``context_features``' order); a padded
         slot is all 0 (the normalised ``raw``)."""
         feats, mask = self._listed_features(veh_x)
-        x = clip((feats - self._low) * self._inv_span, ZERO, ONE) * mask[..., None]
-        return x.reshape(self.n, -1)
+        m = mask[..., None]
+        x = clip((feats - self._low1) * self._inv_span1, ZERO, ONE) * m
+        return np.concatenate([m, x], axis=2).reshape(self.n, -1)
 
     # --- checkpoints -----------------------------------------------------------------
     _STATE = (*_layout(0, 0, 0, 0), "collided")
