@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from pedmujoco import CrossingEnv
-from pedmujoco.humans.perception import BatchKalman
+from pedmujoco.humans.perception import BatchKalman, KalmanBelief
 from pedmujoco.humans.vision import position_noise_sd
 from pedmujoco.sim.batch import BatchSim, SimConfig, draw_episode
 from pedmujoco.sim.batch_reset import reset_many
@@ -275,3 +275,36 @@ def test_reset_diagonal_is_reset_with_a_diagonal_covariance() -> None:
     b.reset(idx, np.c_[pos, vel], cov)
     np.testing.assert_array_equal(a.x, b.x)
     np.testing.assert_array_equal(a.P, b.P)
+
+
+def test_the_context_kalman_belief_is_filterpys_on_the_same_observations() -> None:
+    """VMC: the driver's belief of a context pedestrian is the reference filter (filterpy) fed the
+    eq. (1) observations the simulator draws, started as the main pedestrian's is."""
+    front = START.veh_x - DIMS.veh_length / 2
+    ctx = standing([(front - 12, 1.5)])
+    sim = BatchSim(1, get_variant("VMC"), CFG)
+    d = draw_episode(np.random.default_rng(4), EmbeddedStartSampler(), CFG.max_steps, start=START,
+                     n_context_peds=ctx.n_peds)
+    sim.reset_one(0, d, ctx)
+    assert d.context_noise_z is not None and d.context_belief_z is not None
+    truth, nu = np.array([front - 12, 1.5]), sim.episode_value("nu_veh")[0]
+
+    def observation(k: int) -> tuple[np.ndarray, float]:
+        dist = np.hypot(truth[0] - sim.veh.x[0], truth[1])
+        sd = max(float(position_noise_sd(truth[1], dist, DIMS.driver_eye_height, nu)), 1e-3)
+        return truth + sd * d.context_noise_z[k, 0], sd
+
+    z0, sd0 = observation(0)
+    vsd = CFG.ped_speed_belief_sd
+    ref = KalmanBelief(2, CFG.dt, CFG.ped_accel_sd, np.r_[z0, vsd * d.context_belief_z[0]],
+                       np.diag([sd0**2, sd0**2, vsd**2, vsd**2]))
+    for k in range(1, 6):
+        sim.step(np.zeros((1, 3)), np.zeros((1, 1)))
+        z, sd = observation(k)
+        ref.predict()
+        ref.update(z, sd)
+    raw = sim.raw_features()
+    got = [raw[f"ctx1_{n}"][0] for n in ("x_est", "y_est", "vx_est", "vy_est")]
+    np.testing.assert_allclose(got, ref.x, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose([raw["ctx1_x_var"][0], raw["ctx1_vy_var"][0]], np.diag(ref.P)[[0, 3]],
+                               rtol=1e-9)
