@@ -131,12 +131,15 @@ def main() -> None:
           + (f"{ctx:>40}{'ratio':>8}" if args.context_k else ""))
     for v in args.variants.split(","):
         single = [env_rate(v, args.steps) for _ in r]
-        batched = max(batch_rate(v, 5 * args.steps, args.batch) for _ in r)
-        line = f"{v:<8}{max(single):>22.0f}{statistics.median(single):>10.0f}{batched:>26.0f}"
+        # Without and with context in turns, so that a neighbour's load hits both alike.
+        batched, with_ctx, n = [], [], 5 * args.steps
+        for _ in r:
+            batched.append(batch_rate(v, n, args.batch))
+            if args.context_k:
+                with_ctx.append(batch_rate(v, n, args.batch, args.context_k, args.context_tracks))
+        line = f"{v:<8}{max(single):>22.0f}{statistics.median(single):>10.0f}{max(batched):>26.0f}"
         if args.context_k:
-            with_ctx = max(batch_rate(v, 5 * args.steps, args.batch, args.context_k, args.context_tracks)
-                           for _ in r)
-            line += f"{with_ctx:>40.0f}{batched / with_ctx:>8.2f}"
+            line += f"{max(with_ctx):>40.0f}{max(batched) / max(with_ctx):>8.2f}"
         print(line, flush=True)
 
 
