@@ -93,7 +93,6 @@ class ContextBank:
         self.features: list[Feature] = context_features(variant, cfg.extent, self.k)  # the K slots
         self._low = np.array([f.low for f in self.slot_features])
         self._inv_span = 1.0 / np.array([f.high - f.low for f in self.slot_features])
-        self._low1, self._inv_span1 = self._low[1:].copy(), self._inv_span[1:].copy()  # without the mask
         d = cfg.dims
         half_diag = np.hypot(d.veh_length, d.veh_width) / 2  # m, a context vehicle at any yaw
         # m, per kind (ped, veh): centre distance beyond which no contact is possible, per axis
@@ -246,32 +245,29 @@ class ContextBank:
         return np.minimum(order, max(self.mp - 1, 0)), self._slot < listed[:, None]
 
     def _listed_features(self, veh_x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(N, K, F - 1) the listed pedestrians' perceived features in physical units
-        (``slot_features[1:]``), whatever a padded slot holds, and the (N, K) mask."""
+        """(N K, F) the listed pedestrians' features in physical units, slot by slot as
+        ``slot_features`` (the mask, then the percept; a padded slot holds anything), and the
+        (N K, 1) mask."""
         idx, mask = self.listed(veh_x)
-        n, k = self.n, self.k
+        m = mask.reshape(-1, 1)
         if not self.mp:
-            return np.zeros((n, k, len(self.slot_features) - 1)), mask
+            return np.concatenate([m, np.zeros((len(m), len(self.slot_features) - 1))], axis=1), m
+        flat = (idx + self._rows[:, None] * self.mp).reshape(-1)  # (N K,) into (N Mp)
         cols = (self.est_pos, self.est_vel) + ((self.pos_var, self.vel_var) if self.variant.noise else ())
-        per_track = np.concatenate(cols, axis=2).reshape(n * self.mp, -1)
-        return np.take(per_track, (idx + self._rows[:, None] * self.mp).reshape(-1), axis=0
-                       ).reshape(n, k, -1), mask
+        return np.concatenate([m] + [np.take(a.reshape(-1, 2), flat, axis=0) for a in cols], axis=1), m
 
     def raw(self, veh_x: np.ndarray) -> np.ndarray:
         """(N, K, F) the listed pedestrians' features in physical units, as ``slot_features``
         (the mask 1, then the features; a padded slot holds each feature's low end, which
         normalises to 0)."""
-        feats, mask = self._listed_features(veh_x)
-        raw = np.concatenate([np.ones(mask.shape + (1,)), feats], axis=2)
-        return np.where(mask[..., None], raw, self._low)
+        feats, m = self._listed_features(veh_x)
+        return np.where(m, feats, self._low).reshape(self.n, self.k, -1)
 
     def observe(self, veh_x: np.ndarray) -> np.ndarray:
         """(N, K * F) normalised to [0, 1], slot by slot (``context_features``' order); a padded
         slot is all 0 (the normalised ``raw``)."""
-        feats, mask = self._listed_features(veh_x)
-        m = mask[..., None]
-        x = clip((feats - self._low1) * self._inv_span1, ZERO, ONE) * m
-        return np.concatenate([m, x], axis=2).reshape(self.n, -1)
+        feats, m = self._listed_features(veh_x)
+        return (clip((feats - self._low) * self._inv_span, ZERO, ONE) * m).reshape(self.n, -1)
 
     # --- checkpoints -----------------------------------------------------------------
     _STATE = (*_layout(0, 0, 0, 0), "collided")
