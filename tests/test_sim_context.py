@@ -308,3 +308,26 @@ def test_the_context_kalman_belief_is_filterpys_on_the_same_observations() -> No
     np.testing.assert_allclose(got, ref.x, rtol=1e-9, atol=1e-9)
     np.testing.assert_allclose([raw["ctx1_x_var"][0], raw["ctx1_vy_var"][0]], np.diag(ref.P)[[0, 3]],
                                rtol=1e-9)
+
+
+@pytest.mark.parametrize("variant", ["NC", "VMC"])
+def test_a_reset_replaces_the_previous_context_entirely(variant: str) -> None:
+    """An episode slot reused with fewer pedestrians, a shorter replay or none keeps nothing of
+    the context before: no stale pedestrian is listed, no stale body is hit."""
+    front = START.veh_x - DIMS.veh_length / 2
+    sim, _ = drive(standing([(front - 3, 1.5), (front - 6, -1.5), (front - 9, 1.4)]), variant, steps=1)
+    d = draw_episode(np.random.default_rng(1), EmbeddedStartSampler(), CFG.max_steps, start=START,
+                     n_context_peds=1)
+    short = ContextReplay.make([KIND_VEH, KIND_PED], np.array([[[-30.0, 5.0], [front - 5, 1.5]]] * 20),
+                               CFG.dt)  # 20 steps only, the vehicle first: reordered
+    sim.reset_one(0, d, short)
+    raw = sim.raw_features()
+    assert [raw[f"ctx{j}_present"][0] for j in range(1, 5)] == [1.0, 0.0, 0.0, 0.0]
+    assert abs(raw["ctx1_x_est"][0] - (front - 5)) < 1.0
+    for _ in range(25):  # past the replay's 20 steps: nobody left
+        sim.step(np.zeros((1, len(sim.action_bounds.ped_low))), np.full((1, 1), -5.0))
+    assert sim.raw_features()["ctx1_present"][0] == 0.0
+    d = draw_episode(np.random.default_rng(2), EmbeddedStartSampler(), CFG.max_steps, start=START)
+    sim.reset_one(0, d)
+    assert sim.raw_features()["ctx1_present"][0] == 0.0
+    assert sim.context is not None and not sim.context.collided[0]

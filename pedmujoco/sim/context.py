@@ -143,7 +143,9 @@ class ContextBank:
         ordered = not is_veh[:n_ped].any()
         cols: slice | np.ndarray = slice(None) if ordered else np.argsort(is_veh, kind="stable")
         kind = r.kind[cols]
-        self.valid[i], self.x[i], self.y[i] = False, _FAR, _FAR
+        # What the copies below leave: steps after the replay, columns after its tracks.
+        for a, fill, last in ((self.valid, False, n_ped), (self.x, _FAR, mt), (self.y, _FAR, mt)):
+            a[i, t:], a[i, :t, last:] = fill, fill
         self.kind[i, :mt] = kind
         self.reach_x[i, :mt], self.reach_y[i, :mt] = self._reach[kind].T
         pos, valid = r.pos[:t, cols], r.valid[:t, cols]
