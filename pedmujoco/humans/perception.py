@@ -178,7 +178,7 @@ class BatchKalman:
         self._p01[idx] = c[:, ia, ia + dp]
         self._p11[idx] = c[:, ia + dp, ia + dp]
 
-    def reset_diagonal(self, idx: npt.NDArray[np.intp], pos: FloatArray, vel: FloatArray,
+    def reset_diagonal(self, idx: npt.NDArray[np.intp] | slice, pos: FloatArray, vel: FloatArray,
                        pos_var: FloatArray, vel_var: FloatArray) -> None:
         """``reset(idx, [pos, vel], diag(pos_var, vel_var))`` without building (k, n, n) matrices
         (context tracks start beliefs every step); each (k, dim_pos), m, m/s, m^2, (m/s)^2."""

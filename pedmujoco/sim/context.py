@@ -207,18 +207,23 @@ class ContextBank:
             self._set(rows, restart, present=present, est_pos=z, est_vel=self.vel[rows, steps],
                       pos_var=np.repeat((sd * sd)[..., None], 2, axis=2))
             return
-        b = self.belief
-        if not restart:  # every row: one fused step of the whole bank
+        b, vel_sd = self.belief, self.cfg.ped_speed_belief_sd
+        if restart:  # one episode starts: every column's belief begins now (as the main
+            # pedestrian's at reset); an absent one is started again when it appears
+            i = int(rows[0])
+            vel0 = self.vel[rows, steps] + vel_sd * self.belief_z[rows]  # m/s, around the truth
+            b.reset_diagonal(slice(i * mp * 2, (i + 1) * mp * 2), z.reshape(-1, 1), vel0.reshape(-1, 1),
+                             np.repeat(sd.reshape(-1), 2)[:, None] ** 2, np.full((mp * 2, 1), vel_sd**2))
+        else:  # every row: one fused step of the whole bank, then the tracks that appear now
             b.predict_update(z.reshape(-1, 1), np.repeat(sd.reshape(-1), 2))
-        new = present & ~self.present[rows] if not restart else present  # appear now: a fresh belief
-        if any_true(new):
-            ri, ti = np.nonzero(new)
-            ei, vel_sd = rows[ri], self.cfg.ped_speed_belief_sd
-            vel0 = self.vel[ei, steps[ri], ti] + vel_sd * self.belief_z[ei, ti]  # m/s, around the truth
-            var0 = np.repeat((sd[ri, ti] ** 2)[:, None], 2, axis=1)  # m^2, the first observation's
-            axes = ((ei * mp + ti) * 2)[:, None] + np.arange(2)  # (k, 2): the x and y filters
-            b.reset_diagonal(axes.reshape(-1), z[ri, ti].reshape(-1, 1), vel0.reshape(-1, 1),
-                             var0.reshape(-1, 1), np.full((2 * len(ri), 1), vel_sd**2))
+            new = present & ~self.present
+            if any_true(new):
+                ri, ti = np.nonzero(new)
+                vel0 = self.vel[ri, steps[ri], ti] + vel_sd * self.belief_z[ri, ti]
+                var0 = np.repeat((sd[ri, ti] ** 2)[:, None], 2, axis=1)  # m^2, the first observation's
+                axes = ((ri * mp + ti) * 2)[:, None] + np.arange(2)  # (k, 2): the x and y filters
+                b.reset_diagonal(axes.reshape(-1), z[ri, ti].reshape(-1, 1), vel0.reshape(-1, 1),
+                                 var0.reshape(-1, 1), np.full((2 * len(ri), 1), vel_sd**2))
         self._set(rows, restart, present=present)
         shape = (self.n, mp, 2)  # the bank's arrays, viewed per episode and track (no copy)
         self.est_pos, self.est_vel = b.pos.reshape(shape), b.vel.reshape(shape)
