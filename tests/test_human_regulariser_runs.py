@@ -38,6 +38,9 @@ third of the default site's start states (docs/training.md "Human regulariser").
 LONG = dict(variant="VMC", steps=1920, seed=3, learning_rate=3e-3)
 """About 230 gradient steps per model: enough for the term to show on held states."""
 BUFFER_ARRAYS = ("observations", "next_observations", "actions", "rewards", "dones")
+# One worker runs this module (pyproject: --dist loadgroup): its three trained runs (about
+# 40 s) are a module fixture, which each xdist worker running one of its tests would train again.
+pytestmark = pytest.mark.xdist_group("hr_runs")
 
 
 @pytest.fixture(scope="module")
