@@ -29,15 +29,18 @@ def one_round(tree: Path, args: argparse.Namespace) -> dict[str, tuple[float, fl
     if not bench.is_file():
         raise SystemExit(f"error: {tree}: no bench/env_speed.py (is it a pedmujoco checkout?)")
     env = {**os.environ, "PYTHONPATH": str(tree)}
+    # a bench with the context case (issue 31) measures it too unless told not to: here only
+    # the figures both trees have are compared
+    no_context = ["--context-k", "0"] if "--context-k" in bench.read_text() else []
     r = subprocess.run([sys.executable, str(bench), "--repeats", "1", "--steps", str(args.steps),
-                        "--batch", str(args.batch), "--variants", args.variants],
+                        "--batch", str(args.batch), "--variants", args.variants, *no_context],
                        cwd=tree, env=env, capture_output=True, text=True)
     if r.returncode != 0:
         raise SystemExit(f"error: {bench} failed:\n{r.stderr[-2000:]}")
     out = {}
     for line in r.stdout.splitlines()[1:]:
         cols = line.split()
-        if len(cols) == 4:
+        if len(cols) >= 4:  # variant, CrossingEnv best, its median, BatchSim[, context columns]
             out[cols[0]] = (float(cols[1]), float(cols[3]))
     return out
 
