@@ -14,6 +14,8 @@ action taken in state k and the reward received on reaching state k + 1).
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from pedmujoco.envs.env import PED, VEH, CrossingEnv
@@ -23,6 +25,7 @@ from pedmujoco.sim.batch import SimConfig
 from pedmujoco.task.rewards import PED_TERMS, VEH_TERMS
 from pedmujoco.task.variants import Variant, get_variant
 from pedmujoco.views.trace import STATE_FIELDS, EpisodeTrace
+from pedmujoco.world.context import ContextReplay
 from pedmujoco.world.start_states import StartState
 
 
@@ -45,6 +48,7 @@ def run_episode(
     start_state: StartState | None = None,
     population: Population | None = None,
     config: SimConfig | None = None,
+    context: ContextReplay | None = None,
 ) -> EpisodeTrace:
     """Roll out one episode of ``policy`` in a fresh ``CrossingEnv`` and record it.
 
@@ -56,6 +60,12 @@ def run_episode(
         start_state: fixes the start state (e.g. ``Pair.start_state()`` of a data set).
         population: fixes the population of non-policy parameters.
         config: simulation settings; its ``dt`` must equal ``policy.dt``.
+        context: road users replayed around the agents (on the grid ``k * config.dt``). With
+            ``config.context_k > 0`` the driver observes them as in training. With
+            ``context_k = 0`` (a policy trained without context, e.g. the fitted DUT models)
+            they are simulated, they collide with the vehicle and end the episode, but the
+            driver does not observe them: the env runs with one context slot and the policy
+            gets the driver's own features only (docs/views.md "Context road users").
     """
     v = get_variant(variant) if variant is not None else get_variant(policy.variant)
     pv = get_variant(policy.variant)
@@ -64,13 +74,20 @@ def run_episode(
     cfg = config or SimConfig()
     if not np.isclose(cfg.dt, policy.dt):
         raise ValueError(f"run_episode: config.dt = {cfg.dt} s but the policy acts at dt = {policy.dt} s")
-    env = CrossingEnv(v, cfg, population=population)
-    options = {"start_state": start_state} if start_state is not None else None
-    obs, infos = env.reset(seed=seed, options=options)
+    unobserved = context is not None and not cfg.context_k  # shown and colliding, not observed
+    env = CrossingEnv(v, replace(cfg, context_k=1) if unobserved else cfg, population=population)
+    opts: dict[str, object] = {"start_state": start_state} if start_state is not None else {}
+    if context is not None:
+        opts["context"] = context
+    obs, infos = env.reset(seed=seed, options=opts or None)
+    n_veh_obs = env.observation_space(VEH).shape[0]
+    if unobserved:
+        assert env.sim.context is not None
+        n_veh_obs -= len(env.sim.context.features)  # the driver's own features come first
     draws = env.draws
     assert draws is not None  # set by reset()
     last_obs = dict(obs)
-    rows, ests, vars_ = [], [], []
+    rows, ests, vars_, steps = [], [], [], []
     ped_actions, veh_actions = [], []
     ped_terms: dict[str, list[float]] = {k: [] for k in PED_TERMS}
     veh_terms: dict[str, list[float]] = {k: [] for k in VEH_TERMS}
@@ -79,12 +96,14 @@ def run_episode(
     def snap() -> None:
         r, e, var = _snapshot(env)
         rows.append(r)
+        steps.append(int(env.sim.steps[0]))
         ests.append(e)
         vars_.append(var)
 
     snap()
     while env.agents:
-        a_ped, a_veh = policy.act(last_obs[PED][None], last_obs[VEH][None], deterministic=True)
+        a_ped, a_veh = policy.act(last_obs[PED][None], last_obs[VEH][None, :n_veh_obs],
+                                  deterministic=True)
         a_ped = np.asarray(a_ped, float).reshape(1, -1)[0]
         a_veh = np.asarray(a_veh, float).reshape(1, -1)[0]
         actions = {PED: a_ped, VEH: a_veh}
@@ -103,6 +122,10 @@ def run_episode(
     s = env.sim
     states = {k: np.array([r[k] for r in rows]) for k in STATE_FIELDS}
     a_dim = env.action_space(PED).shape[0]
+    outcome = {"collision": bool(s.collided[0]), "ped_at_goal": bool(s.ped.done[0] and not s.collided[0]),
+               "veh_at_goal": bool(s.veh.done[0] and not s.collided[0]), "truncated": bool(truncated)}
+    if s.context is not None and context is not None:
+        outcome["context_collision"] = bool(s.context.collided[0])
     return EpisodeTrace(
         variant=v.name,
         dt=cfg.dt,
@@ -119,10 +142,6 @@ def run_episode(
         params={p: float(s.episode_value(p)[0]) for p in PARAM_NAMES},
         population_mu={p: float(s.episode_value(f"mu_{p}")[0]) for p in PARAM_NAMES},
         population_sigma={p: float(s.episode_value(f"sigma_{p}")[0]) for p in PARAM_NAMES},
-        outcome={
-            "collision": bool(s.collided[0]),
-            "ped_at_goal": bool(s.ped.done[0] and not s.collided[0]),
-            "veh_at_goal": bool(s.veh.done[0] and not s.collided[0]),
-            "truncated": bool(truncated),
-        },
+        outcome=outcome,
+        context=None if context is None else context.at_steps(steps),
     )

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from pedmujoco.sim.config import SimConfig
+from pedmujoco.world.context import ContextReplay
 from pedmujoco.world.start_states import StartState
 
 STATE_FIELDS = (
@@ -55,6 +56,10 @@ class EpisodeTrace:
     population_mu: dict[str, float]
     population_sigma: dict[str, float]
     outcome: dict[str, bool] = field(default_factory=dict)  # collision, ped_at_goal, veh_at_goal, truncated
+    # [, context_collision]
+    context: ContextReplay | None = None  # the replayed road users, one row per state
+    # (n_steps + 1 rows: where each is at state k, valid False where it has vanished); None
+    # for an episode without context (docs/views.md "Context road users")
 
     @property
     def n_steps(self) -> int:

@@ -77,6 +77,22 @@ class ContextReplay(NamedTuple):
         out.check()
         return out
 
+    def at_steps(self, steps: npt.ArrayLike) -> ContextReplay:
+        """The rows of control steps ``steps`` (one per row of the result, in order); a step
+        past the replay's end is absent (valid False, position 0). An episode's trace keeps
+        its context so, one row per recorded state (``pedmujoco.views.trace``)."""
+        s = np.asarray(steps, dtype=np.int64).reshape(-1)
+        if not self.n_steps:  # nothing logged: every track absent everywhere
+            m = self.n_tracks
+            return ContextReplay(self.kind.copy(), np.zeros((len(s), m, 2)), np.zeros((len(s), m, 2)),
+                                 np.zeros((len(s), m)), np.zeros((len(s), m), dtype=bool))
+        inside = (s >= 0) & (s < self.n_steps)
+        rows = np.where(inside, s, 0)
+        keep = inside[:, None]
+        return ContextReplay(self.kind.copy(), np.where(keep[..., None], self.pos[rows], 0.0),
+                             np.where(keep[..., None], self.vel[rows], 0.0),
+                             np.where(keep, self.heading[rows], 0.0), self.valid[rows] & keep)
+
     def check(self) -> None:
         """Shapes agree, kinds are known, valid positions are finite."""
         t, m = self.valid.shape

@@ -28,6 +28,9 @@ _BROADPHASE_MARGIN = 0.5  # m, added to the bodies' half extents before asking M
 CONTEXT_CONTYPE, CONTEXT_CONAFFINITY = 4, 2
 """Context bodies touch the vehicle (contype 2) only: not the pedestrian (contype 1,
 conaffinity 2), not each other, not the scenery (MuJoCo's contype/conaffinity bit test)."""
+CONTEXT_RGBA = {KIND_PED: (0.1, 0.75, 0.75, 1.0), KIND_VEH: (0.55, 0.45, 0.7, 1.0)}
+"""Context pedestrians cyan, context vehicles grey-violet: apart from the agents' yellow and blue
+(the rendered views and the rerun recording use these, docs/views.md "Context road users")."""
 _PARKED = (1000.0, 1000.0, -50.0)  # m: where unused context bodies wait, out of every view, ...
 _PARKED_STEP = 10.0  # m: ... 10 m apart along x, so MuJoCo's broad phase pairs none of them
 
@@ -124,7 +127,8 @@ def add_context_slots(spec: mujoco.MjSpec, a: AgentDims, n: int) -> None:
     the agents' shapes, each on a free joint whose ``qpos`` is written (kinematic exactly as
     the agents are, not mocap: docs/design.md "Contacts"). Parked out of view until a
     collision test places them."""
-    mat = spec.geom("pedestrian_body").material, spec.geom("vehicle_body").material
+    mat = tuple(spec.add_material(name=f"mat_context_{k}", rgba=list(CONTEXT_RGBA[c])).name
+                for k, c in (("pedestrian", KIND_PED), ("vehicle", KIND_VEH))) if n else ("", "")
     for j in range(n):
         for kind, gtype, size, z in (
                 ("ped", mujoco.mjtGeom.mjGEOM_CAPSULE, [a.ped_radius, a.ped_height / 2 - a.ped_radius, 0.0],
@@ -254,6 +258,17 @@ class CrossingScene:
         for kind, slot in todo:
             a = self._ctx_adr[kind][slot]
             self.data.qpos[a : a + 7] = self._parked[kind][slot]
+
+    def show_context(self, kind: np.ndarray, pos: np.ndarray, heading: np.ndarray, valid: np.ndarray) -> None:
+        """Pose tracks (kinds (M,), positions (M, 2) m, math headings (M,) rad) for a picture:
+        the j-th track of a kind in that kind's slot j (the same body at every step), those
+        not ``valid`` parked out of view. Needs ``context_slots`` >= the tracks of each kind."""
+        for k in (KIND_PED, KIND_VEH):
+            for slot, i in enumerate(np.flatnonzero(kind == k)):
+                if valid[i]:
+                    self._place_context(k, slot, float(pos[i, 0]), float(pos[i, 1]), float(heading[i]))
+                else:
+                    self.park_context([(k, slot)])
 
     def context_contacts(self, veh_x: float, veh_y: float, kind: np.ndarray, x: np.ndarray,
                          y: np.ndarray, heading: np.ndarray) -> np.ndarray:
