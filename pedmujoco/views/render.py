@@ -58,6 +58,9 @@ def place(scene: CrossingScene, trace: EpisodeTrace, k: int) -> None:
     scene.set_pedestrian(float(trace.ped_x[k]), float(trace.ped_y[k]),
                          float(trace.ped_heading[k]), float(trace.gaze[k]))
     scene.set_vehicle(float(trace.veh_x[k]), float(trace.veh_y[k]))
+    ctx = getattr(trace, "context", None)  # the replayed road users at state k (None: none)
+    if ctx is not None:
+        scene.show_context(ctx.kind, ctx.pos[k], ctx.heading[k], ctx.valid[k])
     mujoco.mj_kinematics(scene.model, scene.data)
     mujoco.mj_camlight(scene.model, scene.data)  # camera poses are not set by mj_kinematics
 
@@ -117,8 +120,7 @@ class EpisodeRenderer:
     def __init__(self, trace: EpisodeTrace, width: int = DEFAULT_WIDTH,
                  height: int = DEFAULT_HEIGHT) -> None:
         self.trace = trace
-        self.scene = CrossingScene(trace.config.geometry, trace.config.dims,
-                                   stripes=trace.config.right_of_way == "zebra")  # none: a plain road
+        self.scene = picture_scene(trace)
         _soften_headlight(self.scene.model)
         self.width, self.height = width, height
         self.renderer = make_renderer(self.scene.model, width, height)
@@ -151,6 +153,26 @@ class EpisodeRenderer:
     def frames(self, views: Sequence[str]) -> Iterator[np.ndarray]:
         for k in range(self.trace.n_steps + 1):
             yield self.frame(k, views)
+
+
+def picture_scene(trace: EpisodeTrace) -> CrossingScene:
+    """The renderer's own scene of ``trace``'s site, with a body for each of its context tracks.
+
+    The context bodies wait far out of view (``CrossingScene.park_context``), which makes
+    MuJoCo's model extent, and with it the cameras' near and far planes (``vis.map.znear``
+    times the extent), some 15x larger: near objects would be clipped away. The extent and
+    centre are therefore those of the same site without context bodies (a trace without
+    context gets that scene itself, the views of before, byte for byte)."""
+    c = trace.config
+    plain = CrossingScene(c.geometry, c.dims, stripes=c.right_of_way == "zebra")  # none: a plain road
+    ctx = trace.context
+    if ctx is None or not ctx.n_tracks:
+        return plain
+    slots = max(ctx.n_peds, ctx.n_tracks - ctx.n_peds)
+    scene = CrossingScene(c.geometry, c.dims, stripes=c.right_of_way == "zebra", context_slots=slots)
+    scene.model.stat.extent = plain.model.stat.extent
+    scene.model.stat.center[:] = plain.model.stat.center
+    return scene
 
 
 def _soften_headlight(model: mujoco.MjModel) -> None:
