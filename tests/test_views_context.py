@@ -10,6 +10,11 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import re
+import subprocess
+import sys
+from collections import defaultdict
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -21,7 +26,7 @@ from pedmujoco.envs.episode import run_episode
 from pedmujoco.envs.policy import ConstantPolicy, RandomPolicy
 from pedmujoco.views import render as R
 from pedmujoco.views.camera import segment_centroid
-from pedmujoco.views.record import record_rollouts
+from pedmujoco.views.record import record_rollouts, rollout_name
 from pedmujoco.world.context import KIND_PED, KIND_VEH, ContextReplay
 from pedmujoco.world.scene import CONTEXT_RGBA, CrossingScene
 
@@ -96,11 +101,18 @@ VANISH = 5  # the pedestrian's log ends after step 4
 
 
 def _context() -> ContextReplay:
-    pos = np.zeros((T, 2, 2))
+    """Track 0 a pedestrian standing at PED_XY until its log ends (step 4), track 1 a car parked
+    at VEH_XY throughout, track 2 a pedestrian walking along the near pavement who appears at
+    step 10, is lost from step 15 and found again from step 20 to 30."""
+    pos = np.zeros((T, 3, 2))
     pos[:, 0], pos[:, 1] = PED_XY, VEH_XY
-    valid = np.ones((T, 2), dtype=bool)
+    pos[:, 2, 0], pos[:, 2, 1] = 12.0 - 0.13 * np.arange(T), -4.0
+    valid = np.ones((T, 3), dtype=bool)
     valid[VANISH:, 0] = False
-    return ContextReplay.make([KIND_PED, KIND_VEH], pos, 0.1, valid=valid, heading=np.full((T, 2), 0.5))
+    valid[:, 2] = False
+    valid[10:15, 2] = valid[20:31, 2] = True
+    return ContextReplay.make([KIND_PED, KIND_VEH, KIND_PED], pos, 0.1, valid=valid,
+                              heading=np.full((T, 3), 0.5))
 
 
 @pytest.fixture(scope="module")
@@ -110,9 +122,11 @@ def ctx_trace():
 
 def test_the_trace_carries_each_body_where_it_is_per_state(ctx_trace):
     c = ctx_trace.context
-    assert c.pos.shape == (ctx_trace.n_steps + 1, 2, 2) and c.kind.tolist() == [KIND_PED, KIND_VEH]
+    assert c.pos.shape == (ctx_trace.n_steps + 1, 3, 2)
+    assert c.kind.tolist() == [KIND_PED, KIND_VEH, KIND_PED]
     assert c.valid[:VANISH, 0].all() and not c.valid[VANISH:, 0].any() and c.valid[:, 1].all()
-    np.testing.assert_allclose(c.pos[0], [PED_XY, VEH_XY])
+    np.testing.assert_allclose(c.pos[0, :2], [PED_XY, VEH_XY])
+    np.testing.assert_allclose(c.pos[12, 2], [12.0 - 0.13 * 12, -4.0])
     assert "context_collision" in ctx_trace.outcome
     # The agents are the same episode as without context (its draws come last; K = 0: not observed).
     plain = run_episode(ConstantPolicy("NC"), seed=1)
@@ -166,3 +180,62 @@ def test_the_driver_view_sees_the_context_and_near_objects_are_not_clipped(ctx_t
         # The driver sees the road right in front of it (the plain scene's near plane).
         img = r.view(0, "driver", overlays=False)
         assert len(np.unique(img[-20:].reshape(-1, 3), axis=0)) > 3
+
+
+# --------------------------------------------------------------------------- rerun
+_CHUNK = re.compile(r"with (\d+) rows .*? - (/\S+) - data columns: \[([^\]]*)\]")
+
+
+def _chunks(path: Path, *extra: str) -> str:
+    exe = Path(sys.executable).with_name("rerun")
+    if not exe.exists():
+        pytest.skip("rerun CLI (from rerun-sdk) not found next to the interpreter")
+    return subprocess.run([str(exe), "rrd", "print", *extra, str(path)], capture_output=True, text=True,
+                          timeout=120, check=True).stdout
+
+
+def test_recording_has_one_entity_per_context_body_and_one_row_per_state_it_exists(ctx_trace, tmp_path):
+    rrd = record_rollouts([ctx_trace, run_episode(ConstantPolicy("NC"), seed=2)], tmp_path / "ctx.rrd")
+    shown: dict[str, int] = defaultdict(int)
+    cleared: dict[str, int] = defaultdict(int)
+    for n, entity, columns in _CHUNK.findall(_chunks(rrd)):
+        if "/context/" in entity:
+            (cleared if "Clear:" in columns else shown)[entity] += int(n)
+            assert "Clear:" in columns or ("Points3D" in columns) == ("pedestrian_" in entity), columns
+    c = ctx_trace.context
+    p = f"/{rollout_name(0)}/context"
+    names = [f"{p}/pedestrian_000", f"{p}/vehicle_000", f"{p}/pedestrian_001"]
+    assert sorted(shown) == sorted(names)  # nothing for the rollout without context
+    for j, e in enumerate(names):
+        assert shown[e] == int(c.valid[:, j].sum()), e
+        vanished = int((c.valid[:-1, j] & ~c.valid[1:, j]).sum())  # cleared where its log stops
+        assert cleared.get(e, 0) == vanished, e
+    assert shown[names[0]] == VANISH and cleared[names[0]] == 1 and cleared[names[2]] == 2
+
+
+def test_the_blueprint_shows_the_context_of_the_rollouts_that_have_one(ctx_trace, tmp_path, monkeypatch):
+    queries: list[str] = []
+    log = rr.RecordingStream.log
+
+    def spy(self, path, *objs, **kw):  # type: ignore[no-untyped-def]
+        if path.endswith("/ViewContents"):
+            for o in objs:
+                for b in o.as_component_batches():
+                    queries.extend(q for qs in [b.as_arrow_array().to_pylist()] for q in qs)
+        return log(self, path, *objs, **kw)
+
+    monkeypatch.setattr(rr.RecordingStream, "log", spy)
+    record_rollouts([ctx_trace, run_episode(ConstantPolicy("NC"), seed=2)], tmp_path / "bp.rrd")
+    # The top-down and the gaze view of rollout 0; nothing for rollout 1, which has no context.
+    assert queries.count(f"+ /{rollout_name(0)}/context/**") == 2
+    assert not any(f"{rollout_name(1)}/context" in q for q in queries)
+
+
+def test_recording_logs_each_body_where_the_trace_has_it(ctx_trace, tmp_path, monkeypatch):
+    calls = logged_calls(monkeypatch)
+    record_rollouts([ctx_trace], tmp_path / "ctx.rrd")
+    p = f"{rollout_name(0)}/context/pedestrian_001"
+    logged = [json.loads(str(c[3]))[0] for c in calls if c[0] == p and c[2] == "Points3D:positions"]
+    c = ctx_trace.context
+    expect = [[*c.pos[k, 2], ctx_trace.config.dims.ped_height / 2] for k in np.flatnonzero(c.valid[:, 2])]
+    np.testing.assert_allclose(logged, expect, atol=1e-5)

@@ -20,6 +20,9 @@ of rollout ``R`` is also called ``R`` and holds simulation time in seconds):
   were received in).
 - ``R/params`` (static): individual non-policy parameters, population, outcome.
 - ``R/pedestrian/eye``, ``R/driver/eye`` (optional): rendered egocentric frames.
+- ``R/context/pedestrian_<j>``, ``R/context/vehicle_<j>`` (episodes with context): the j-th
+  replayed pedestrian (a sphere of the body's radius) or vehicle (a box at its heading) of the
+  trace, one row per state where it exists, cleared at the state where it vanishes.
 
 Open with ``rerun OUT.rrd``: it opens with the blueprint of :mod:`pedmujoco.views.record_layout`
 (top-down view, gaze view, speeds, beliefs with their sd, reward terms; a tab per rollout).
@@ -44,6 +47,8 @@ from pedmujoco.views.gl import render_safely
 from pedmujoco.views.record_layout import recording_blueprint
 from pedmujoco.views.render import BELIEF_SD_MULT, GAZE_RAY_LENGTH, EpisodeRenderer  # the views draw alike
 from pedmujoco.views.trace import EpisodeTrace
+from pedmujoco.world.context import KIND_PED, KIND_VEH
+from pedmujoco.world.scene import CONTEXT_RGBA
 
 APPLICATION_ID = "pedmujoco"
 FRAME_WIDTH, FRAME_HEIGHT = 160, 120  # px, egocentric frames (small: they dominate file size)
@@ -52,6 +57,12 @@ _VEH_COLOUR = (38, 89, 217)
 _BELIEF_VEH_COLOUR = (255, 140, 0, 90)
 _BELIEF_PED_COLOUR = (217, 26, 217, 90)
 _GAZE_COLOUR = (230, 26, 26)
+
+
+_CONTEXT_COLOUR = {k: tuple(round(255 * c) for c in rgba[:3]) for k, rgba in CONTEXT_RGBA.items()}
+CONTEXT_ENTITY = {KIND_PED: "pedestrian", KIND_VEH: "vehicle"}
+"""Kind code -> the name of its context entities, ``R/context/<name>_<j>`` (j: the j-th of
+its kind in the trace, as the rendered scene's body ``context_<ped|veh>_<j>``)."""
 
 
 def rollout_name(i: int) -> str:
@@ -92,6 +103,41 @@ def _params_markdown(trace: EpisodeTrace) -> str:
     return "\n".join(lines)
 
 
+def context_entities(trace: EpisodeTrace) -> list[str]:
+    """The entity (below the rollout's prefix) of each context track of ``trace``, in its order."""
+    if trace.context is None:
+        return []
+    rank = {KIND_PED: 0, KIND_VEH: 0}
+    out = []
+    for k in trace.context.kind.tolist():
+        out.append(f"context/{CONTEXT_ENTITY[k]}_{rank[k]:03d}")
+        rank[k] += 1
+    return out
+
+
+def _log_context(rec: rr.RecordingStream, trace: EpisodeTrace, paths: list[str], k: int) -> None:
+    """The context bodies at state ``k``: each that exists, where it is; each that has just
+    vanished cleared (latest-at would otherwise keep showing it where it was last)."""
+    c, d = trace.context, trace.config.dims
+    if c is None:
+        return
+    for j, path in enumerate(paths):
+        if not c.valid[k, j]:
+            if k and c.valid[k - 1, j]:
+                rec.log(path, rr.Clear(recursive=False))
+            continue
+        x, y = (float(a) for a in c.pos[k, j])
+        if c.kind[j] == KIND_PED:
+            rec.log(path, rr.Points3D([[x, y, d.ped_height / 2]], radii=[d.ped_radius],
+                                      colors=[_CONTEXT_COLOUR[KIND_PED]]))
+        else:
+            rec.log(path, rr.Boxes3D(
+                centers=[[x, y, d.veh_height / 2]], half_sizes=[[d.veh_length / 2, d.veh_width / 2,
+                                                                 d.veh_height / 2]],
+                rotation_axis_angles=[rr.RotationAxisAngle(axis=(0, 0, 1), radians=float(c.heading[k, j]))],
+                colors=[_CONTEXT_COLOUR[KIND_VEH]], fill_mode="solid"))
+
+
 def _log_rollout(rec: rr.RecordingStream, trace: EpisodeTrace, i: int,
                  frames: dict[str, list[np.ndarray]] | None) -> None:
     p = rollout_name(i)
@@ -108,6 +154,7 @@ def _log_rollout(rec: rr.RecordingStream, trace: EpisodeTrace, i: int,
     gaze_heading = trace.gaze_heading()
     ecc = eccentricity_deg(trace.ped_x, trace.ped_y, gaze_heading, trace.veh_x, trace.veh_y)
     a_names = ["speed_mps", "turn_deg"] + (["gaze_deg"] if trace.ped_action.shape[1] > 2 else [])
+    ctx_paths = [f"{p}/{e}" for e in context_entities(trace)]
     for k in range(trace.n_steps + 1):
         rec.set_time(p, duration=float(trace.t[k]))
         # True states and paths.
@@ -120,6 +167,7 @@ def _log_rollout(rec: rr.RecordingStream, trace: EpisodeTrace, i: int,
                                                 fill_mode="solid"))
         rec.log(f"{p}/vehicle/path", rr.LineStrips3D([np.c_[veh_xy[: k + 1], np.full(k + 1, 0.02)]],
                                                      colors=[_VEH_COLOUR]))
+        _log_context(rec, trace, ctx_paths, k)
         # Pedestrian's belief of the vehicle (centre x; the vehicle keeps y = lane centre).
         mean, sd = float(trace.veh_x_est[k]), math.sqrt(max(float(trace.veh_x_var[k]), 0.0))
         rec.log(f"{p}/pedestrian/belief_of_vehicle", rr.Boxes3D(
@@ -198,7 +246,8 @@ def record_rollouts(traces: Sequence[EpisodeTrace], rrd_path: str | os.PathLike[
         rec = rr.RecordingStream(APPLICATION_ID)
         # The layout the viewer opens with (pedmujoco.views.record_layout), in the same file.
         rec.save(str(tmp), default_blueprint=recording_blueprint(
-            [rollout_name(i) for i in range(len(traces))], frames=with_frames))
+            [rollout_name(i) for i in range(len(traces))], frames=with_frames,
+            context=[rollout_name(i) for i, t in enumerate(traces) if t.context is not None]))
         if recording_name:
             rec.send_recording_name(recording_name)
         _log_site(rec, traces[0])

@@ -20,27 +20,29 @@ Entity paths are those of :mod:`pedmujoco.views.record`; the blueprint goes into
 
 from __future__ import annotations
 
+from collections.abc import Collection
+
 import rerun.blueprint as rrb
 
 TOP_EYE_HEIGHT_M = 70.0  # eye of the top-down view above the crossing point: the road's +-30 m in view
 
 
-def _top_down(p: str) -> rrb.Spatial3DView:
+def _top_down(p: str, context: bool) -> rrb.Spatial3DView:
     return rrb.Spatial3DView(
         name="top-down", origin="/",
         contents=["+ /world/**", f"+ /{p}/pedestrian/**", f"+ /{p}/vehicle/**",
-                  f"- /{p}/pedestrian/eye/**"],
+                  f"- /{p}/pedestrian/eye/**"] + ([f"+ /{p}/context/**"] if context else []),
         eye_controls=rrb.EyeControls3D(position=[0.0, -1.0, TOP_EYE_HEIGHT_M], look_target=[0.0, 0.0, 0.0],
                                        eye_up=[0.0, 1.0, 0.0]))
 
 
-def _gaze(p: str, frames: bool) -> rrb.View:
+def _gaze(p: str, frames: bool, context: bool) -> rrb.View:
     if frames:
         return rrb.Spatial2DView(name="pedestrian gaze (eye camera)", origin=f"/{p}/pedestrian/eye")
     return rrb.Spatial3DView(
         name="pedestrian gaze (following the pedestrian)", origin="/",
         contents=["+ /world/**", f"+ /{p}/pedestrian/**", f"+ /{p}/vehicle/true",
-                  f"- /{p}/pedestrian/eye/**"],
+                  f"- /{p}/pedestrian/eye/**"] + ([f"+ /{p}/context/**"] if context else []),
         eye_controls=rrb.EyeControls3D(kind=rrb.Eye3DKind.FirstPerson,
                                        tracking_entity=f"/{p}/pedestrian/true"))
 
@@ -61,16 +63,19 @@ def _series(p: str) -> rrb.Vertical:
     )
 
 
-def rollout_layout(p: str, frames: bool) -> rrb.Horizontal:
-    """One rollout's tab: scene and gaze on the left, the time series on the right."""
-    return rrb.Horizontal(rrb.Vertical(_top_down(p), _gaze(p, frames), row_shares=[2, 1]), _series(p),
+def rollout_layout(p: str, frames: bool, context: bool = False) -> rrb.Horizontal:
+    """One rollout's tab: scene and gaze on the left, the time series on the right; ``context``:
+    the 3-D views also show the rollout's context road users."""
+    return rrb.Horizontal(rrb.Vertical(_top_down(p, context), _gaze(p, frames, context), row_shares=[2, 1]),
+                          _series(p),
                           column_shares=[3, 2], name=p)
 
 
-def recording_blueprint(rollouts: list[str], frames: bool) -> rrb.Blueprint:
-    """The blueprint of a recording of ``rollouts`` (entity prefixes): a tab per rollout."""
+def recording_blueprint(rollouts: list[str], frames: bool, context: Collection[str] = ()) -> rrb.Blueprint:
+    """The blueprint of a recording of ``rollouts`` (entity prefixes): a tab per rollout;
+    those in ``context`` show their context road users (without, the blueprint of before)."""
     if not rollouts:
         raise ValueError("recording_blueprint: no rollouts")
-    tabs = rrb.Tabs(*(rollout_layout(p, frames) for p in rollouts), active_tab=0)
+    tabs = rrb.Tabs(*(rollout_layout(p, frames, p in context) for p in rollouts), active_tab=0)
     # The first rollout's timeline is selected, so pressing play plays the first tab.
     return rrb.Blueprint(tabs, rrb.TimePanel(state="expanded", timeline=rollouts[0]), collapse_panels=True)
