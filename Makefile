@@ -22,7 +22,7 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(PY) -m pedmujoco.demo
 	$(PY) -m training.demo
-	@mkdir -p demo; if $(PY) -m data.extract --source dut --per-vehicle 0 --out demo/dut_all.csv \
+	@mkdir -p demo; if $(PY) -m data.extract --source dut --per-vehicle 0 --context --out demo/dut_all.csv \
 	    > demo/dut_extract.log 2>&1; then $(PY) -m fitting.demo_replay --data demo/dut_all.csv; \
 	else echo "no DUT data here (demo/dut_extract.log says why): skipping the real-pair replay"; fi
 

@@ -9,6 +9,12 @@ its parameters drawn from the fitted population, and the render shows what the m
 does where the real pedestrian and driver were (the real outcome is printed beside the
 simulated one). Without the models the command says so and succeeds: ``make demo``
 must work on a fresh clone.
+
+When the data set carries context (format v2, ``python -m data.extract ... --context``), the
+pair's crowd is replayed around the two agents: every other pedestrian and vehicle of its clip
+follows its log, is drawn in the views and can be hit by the vehicle (which ends the episode).
+The committed models were trained without context (``context_k`` 0), so their driver does not
+observe the crowd (docs/views.md "Context road users").
 """
 
 from __future__ import annotations
@@ -23,6 +29,7 @@ from fitting.evaluation.models import load_population
 from pedmujoco.envs.episode import run_episode
 from pedmujoco.views.gl import GLUnavailable
 from pedmujoco.views.render import render_episode
+from pedmujoco.world.context import ContextReplay, replay_from_samples
 from training.loader import load_run
 
 DEFAULT_MODELS = Path("models") / "dut" / "VMC"
@@ -46,17 +53,34 @@ def real_first(pair) -> str:  # type: ignore[no-untyped-def]
     return "vehicle first"
 
 
+def pair_crowd(pair, dt: float, n_steps: int) -> ContextReplay | None:  # type: ignore[no-untyped-def]
+    """The pair's context tracks on the simulator's grid (``n_steps`` steps of ``dt`` s from the
+    pair's start); None for a pair without context (a format v1 set)."""
+    c = pair.context
+    if c is None:
+        return None
+    return replay_from_samples(c.track_id, c.kind, c.t, c.x, c.y, c.speed, c.heading, dt, n_steps)
+
+
 def replay_pair(models: Path, data: Path, pair_id: str | None, out: Path, seed: int = 0) -> str:
-    """Render the fitted VMC from ``pair_id``'s start state (default: the first pair); returns a summary."""
+    """Render the fitted VMC from ``pair_id``'s start state (default: the first pair), with the
+    pair's crowd when the set has context; returns a summary."""
     pol = load_run(models)
     population = load_population(models / "result.json")
     s = load_set(data)
     pair = s.by_id(pair_id) if pair_id else s.pairs[0]
+    cfg = pol.sim_config
+    crowd = pair_crowd(pair, cfg.dt, cfg.max_steps + 1)
     trace = run_episode(pol, seed=seed, start_state=pair.start_state(), population=population,
-                        config=pol.sim_config)
+                        config=cfg, context=crowd)
     render_episode(trace, VIEWS, out=out)
     sim = ", ".join(k for k, v in trace.outcome.items() if v)
-    return f"DUT pair {pair.pair_id}: real {real_first(pair)}; fitted {pol.variant.name}: {sim}"
+    summary = f"DUT pair {pair.pair_id}: real {real_first(pair)}; fitted {pol.variant.name}: {sim}"
+    if crowd is not None:
+        observed = f"observed K = {cfg.context_k}" if cfg.context_k else "not observed by the driver (K = 0)"
+        summary += (f"\ncrowd replayed: {crowd.n_peds} pedestrians, {crowd.n_tracks - crowd.n_peds} "
+                    f"vehicles from the data set's context, shown and colliding, {observed}")
+    return summary
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -81,8 +105,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         data = Path(info["path"])
         if not data.is_file():
             print(f"error: {a.models} was trained on {data}, which is not here; extract it with "
-                  "`python -m data.extract --source dut --per-vehicle 0 --out dut_all.csv` and pass "
-                  "--data dut_all.csv", file=sys.stderr)
+                  "`python -m data.extract --source dut --per-vehicle 0 --context --out dut_all.csv` "
+                  "and pass --data dut_all.csv", file=sys.stderr)
             return 2
     try:
         summary = replay_pair(a.models, data, a.pair, a.out)

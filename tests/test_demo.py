@@ -3,7 +3,9 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import math
 from pathlib import Path
 
 import imageio.v3 as iio
@@ -12,11 +14,13 @@ import pytest
 from conftest import TINIER_TRAIN, pair_meta, synthetic_pair, tiny_settings, write_pairs
 
 import pedmujoco.views.gl as G
-from data.canonical.load import load_set
+from data.canonical.context import KIND_PED, ContextTracks
+from data.canonical.load import load_set, make_set, write_set
 from fitting import demo_replay
 from pedmujoco.humans.params import Population
+from pedmujoco.views.render import EpisodeRenderer
 from pedmujoco.world.geometry import SiteGeometry
-from pedmujoco.world.scene import CrossingScene
+from pedmujoco.world.scene import CONTEXT_RGBA, CrossingScene
 from training.demo import DEMO_VIEWS, render_demo_episode
 from training.sac.launch import train
 from training.settings.config import TrainConfig
@@ -96,3 +100,52 @@ def test_dut_replay_names_the_extraction_when_the_run_s_data_is_not_here(
     err = capsys.readouterr().err
     assert "is not here" in err and "python -m data.extract --source" in err
     assert not (tmp_path / "z.mp4").exists()
+
+
+CROWD_XY = (4.0, 3.0)  # m: a context pedestrian standing on the far pavement
+
+
+def _with_a_crowd(path: Path) -> None:
+    """The DUT-like set as format v2: each pair's clip holds one more pedestrian, standing at
+    CROWD_XY for the pair's whole span."""
+    s = load_set(path)
+    pairs = []
+    for p in s.pairs:
+        n = len(p.t)
+        crowd = ContextTracks(np.full(n, 7), np.full(n, KIND_PED), p.t.copy(), np.full(n, CROWD_XY[0]),
+                              np.full(n, CROWD_XY[1]), np.zeros(n), np.full(n, math.pi / 2))
+        pairs.append(dataclasses.replace(p, context=crowd))
+    write_set(make_set(pairs, s.source, s.dt, s.pairs[0].site, extra=s.extra), path)
+
+
+def test_dut_replay_of_a_pair_with_context_draws_its_crowd(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                                          monkeypatch: pytest.MonkeyPatch) -> None:
+    _needs_gl()
+    data = tmp_path / "dut.csv"
+    _synthetic_dut_like(data)
+    models = tmp_path / "models" / "dut" / "VMC"
+    train(TrainConfig(**TINY, variant="VMC", steps=64, data=str(data)), models)  # K = 0, as the committed
+    (models / "result.json").write_text(json.dumps({"best": Population.midpoint().to_flat()}))
+    _with_a_crowd(data)
+    assert load_set(data).has_context
+    rendered = []
+    real_render = demo_replay.render_episode
+    monkeypatch.setattr(demo_replay, "render_episode", lambda tr, *a, **k: (rendered.append(tr),
+                                                                           real_render(tr, *a, **k))[1])
+    out = tmp_path / "demo" / "dut_pair.mp4"
+    assert demo_replay.main(["--models", str(models), "--data", str(data), "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "crowd replayed: 1 pedestrians, 0 vehicles" in printed and "not observed by the driver" in printed
+    assert iio.imread(out).shape[0] >= 2
+    (trace,) = rendered
+    assert trace.context is not None and trace.context.valid[:21, 0].all()  # the pair's 21 samples
+    np.testing.assert_allclose(trace.context.pos[0, 0], CROWD_XY)
+    # The top view shows it: the context pedestrian's colour where the top camera projects it.
+    w, h = 320, 240
+    with EpisodeRenderer(trace, w, h) as r:
+        cam = r.scene.model.camera("top_view")
+        f = (h / 2) / math.tan(math.radians(float(cam.fovy[0])) / 2)
+        depth = float(cam.pos[2]) - r.scene.dims.ped_height
+        u, v = int(w / 2 + f * CROWD_XY[0] / depth), int(h / 2 - f * CROWD_XY[1] / depth)
+        px = r.view(0, "top")[v, u].astype(int)
+    assert np.abs(px - (255 * np.asarray(CONTEXT_RGBA[KIND_PED][:3])).astype(int)).max() < 60, px
