@@ -128,10 +128,33 @@ def test_the_trace_carries_each_body_where_it_is_per_state(ctx_trace):
     np.testing.assert_allclose(c.pos[0, :2], [PED_XY, VEH_XY])
     np.testing.assert_allclose(c.pos[12, 2], [12.0 - 0.13 * 12, -4.0])
     assert "context_collision" in ctx_trace.outcome
-    # The agents are the same episode as without context (its draws come last; K = 0: not observed).
-    plain = run_episode(ConstantPolicy("NC"), seed=1)
-    for name in ("ped_x", "ped_y", "veh_x", "veh_speed"):
-        np.testing.assert_array_equal(getattr(ctx_trace, name), getattr(plain, name))
+
+
+class _Recording(ConstantPolicy):
+    """A constant policy that keeps the observations it is given."""
+
+    def __init__(self) -> None:
+        super().__init__("VMC", ped_speed=1.0, gaze=0.3)
+        self.seen: list[tuple[np.ndarray, np.ndarray]] = []
+
+    def act(self, obs_ped, obs_veh, deterministic=True):  # type: ignore[no-untyped-def]
+        self.seen.append((obs_ped.copy(), obs_veh.copy()))
+        return super().act(obs_ped, obs_veh, deterministic)
+
+
+def test_a_policy_without_context_sees_what_it_saw_without_the_crowd():
+    # K = 0: the crowd is simulated (it collides) but not observed; the context's draws come
+    # last, so until a hit the episode is the one without the crowd, observation for observation.
+    far = ContextReplay.make([KIND_PED], np.tile([[[-30.0, 6.0]]], (T, 1, 1)), 0.1)  # never in the way
+    with_crowd, alone = _Recording(), _Recording()
+    tr = run_episode(with_crowd, seed=3, context=far)
+    plain = run_episode(alone, seed=3)
+    assert len(with_crowd.seen) == len(alone.seen) > 5 and not tr.outcome["context_collision"]
+    for (p1, v1), (p2, v2) in zip(with_crowd.seen, alone.seen, strict=True):
+        np.testing.assert_array_equal(p1, p2)
+        np.testing.assert_array_equal(v1, v2)  # the driver's own features only, the same values
+    for name in ("ped_x", "ped_y", "veh_x", "veh_speed", "veh_x_est"):
+        np.testing.assert_array_equal(getattr(tr, name), getattr(plain, name))
 
 
 def _top_pixels(renderer: R.EpisodeRenderer, k: int, geom: str) -> tuple[int, float, float]:
