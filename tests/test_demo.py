@@ -148,4 +148,5 @@ def test_dut_replay_of_a_pair_with_context_draws_its_crowd(tmp_path: Path, capsy
         depth = float(cam.pos[2]) - r.scene.dims.ped_height
         u, v = int(w / 2 + f * CROWD_XY[0] / depth), int(h / 2 - f * CROWD_XY[1] / depth)
         px = r.view(0, "top")[v, u].astype(int)
-    assert np.abs(px - (255 * np.asarray(CONTEXT_RGBA[KIND_PED][:3])).astype(int)).max() < 60, px
+    assert (255 * np.asarray(CONTEXT_RGBA[KIND_PED][:3])).argmin() == 0  # cyan: green, blue >> red
+    assert px[1] > px[0] + 80 and px[2] > px[0] + 80, px  # the pavement there is beige

@@ -186,13 +186,20 @@ def test_top_view_draws_a_context_pedestrian_where_it_is_and_nothing_once_it_van
         assert _top_pixels(r, ctx_trace.n_steps, "context_ped_0_body")[0] == 0
         assert _top_pixels(r, VANISH, "context_veh_0_body")[0] > 5 * n  # the parked car stays
         # In colour too: the pedestrian's cyan, the car's violet, at their places.
-        img = r.view(2, "top")
-        assert np.abs(img[int(v), int(u)].astype(int) - _rgb(CONTEXT_RGBA[KIND_PED])).max() < 60
-        assert np.abs(r.view(VANISH, "top")[int(v), int(u)].astype(int) - img[int(v), int(u)]).max() > 60
+        assert _cyan(r.view(2, "top")[int(v), int(u)])
+        assert not _cyan(r.view(VANISH, "top")[int(v), int(u)])
 
 
 def _rgb(rgba: tuple[float, ...]) -> np.ndarray:
     return (255 * np.asarray(rgba[:3])).astype(int)
+
+
+def _cyan(px: np.ndarray) -> bool:
+    """A context pedestrian's colour (CONTEXT_RGBA, cyan) under any of the scene's lighting:
+    green and blue well above red; the pavement, the road, the grass and the agents are not."""
+    r, g, b = (int(c) for c in px[:3])
+    assert _rgb(CONTEXT_RGBA[KIND_PED]).argmin() == 0  # the colour this tells apart is cyan
+    return g > r + 80 and b > r + 80
 
 
 def test_the_driver_view_sees_the_context_and_near_objects_are_not_clipped(ctx_trace):
@@ -262,3 +269,29 @@ def test_recording_logs_each_body_where_the_trace_has_it(ctx_trace, tmp_path, mo
     c = ctx_trace.context
     expect = [[*c.pos[k, 2], ctx_trace.config.dims.ped_height / 2] for k in np.flatnonzero(c.valid[:, 2])]
     np.testing.assert_allclose(logged, expect, atol=1e-5)
+
+
+def test_the_live_env_render_draws_the_replayed_crowd_and_not_the_vanished():
+    _needs_gl()
+    from dataclasses import replace as _replace
+
+    from pedmujoco.envs.env import PED, VEH, CrossingEnv
+    from pedmujoco.sim.config import SimConfig
+
+    w, h = 320, 240
+    env = CrossingEnv("NC", _replace(SimConfig(), context_k=1), render_mode="rgb_array", render_view="top",
+                      render_width=w, render_height=h)
+    plain = CrossingEnv("NC", render_mode="rgb_array", render_view="top", render_width=w, render_height=h)
+    env.reset(seed=1, options={"context": _context()})
+    plain.reset(seed=1)
+    cam = CrossingScene().model.camera("top_view")
+    f = (h / 2) / math.tan(math.radians(float(cam.fovy[0])) / 2)
+    depth = float(cam.pos[2]) - CrossingScene().dims.ped_height
+    u, v = int(w / 2 + f * PED_XY[0] / depth), int(h / 2 - f * PED_XY[1] / depth)
+    assert _cyan(env.render()[v, u])
+    assert not _cyan(plain.render()[v, u])  # without the crowd: the pavement
+    for _ in range(VANISH):
+        env.step({a: env.action_space(a).sample() * 0 for a in env.agents if a in (PED, VEH)})
+    assert not _cyan(env.render()[v, u])  # its log has ended: not drawn
+    env.close()
+    plain.close()

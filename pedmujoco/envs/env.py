@@ -153,6 +153,7 @@ class CrossingEnv(ParallelEnv):
         self.render_view = render_view
         self.render_size = (int(render_width), int(render_height))
         self._renderer: Any = None  # pedmujoco.envs.env_render.LiveRenderer, made by the first render()
+        self._context: ContextReplay | None = None  # the episode's replayed road users
         if render_mode is not None:
             from pedmujoco.envs.env_render import parse_render_views
 
@@ -202,6 +203,7 @@ class CrossingEnv(ParallelEnv):
                                   population=pop, start=start,
                                   n_context_peds=context_noise_count(self.variant, context))
         self.sim.reset_one(0, draws, context)
+        self._context = context  # what render() draws
         ind = draws.individual  # constant over the episode: built once for the infos
         self._params = {PED: {"nu_ped": ind["nu_ped"], "w_ped": ind["w_ped"]},
                         VEH: {"nu_veh": ind["nu_veh"], "w_veh": ind["w_veh"]}}
@@ -272,6 +274,7 @@ class CrossingEnv(ParallelEnv):
         views = parse_render_views(self.render_view)
         if self._renderer is None:
             self._renderer = LiveRenderer(self.sim, *self.render_size)
+        self._renderer.set_context(self._context)
         return self._renderer.frame(views)
 
     def close(self) -> None:

@@ -29,9 +29,11 @@ import numpy as np
 from PIL import Image, ImageDraw
 
 from pedmujoco.humans.vision import eccentricity_deg
+from pedmujoco.sim.config import SimConfig
 from pedmujoco.views.gl import DEFAULT_HEIGHT, DEFAULT_WIDTH, make_renderer
 from pedmujoco.views.image_io import write_pngs, write_video
 from pedmujoco.views.trace import EpisodeTrace
+from pedmujoco.world.context import ContextReplay
 from pedmujoco.world.scene import CrossingScene
 
 VIEWS: dict[str, str] = {"top": "top_view", "pedestrian": "pedestrian_eye", "driver": "driver_eye"}
@@ -120,7 +122,7 @@ class EpisodeRenderer:
     def __init__(self, trace: EpisodeTrace, width: int = DEFAULT_WIDTH,
                  height: int = DEFAULT_HEIGHT) -> None:
         self.trace = trace
-        self.scene = picture_scene(trace)
+        self.scene = picture_scene(trace.config, trace.context)
         _soften_headlight(self.scene.model)
         self.width, self.height = width, height
         self.renderer = make_renderer(self.scene.model, width, height)
@@ -155,17 +157,16 @@ class EpisodeRenderer:
             yield self.frame(k, views)
 
 
-def picture_scene(trace: EpisodeTrace) -> CrossingScene:
-    """The renderer's own scene of ``trace``'s site, with a body for each of its context tracks.
+def picture_scene(c: SimConfig, ctx: ContextReplay | None = None) -> CrossingScene:
+    """A renderer's own scene of ``c``'s site, with a body for each track of ``ctx``.
 
     The context bodies wait far out of view (``CrossingScene.park_context``), which makes
     MuJoCo's model extent, and with it the cameras' near and far planes (``vis.map.znear``
     times the extent), some 15x larger: near objects would be clipped away. The extent and
     centre are therefore those of the same site without context bodies (a trace without
-    context gets that scene itself, the views of before, byte for byte)."""
-    c = trace.config
+    context gets that scene itself, the views of before, byte for byte). ``slots`` per kind:
+    the most numerous kind's tracks."""
     plain = CrossingScene(c.geometry, c.dims, stripes=c.right_of_way == "zebra")  # none: a plain road
-    ctx = trace.context
     if ctx is None or not ctx.n_tracks:
         return plain
     slots = max(ctx.n_peds, ctx.n_tracks - ctx.n_peds)
