@@ -295,3 +295,12 @@ def test_the_live_env_render_draws_the_replayed_crowd_and_not_the_vanished():
     assert not _cyan(env.render()[v, u])  # its log has ended: not drawn
     env.close()
     plain.close()
+
+
+def test_a_replay_shorter_than_the_episode_is_absent_after_its_end():
+    short = ContextReplay.make([KIND_VEH], np.tile([[[-8.0, 4.5]]], (10, 1, 1)), 0.1)  # 1 s of log
+    rows = short.at_steps([0, 9, 10, 40])
+    assert rows.valid[:, 0].tolist() == [True, True, False, False]
+    np.testing.assert_allclose(rows.pos[1, 0], [-8.0, 4.5])
+    tr = run_episode(ConstantPolicy("NC"), seed=1, context=short)
+    assert tr.context.valid[:10, 0].all() and not tr.context.valid[10:, 0].any()
