@@ -121,6 +121,16 @@ def test_pairs_share_one_copy_of_the_context_rows(v2: Path) -> None:
     assert np.shares_memory(ps[1].context.x.base, ps[2].context.x.base)
 
 
+def test_a_context_without_some_kind_has_no_track_of_it() -> None:
+    """A clip with pedestrians only: its vehicles are no track, not an error (and nobody at
+    all is no track either), while its pedestrians are each one track."""
+    c = _context(61)
+    peds = c.of_kind("ped")
+    assert len(peds) and {t.kind for t in peds.tracks()} == {"ped"}
+    assert list(peds.of_kind("veh").tracks()) == []
+    assert list(ContextTracks.empty().tracks()) == []
+
+
 def test_a_slice_keeps_the_context_of_its_samples_on_its_clock() -> None:
     p = synthetic_pair("p", n=61)
     p = dataclasses.replace(p, context=_context(len(p)))

@@ -81,7 +81,8 @@ class ContextTracks:
     def tracks(self) -> Iterator[ContextTrack]:
         """Each track's kind, id and rows, in storage order."""
         starts = self._starts()
-        for a, b in zip(starts, np.r_[starts[1:], len(self)], strict=True):
+        ends = np.r_[starts[1:], len(self)] if len(starts) else starts  # none: no track at all
+        for a, b in zip(starts, ends, strict=True):
             yield ContextTrack(KINDS[int(self.kind[a])], int(self.track_id[a]), slice(int(a), int(b)))
 
     def rows(self, keep: np.ndarray | slice) -> ContextTracks:
