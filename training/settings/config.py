@@ -19,6 +19,7 @@ from typing import Any
 from pedmujoco.sim.config import INITIAL_BELIEFS
 from pedmujoco.task.variants import VARIANTS, get_variant
 from pedmujoco.tools.settings_cli import add_fields, field_docs
+from training.settings.context import CONTEXT_SETTINGS, CONTEXT_SHARE, check_context
 from training.settings.time_preference import check_time_preference
 
 ADAMS = ("fused", "foreach", "loop")
@@ -30,10 +31,8 @@ LEGACY: dict[str, Any] = {"learner_processes": 1, "learner_rng": "shared", "adam
 """How runs saved without these settings trained (so they resume as they ran); also the
 defaults before issue 16 with ``BEFORE_ISSUE_16``'s schedule."""
 BEFORE_ISSUE_16: dict[str, Any] = {**LEGACY, "batch_size": 256, "gradient_steps": 4, "tau": 0.005}
-"""The defaults when issue 16 was filed, which ``bench/train_speed.py compare`` measures
-against: ``LEGACY``, four gradient steps of 256 per training call and the target critics'
-Polyak coefficient of then (schedule and tau are always saved in config.json, so old runs
-need no default for them)."""
+"""The defaults when issue 16 was filed (``bench/train_speed.py compare``): ``LEGACY``, four
+gradient steps of 256 per call and the tau of then (both always saved in config.json)."""
 DEVICES = ("cpu", "cuda", "auto")
 """The values of ``TrainConfig.device`` (training.runfolder.agents.resolve_device maps them to torch's)."""
 
@@ -65,10 +64,8 @@ class TrainConfig:
     paper's objective, --preset paper; runs before issue 27); 'neutral_arrival' = only the
     arrival reward undone of the discount. Measured in docs/training.md "Time preference"."""
     batch_size: int = 512
-    """Minibatch size of one gradient step. 512 with ``gradient_steps`` 2: SB3's gradient step
-    is mostly a fixed cost (4.75 ms at 256, 5.7 ms at 512 here), so two steps of 512 draw as
-    many transitions as four of 256 did for 60 % of the CPU, and reach 95 % success in as
-    many env steps (docs/training.md "Batch against gradient steps")."""
+    """Minibatch size of one gradient step. 512 with ``gradient_steps`` 2: as many transitions
+    as four of 256 for 60 % of the CPU (docs/training.md "Batch against gradient steps")."""
     buffer_size: int = 300_000
     """Replay-buffer capacity per agent, transitions."""
     learning_starts: int = 5_000
@@ -79,11 +76,9 @@ class TrainConfig:
     """Gradient steps per model per training call; with the defaults one gradient step of 512
     per 8 agent transitions (gradient steps, not simulation, are what training time is made of)."""
     tau: float = 0.02
-    """Polyak coefficient of the target critics per gradient step. 0.02, not SB3's 0.005: with
-    two gradient steps per 16 env steps the target critics trail by about 1/(2 tau) = 25
-    training calls instead of 100, and VMC reached 95 % success in 300k-350k env steps at
-    seeds 0-2 (150k at seed 3) instead of 375k-500k (more than 400k at seed 3), at no cost
-    per step (docs/training.md "The target critics' rate made 0.02")."""
+    """Polyak coefficient of the target critics per gradient step. 0.02, not SB3's 0.005: the
+    targets trail by ~25 training calls instead of 100; VMC reached 95 % success in 300k-350k
+    env steps instead of 375k-500k (docs/training.md "The target critics' rate made 0.02")."""
     ent_coef: str = "auto"
     """SAC entropy coefficient: 'auto' (learned, SB3 default) or a number."""
     torch_threads: int = 1
@@ -94,10 +89,9 @@ class TrainConfig:
     on a 2-core CPU; the paper preset asks for 'auto' (its batch of 8192 is a GPU batch)."""
     learner_processes: int = 2
     """1 = both agents' SAC learn in the training process, one after the other; 2 = the
-    vehicle's learns in a child process at the same time (training.sac.learners; 1.4-1.8x on
-    this 2-core VM, varying from run to run; no policy lag). With learner_rng 'own' the two
-    give the same run bit for bit, so it may change on --resume. 1 where cores are shared
-    out otherwise (the study's tasks)."""
+    vehicle's learns in a child process at the same time (training.sac.learners; 1.4-1.8x
+    here, no policy lag). With learner_rng 'own' the two give the same run bit for bit, so it
+    may change on --resume. 1 where cores are shared out otherwise (the study's tasks)."""
     learner_rng: str = "own"
     """'own' = each learner draws its minibatches and its actions from its own random stream
     (needed by learner_processes 2); 'shared' = both use the process's global generators, as
@@ -158,6 +152,12 @@ class TrainConfig:
     when hr_lambda > 0; ignored at 0."""
     hr_bc_sd: float = 0.2
     """pi_BC's sd in the actor's pre-tanh action space (near a Box's centre, in SB3's [-1, 1] units)."""
+    context_k: int = 0
+    """Context pedestrians the driver observes (the nearest K ahead in its lane); > 0 needs a v2
+    --data set, whose segments' context some episodes replay; 0 = no context (as before)."""
+    context_share: float = CONTEXT_SHARE
+    """With context_k > 0: the share of episodes started from a data segment with its context
+    replayed, the others from the KDE on an empty road (0.5: as many of each)."""
 
     def __post_init__(self) -> None:
         get_variant(self.variant)  # raises with the known names
@@ -179,9 +179,10 @@ class TrainConfig:
         if self.learner_processes not in (1, 2):
             raise ValueError(f"setting learner_processes (--learner-processes) must be 1 or 2, got "
                              f"{self.learner_processes!r}")
-        if self.learner_rng not in LEARNER_RNGS:
-            raise ValueError(f"setting learner_rng (--learner-rng) must be one of {', '.join(LEARNER_RNGS)}, "
-                             f"got {self.learner_rng!r}")
+        for name, known in (("learner_rng", LEARNER_RNGS), ("adam", ADAMS)):
+            if getattr(self, name) not in known:
+                raise ValueError(f"setting {name} (--{name.replace('_', '-')}) must be one of "
+                                 f"{', '.join(known)}, got {getattr(self, name)!r}")
         if self.learner_processes == 2 and self.learner_rng != "own":
             raise ValueError("setting learner_processes 2 needs learner_rng 'own' (two processes cannot "
                              "share one random stream)")
@@ -189,18 +190,15 @@ class TrainConfig:
         if not 0.0 <= self.stop_success <= 1.0:
             raise ValueError(f"setting stop_success (--stop-success) must be in [0, 1], got "
                              f"{self.stop_success!r}")
-        if self.adam not in ADAMS:
-            raise ValueError(f"setting adam (--adam) must be one of {', '.join(ADAMS)}, got {self.adam!r}")
         if self.device not in DEVICES:
             raise ValueError(f"setting device must be one of {DEVICES}, got {self.device!r}")
         if self.learning_starts < 0:
             raise ValueError(f"setting learning_starts must be >= 0, got {self.learning_starts}")
         if not self.net_arch or any(int(h) <= 0 for h in self.net_arch):
             raise ValueError(f"setting net_arch needs positive layer sizes, got {self.net_arch!r}")
-        if not (0.0 < self.gamma <= 1.0):
-            raise ValueError(f"setting gamma must be in (0, 1], got {self.gamma}")
-        if not (0.0 < self.tau <= 1.0):
-            raise ValueError(f"setting tau must be in (0, 1], got {self.tau}")
+        for name in ("gamma", "tau"):
+            if not (0.0 < getattr(self, name) <= 1.0):
+                raise ValueError(f"setting {name} must be in (0, 1], got {getattr(self, name)}")
         if self.learning_rate <= 0:
             raise ValueError(f"setting learning_rate must be > 0, got {self.learning_rate}")
         if not (math.isfinite(self.hr_lambda) and self.hr_lambda >= 0):
@@ -209,6 +207,7 @@ class TrainConfig:
             raise ValueError("setting hr_lambda (--hr-lambda) > 0 needs a BC folder (--hr-bc PATH)")
         if not (math.isfinite(self.hr_bc_sd) and self.hr_bc_sd > 0):
             raise ValueError(f"setting hr_bc_sd (--hr-bc-sd) must be a number > 0, got {self.hr_bc_sd!r}")
+        check_context(self.context_k, self.context_share, self.data)
         if self.ent_coef != "auto" and not self.ent_coef.startswith("auto_"):
             try:
                 float(self.ent_coef)
@@ -219,6 +218,8 @@ class TrainConfig:
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
         d["net_arch"] = list(self.net_arch)
+        for name in () if self.context_k else CONTEXT_SETTINGS:  # no context: saved as before
+            del d[name]
         return d
 
     @classmethod
