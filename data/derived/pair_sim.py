@@ -45,13 +45,14 @@ def sim_config_for(data: Any, dt: float, horizon_steps: int, base: SimConfig | N
     if it has one) and ``dt`` (s), with ``max_time`` raised if needed so that
     ``horizon_steps`` steps fit, and the initial speed sds from the data's speed variability
     (:func:`speed_belief_sds`). A run's extent is kept even over a ``base``: its
-    observations must be scaled as in training; so is its right of way (its rewards and its
-    picture)."""
+    observations must be scaled as in training; so are its right of way (its rewards and its
+    picture) and its ``context_k`` (its driver's observation width)."""
     run_cfg = getattr(policy, "sim_config", None)
     run_cfg = run_cfg if isinstance(run_cfg, SimConfig) else None
     cfg = base or run_cfg or SimConfig()
     if run_cfg is not None:
-        cfg = dataclasses.replace(cfg, extent=run_cfg.extent, right_of_way=run_cfg.right_of_way)
+        cfg = dataclasses.replace(cfg, extent=run_cfg.extent, right_of_way=run_cfg.right_of_way,
+                                  context_k=run_cfg.context_k)
     site = getattr(data, "site", None)
     if site is not None:
         cfg = dataclasses.replace(cfg, geometry=site)
