@@ -18,7 +18,7 @@ from stable_baselines3 import SAC
 from pedmujoco.envs.env import PED, VEH
 from pedmujoco.envs.policy import ConstantPolicy, JointPolicy, RandomPolicy
 from pedmujoco.sim.batch import SimConfig
-from pedmujoco.task.observations import pedestrian_features, vehicle_features
+from pedmujoco.task.observations import context_features, pedestrian_features, vehicle_features
 from pedmujoco.task.variants import Variant, get_variant
 from training.bc.folder import is_bc_dir, load_bc
 from training.runfolder.run_dir import CHECKPOINT, RunError, read_run_config, sim_config_from_run
@@ -88,7 +88,9 @@ def load_run(run_dir: str | Path, variant: str | Variant | None = None,
     sim_cfg = sim_config_from_run(d, str(run_dir / "config.json"))
     folder = run_dir / CHECKPOINT if checkpoint else run_dir
     models = {}
-    expected = {PED: len(pedestrian_features(run_variant)), VEH: len(vehicle_features(run_variant))}
+    expected = {PED: len(pedestrian_features(run_variant)),
+                VEH: len(vehicle_features(run_variant) + context_features(run_variant, sim_cfg.extent,
+                                                                          sim_cfg.context_k))}
     for agent in (PED, VEH):
         path = folder / f"{agent}.zip"
         if not path.is_file():

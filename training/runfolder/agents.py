@@ -17,7 +17,7 @@ from stable_baselines3.common.logger import configure
 
 from pedmujoco.envs.env import PED, VEH, action_spaces
 from pedmujoco.sim.config import SimConfig
-from pedmujoco.task.observations import pedestrian_features, vehicle_features
+from pedmujoco.task.observations import context_features, pedestrian_features, vehicle_features
 from pedmujoco.task.variants import get_variant
 from pedmujoco.tools.atomic import atomic_write_bytes
 from training.runfolder.hr_loss import BCTargetBuffer, regularise
@@ -46,11 +46,12 @@ class AgentSpaces(gym.Env):
 def agent_spaces(cfg: TrainConfig, sim_cfg: SimConfig) -> Spaces:
     """Both agents' (observation, action) boxes. The observation width is read from the
     feature tables ``BatchSim`` normalises with (``pedestrian_features``/``vehicle_features``
-    of the variant at the run's extent), so no scene is compiled to count features."""
+    of the variant at the run's extent, the driver's with its ``context_k`` context slots), so no
+    scene is compiled to count features."""
     v = get_variant(cfg.variant)
     acts = action_spaces(v, sim_cfg)
     n_ped = len(pedestrian_features(v, sim_cfg.extent))
-    n_veh = len(vehicle_features(v, sim_cfg.extent))
+    n_veh = len(vehicle_features(v, sim_cfg.extent) + context_features(v, sim_cfg.extent, sim_cfg.context_k))
     return {
         PED: (gym.spaces.Box(0.0, 1.0, (n_ped,), np.float32), acts[PED]),
         VEH: (gym.spaces.Box(0.0, 1.0, (n_veh,), np.float32), acts[VEH]),

@@ -22,6 +22,7 @@ from data.canonical.checks import read_text
 from data.canonical.load import load_set, meta_path
 from data.derived.kde import PhysicalBounds, StartStateKDE
 from data.derived.pair_sim import speed_belief_sds
+from data.derived.segment_context import NoContextError, require_context
 from data.derived.start_extent import (
     SEGMENT_S,
     describe,
@@ -34,6 +35,7 @@ from pedmujoco.sim.batch import SimConfig
 from pedmujoco.sim.config import RIGHTS_OF_WAY
 from pedmujoco.world.extent import EXTENT_PRESETS, ScenarioExtent
 from pedmujoco.world.start_states import EmbeddedStartSampler, StartSampler
+from training.runfolder.context_starts import ContextStarts
 from training.runfolder.run_dir import RunError
 from training.settings.config import TrainConfig
 
@@ -43,6 +45,7 @@ class Site:
     sim_cfg: SimConfig
     sampler: StartSampler
     data_info: dict[str, Any] = field(default_factory=dict)
+    context: ContextStarts | None = None  # runs with context: the data segments episodes start from
 
 
 def parse_extent(text: str) -> ScenarioExtent | None:
@@ -99,6 +102,11 @@ def training_site(cfg: TrainConfig, resumed: ScenarioExtent | None = None) -> Si
         s = load_set(path)
     except ValueError as e:  # DataFormatError is a ValueError and names file/row/column
         raise RunError(f"--data {path}: not a valid canonical data set: {e}") from e
+    if cfg.context_k:
+        try:
+            require_context(s, f"a run with --context-k {cfg.context_k}", f"--data {path}")
+        except NoContextError as e:
+            raise RunError(str(e)) from e
     # Every 2 s segment start (t = 0, 2 s, 4 s, ...), the states fitting starts rollouts from
     # (docs/environment.md "Start states"); the extent is derived from the same states, and
     # evaluation's warning counts them too (data.derived.start_extent.start_states).
@@ -132,14 +140,17 @@ def training_site(cfg: TrainConfig, resumed: ScenarioExtent | None = None) -> Si
         print(f"note: --data {path}: constant in the data, held fixed (not in the KDE): {fixed}",
               file=sys.stderr)
     sim_cfg = _sim_config(extent, geometry=s.site, initial_belief=cfg.initial_belief,
-                          right_of_way=cfg.right_of_way, **speed_belief_sds(s))
+                          right_of_way=cfg.right_of_way, context_k=cfg.context_k, **speed_belief_sds(s))
     if abs(s.dt - sim_cfg.dt) > 1e-9:
         print(f"note: data set dt {s.dt} s differs from the control step {sim_cfg.dt} s; "
               "only its start states are used", file=sys.stderr)
     digest = hashlib.sha256(path.read_bytes()).hexdigest()
     meta_digest = hashlib.sha256(meta_path(path).read_bytes()).hexdigest()  # the site lives there
-    return Site(sim_cfg, kde, {"path": str(path.resolve()), "sha256": digest,
-                               "meta_sha256": meta_digest, "source": s.source,
-                               "pairs": len(s), "site": s.site.to_dict(),
-                               "extent": "given" if given is not None else "derived",
-                               "fixed_features": kde.fixed})
+    info = {"path": str(path.resolve()), "sha256": digest, "meta_sha256": meta_digest,
+            "source": s.source, "pairs": len(s), "site": s.site.to_dict(),
+            "extent": "given" if given is not None else "derived", "fixed_features": kde.fixed}
+    starts = None
+    if cfg.context_k:  # the segments' contexts live in meta.json's hash too (its context record)
+        starts = ContextStarts(s, cfg.context_share, sim_cfg.dt, sim_cfg.max_steps + 1)
+        info["context_segments"] = len(starts)
+    return Site(sim_cfg, kde, info, starts)

@@ -20,7 +20,10 @@ from stable_baselines3 import SAC
 
 from pedmujoco.envs.env import PED, VEH
 from pedmujoco.sim.batch import BatchSim, EpisodeDraws, draw_episode
+from pedmujoco.task.variants import Variant
+from pedmujoco.world.context import ContextReplay
 from training.runfolder.agents import Spaces
+from training.runfolder.context_starts import episode_start
 from training.runfolder.run_dir import AGENTS
 from training.runfolder.site import Site
 from training.sac.hr_targets import BCTargets
@@ -35,6 +38,7 @@ class Collection:
     """Episodes, acting and the batched step of the trainer (the loop state is the trainer's)."""
 
     cfg: TrainConfig
+    variant: Variant
     site: Site
     sim: BatchSim
     spaces: Spaces
@@ -52,23 +56,34 @@ class Collection:
     goal_step: dict[str, np.ndarray]
     recent: deque[dict[str, float]]
     window: list[dict[str, float]]
+    _eval_contexts: list[ContextReplay | None]
 
     # --- episodes ------------------------------------------------------------------
     def _draw(self, rng: np.random.Generator) -> EpisodeDraws:
+        """The draws of an episode started from the run's start states, without context."""
         return draw_episode(rng, self.site.sampler, self.site.sim_cfg.max_steps)
+
+    def _start(self, rng: np.random.Generator) -> tuple[EpisodeDraws, ContextReplay | None]:
+        """An episode's draws and context: ``_draw`` in a run without context, else a data
+        segment with its context or a KDE start (training.runfolder.context_starts)."""
+        return episode_start(rng, self.site.sampler, self.variant, self.site.sim_cfg.max_steps,
+                             self.site.context)
 
     def _reset_slot(self, i: int) -> None:
         seed = int(self.master.integers(2**63))
-        self.sim.reset_one(i, self._draw(np.random.default_rng(seed)))
+        self.sim.reset_one(i, *self._start(np.random.default_rng(seed)))
         for a in AGENTS:
             self.ret[a][i] = 0.0
             self.goal_step[a][i] = -1
 
     def _make_eval_draws(self) -> list[EpisodeDraws]:
-        """Fixed start states for every evaluation, from a stream no training episode uses."""
+        """Fixed start states for every evaluation, from a stream no training episode uses (in
+        a run with context, started as the training episodes are: ``_eval_contexts``)."""
         rng = np.random.default_rng([self.cfg.seed, 2])
-        return [self._draw(np.random.default_rng(int(rng.integers(2**63))))
-                for _ in range(self.cfg.eval_episodes)]
+        starts = [self._start(np.random.default_rng(int(rng.integers(2**63))))
+                  for _ in range(self.cfg.eval_episodes)]
+        self._eval_contexts = [c for _, c in starts]
+        return [d for d, _ in starts]
 
     # --- acting --------------------------------------------------------------------
     def _scaled_actions(self, agent: str, obs: np.ndarray, deterministic: bool) -> np.ndarray:
@@ -140,6 +155,7 @@ class Collection:
             "ped_return": float(self.ret[PED][i]), "veh_return": float(self.ret[VEH][i]),
             "success": float(gp >= 0 and gv >= 0 and not s.collided[i]),
             "collision": float(s.collided[i]),
+            **({} if s.context is None else {"context_collision": float(s.context.collided[i])}),
             "ped_first": float(gp >= 0 and (gv < 0 or gp < gv)),
             "veh_first": float(gv >= 0 and (gp < 0 or gv < gp)),
         }

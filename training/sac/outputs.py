@@ -20,6 +20,13 @@ PROGRESS_FIELDS = ("env_steps", "wall_s", "cpu_s", "episodes", "grad_steps", "pe
                    "success_rate", "collision_rate", "ped_first", "veh_first", "window_episodes")
 EVAL_FIELDS = ("env_steps", "wall_s", "cpu_s", "grad_steps", "success_rate", "collision_rate",
                "ped_goal_rate", "veh_goal_rate", "ped_return", "veh_return", "ped_first", "veh_first")
+CONTEXT_FIELDS = ("context_collision_rate",)
+"""The columns progress.csv and eval.csv add in runs with context (episodes ended by the vehicle
+hitting a replayed road user); a run without context writes the columns of before."""
+
+
+def with_context(fields_: Sequence[str], context: bool) -> tuple[str, ...]:
+    return (*fields_, *CONTEXT_FIELDS) if context else tuple(fields_)
 
 
 def write_csv(path: Path, fields_: Sequence[str], rows: list[dict[str, Any]]) -> None:

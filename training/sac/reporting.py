@@ -26,7 +26,7 @@ from training.runfolder.run_dir import AGENTS
 from training.sac.collect import Collection
 from training.sac.evaluation import evaluate_policy_batch
 from training.sac.learner_process import ProcessLearner
-from training.sac.outputs import EVAL_FIELDS, PROGRESS_FIELDS, plot_reward_curve, write_csv
+from training.sac.outputs import EVAL_FIELDS, PROGRESS_FIELDS, plot_reward_curve, with_context, write_csv
 
 
 class Reporting(Collection):
@@ -44,6 +44,10 @@ class Reporting(Collection):
     _c_start: float
 
     # --- models --------------------------------------------------------------------
+    def _fields(self, base: tuple[str, ...]) -> tuple[str, ...]:
+        """A table's columns: those of before, and in runs with context the context's."""
+        return with_context(base, self.sim.context is not None)
+
     def grad_steps(self) -> int:
         return int(self.models[PED]._n_updates)
 
@@ -52,11 +56,12 @@ class Reporting(Collection):
         """Deterministic actions on the fixed evaluation start states, all at once."""
         t0 = time.perf_counter()
         row = evaluate_policy_batch(self.eval_sim, self._eval_draws,
-                                    lambda a, o: self._physical(a, self._scaled_actions(a, o, True)))
+                                    lambda a, o: self._physical(a, self._scaled_actions(a, o, True)),
+                                    self._eval_contexts)
         row.update(env_steps=self.env_steps, wall_s=self.wall_now(), cpu_s=self.cpu_now(),
                    grad_steps=self.grad_steps())
         self.eval_rows.append(row)
-        write_csv(self.out / "eval.csv", EVAL_FIELDS, self.eval_rows)
+        write_csv(self.out / "eval.csv", self._fields(EVAL_FIELDS), self.eval_rows)
         self.tb.log_eval(self.models, row, self.env_steps)
         self.timers.add("evaluate", time.perf_counter() - t0)
         return row
@@ -93,14 +98,16 @@ class Reporting(Collection):
                "veh_return": mean("veh_return"), "success_rate": mean("success"),
                "collision_rate": mean("collision"), "ped_first": mean("ped_first"),
                "veh_first": mean("veh_first"), "window_episodes": len(self.window)}
+        if self.sim.context is not None:
+            row["context_collision_rate"] = mean("context_collision")
         self.progress_rows.append(row)
         self.window = []
         self.tb.log(self.models, row, self.env_steps)
-        write_csv(self.out / "progress.csv", PROGRESS_FIELDS, self.progress_rows)
+        write_csv(self.out / "progress.csv", self._fields(PROGRESS_FIELDS), self.progress_rows)
 
     def write_outputs(self) -> None:
-        write_csv(self.out / "progress.csv", PROGRESS_FIELDS, self.progress_rows)
-        write_csv(self.out / "eval.csv", EVAL_FIELDS, self.eval_rows)
+        write_csv(self.out / "progress.csv", self._fields(PROGRESS_FIELDS), self.progress_rows)
+        write_csv(self.out / "eval.csv", self._fields(EVAL_FIELDS), self.eval_rows)
         plot_reward_curve(self.out / "reward_curve.png", self.progress_rows, self.eval_rows,
                           title=f"{self.cfg.variant}, seed {self.cfg.seed}")
         for a in AGENTS:

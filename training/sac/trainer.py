@@ -33,6 +33,7 @@ from tqdm import tqdm
 
 from pedmujoco.envs.env import PED, VEH
 from pedmujoco.sim.batch import BatchSim
+from pedmujoco.sim.context import context_slots
 from pedmujoco.task.variants import get_variant
 from pedmujoco.world.scene import CrossingScene
 from training.runfolder.agents import agent_spaces, make_model
@@ -59,7 +60,8 @@ class Trainer(Reporting):
         self.variant = get_variant(cfg.variant)
         torch.set_num_threads(cfg.torch_threads)
         sc = site.sim_cfg
-        self.scene = CrossingScene(sc.geometry, sc.dims)
+        self.scene = CrossingScene(sc.geometry, sc.dims, context_slots=context_slots(sc))  # runs with
+        # context: the replayed bodies the vehicle can hit (none without, the scene of before)
         self.sim = BatchSim(cfg.n_envs, self.variant, sc, self.scene)
         self.spaces = agent_spaces(cfg, sc)
         self.timers = Timers()
