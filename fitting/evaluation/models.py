@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from data.derived.pair_sim import sim_config_for
+from data.derived.segment_context import NoContextError, require_context
 from data.derived.start_extent import extent_warning
 from pedmujoco.envs.policy import JointPolicy
 from pedmujoco.humans.params import Population
@@ -65,6 +66,13 @@ def load_policy(name: str, spec: str, data: Any) -> JointPolicy | None:
                                  config=sim_config_for(data, float(data.dt), 1))
     except (OSError, KeyError, ValueError) as e:  # RunError is a ValueError
         raise EvaluationError(f"model {name}: {e}") from e
+    k = getattr(getattr(policy, "sim_config", None), "context_k", 0)
+    if k:  # a run with context rolls each pair out with its own context: the data must have it
+        try:
+            require_context(data, f"model {name} ({spec}, context_k {k})",
+                            f"the data set (source {data.source!r}, {len(data.pairs)} pairs)")
+        except NoContextError as e:
+            raise EvaluationError(str(e)) from e
     ext_warn = policy_extent_warning(policy, data, f"model {name}")  # evaluation and fitting
     if ext_warn:
         print(ext_warn, file=sys.stderr)

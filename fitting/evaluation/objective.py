@@ -11,6 +11,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any, NamedTuple
 
 from data.derived.pair_sim import sim_config_for
+from data.derived.segment_context import require_context, segment_contexts
 from fitting.evaluation.rollout import check_dt, rollout, split_segments
 from fitting.evaluation.rollout_record import Rollouts
 from fitting.measures.features import FEATURES, compute_features, states_from_pairs
@@ -66,6 +67,10 @@ class Objective:
         dt = check_dt(policy, self.segments)
         self.config = config or sim_config_for(data, dt, max(s.n_steps for s in self.segments),
                                               policy=policy)
+        self.contexts = None  # runs with context: each segment's own, made once
+        if self.config.context_k:
+            require_context(data, f"the run (context_k {self.config.context_k})", "the fitting data set")
+            self.contexts = segment_contexts(data, self.segments, dt, self.config.max_steps + 1)
         self.real_states = states_from_pairs(self.segments)
         self.real_features = compute_features(self.real_states)
         self.reference = RealReference.fit(self.real_features, tuple(features or FEATURES))
@@ -78,7 +83,7 @@ class Objective:
             population = Population.from_flat(population)
 
         r = rollout(self.policy, self.variant, population, self.segments, self.repeats, self.seed,
-                    config=self.config, deterministic=self.deterministic)
+                    config=self.config, deterministic=self.deterministic, contexts=self.contexts)
         model = compute_features(r.states)
         if self.kind in ("nll", "bounded"):
             per = feature_nll(self.reference, model, r.segment, len(self.segments),

@@ -54,7 +54,9 @@ def score(r: Rollouts, ref: RealReference, real_features: dict[str, np.ndarray],
                     "features": rev},
         "details": {"ADE_ped": d.ade_ped, "ADE_veh": d.ade_veh, "FDE_ped": d.fde_ped,
                     "FDE_veh": d.fde_veh, "collision_share": float(np.mean(r.collided)),
-                    "rollouts": r.n},
+                    "rollouts": r.n,
+                    **({} if r.context_collided is None  # runs with context: hits of replayed road users
+                       else {"context_collision_share": float(np.mean(r.context_collided))})},
         "_features": feats,
     }
 
@@ -97,6 +99,9 @@ def table_markdown(models: dict[str, dict[str, Any]], real_outcomes: dict[str, f
         lines.append(f"| {o} | {real} | " + " | ".join(_fmt(models[n]['outcomes'][o]) for n in names) + " |")
     lines.append("| collision | 0.00 | " + " | ".join(
         _fmt(models[n]["details"]["collision_share"]) for n in names) + " |")
+    if any("context_collision_share" in models[n]["details"] for n in names):
+        lines.append("| context collision | 0.00 | " + " | ".join(
+            _fmt(models[n]["details"].get("context_collision_share", float("nan"))) for n in names) + " |")
     lines += ["", "Rule (fitting/measures/outcomes.py `classify_outcomes`): "
               "who first passes the conflict point "
               "(pedestrian y = 0, vehicle centre x = 0); the vehicle yielded if its speed fell to "
@@ -157,8 +162,8 @@ def evaluate(data: Any, specs: list[ModelSpec], out: Path, repeats: int = 5, see
                     base = dataclasses.replace(base, initial_belief=initial_belief)
                 cfg = sim_config_for(data, float(m.policy.dt), max(g.n_steps for g in segs), base,
                                      policy=m.policy)
-                r = rollout(m.policy, variant, pop, segs, repeats, seed, config=cfg,
-                            deterministic=deterministic)
+                r = rollout(m.policy, variant, pop, segs, repeats, seed, config=cfg, data=data,
+                            deterministic=deterministic)  # data: each pair's own context (runs with it)
             except ValueError as e:
                 raise EvaluationError(f"model {m.name}: {e}") from e
         s = score(r, ref, real_features, real_classes)

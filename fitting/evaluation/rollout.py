@@ -53,6 +53,7 @@ from typing import Any
 import numpy as np
 
 from data.derived.pair_sim import sim_config_for
+from data.derived.segment_context import require_context, segment_contexts
 from data.derived.splits import Segment, whole_pairs
 from data.derived.splits import segments as data_segments
 from fitting.evaluation.continuation import continue_at_constant_velocity
@@ -61,9 +62,12 @@ from fitting.evaluation.rollout_seeds import episode_seeds, episode_streams, see
 from fitting.measures.features import States, states_from_pairs
 from pedmujoco.envs.policy import JointPolicy
 from pedmujoco.humans.params import Population
-from pedmujoco.sim.batch import BatchSim, SimConfig
+from pedmujoco.sim.batch import BatchSim, SimConfig, draw_episode
 from pedmujoco.sim.batch_reset import reset_many
+from pedmujoco.sim.context import context_noise_count
 from pedmujoco.task.variants import Variant, get_variant
+from pedmujoco.world.context import ContextReplay
+from pedmujoco.world.start_states import EmbeddedStartSampler
 
 _DT_TOL = 1e-9  # s
 
@@ -106,6 +110,7 @@ def rollout(
     data: Any = None,
     deterministic: bool = False,
     continue_after_goal: bool = True,
+    contexts: Sequence[ContextReplay | None] | None = None,
 ) -> Rollouts:
     """Simulate ``repeats`` rollouts of every segment in lockstep; see the module doc.
 
@@ -114,8 +119,11 @@ def rollout(
         population: the fixed (mu, sigma) every rollout draws its individuals from.
         segments: from :func:`full_segments` or :func:`split_segments`.
         config: simulation settings; default = SimConfig at ``data.site`` and the policy's dt.
-        data: the InteractionSet (for its site) when ``config`` is not given.
+        data: the InteractionSet (for its site) when ``config`` is not given; in a run with
+            context (``config.context_k > 0``) also where each segment's own context comes from.
         deterministic: passed to ``policy.act``; False samples the policy, as the paper does.
+        contexts: one replay per segment (``data.derived.segment_context.segment_contexts``),
+            made from ``data`` when not given; only in runs with context.
     """
     v = get_variant(variant)
     pv = get_variant(policy.variant)
@@ -135,6 +143,7 @@ def rollout(
         raise ValueError(f"config max_time {cfg.max_time} s is shorter than the longest segment "
                          f"({horizon * dt:.2f} s)")
 
+    contexts = _segment_contexts(cfg, segments, contexts, data)
     m = len(segments) * repeats
     seg_idx = np.repeat(np.arange(len(segments)), repeats)
     rep_idx = np.tile(np.arange(repeats), len(segments))
@@ -152,7 +161,19 @@ def rollout(
     for i, d in enumerate(episodes):
         key = (segments[seg_idx[i]].pair_id, int(rep_idx[i]))
         draws.append(d._replace(individual=individual.setdefault(key, d.individual)))
-    reset_many(sim, np.arange(m), draws)  # = reset_one for each, bit for bit, in one call
+    ep_contexts = None
+    if contexts is not None:  # each rollout replays its own segment's context
+        ep_contexts = [contexts[k] for k in seg_idx.tolist()]
+        for i, c in enumerate(ep_contexts):
+            n_peds = context_noise_count(v, c)
+            if n_peds:  # its noise comes after every other draw: draw_episode, the same draws before it
+                d = draw_episode(np.random.default_rng(int(seeds[i])), EmbeddedStartSampler(), cfg.max_steps,
+                                 population=population, start=starts[i], n_context_peds=n_peds)
+                draws[i] = d._replace(individual=draws[i].individual)
+    if ep_contexts is None:
+        reset_many(sim, np.arange(m), draws)  # = reset_one for each, bit for bit, in one call
+    else:
+        reset_many(sim, np.arange(m), draws, ep_contexts)
 
     t = horizon + 1
     rec = {k: np.empty((m, t)) for k in ("ped_x", "ped_y", "ped_speed", "ped_heading", "veh_x", "veh_y",
@@ -183,8 +204,10 @@ def rollout(
             record(k)
 
     collided = sim.collided.copy()
-    if continue_after_goal:
-        frozen = np.broadcast_to(collided[:, None], (m, t))
+    context_collided = None if sim.context is None else sim.context.collided.copy()
+    if continue_after_goal:  # a collision, with the pedestrian or a context body, freezes both
+        hit = collided if context_collided is None else collided | context_collided
+        frozen = np.broadcast_to(hit[:, None], (m, t))
         continue_at_constant_velocity(rec["ped_x"], rec["ped_y"], rec["ped_speed"], rec["ped_heading"],
                                        ped_live, frozen, dt)
         continue_at_constant_velocity(rec["veh_x"], rec["veh_y"], rec["veh_speed"], None,
@@ -196,7 +219,29 @@ def rollout(
     states = States(dt, length, rec["ped_x"], rec["ped_y"], rec["ped_speed"], rec["ped_heading"],
                     rec["veh_x"], rec["veh_y"], rec["veh_speed"])
     return Rollouts(states, seg_idx, rep_idx, list(segments), rec["gaze"], rec["veh_target"],
-                    rec["veh_accel"], ped_live & ~pad, veh_live & ~pad, collided, seeds, population, v.name)
+                    rec["veh_accel"], ped_live & ~pad, veh_live & ~pad, collided, seeds, population, v.name,
+                    context_collided)
+
+
+Replays = Sequence[ContextReplay | None]
+
+
+def _segment_contexts(cfg: SimConfig, segments: Sequence[Segment], contexts: Replays | None,
+                      data: Any) -> list[ContextReplay | None] | None:
+    """The segments' contexts in a run with context (given, or made from ``data``); None without."""
+    if not cfg.context_k:
+        if contexts is not None:
+            raise ValueError("rollout: contexts given to a run without context (SimConfig.context_k 0)")
+        return None
+    if contexts is None:
+        if data is None:
+            raise ValueError(f"rollout: a run with context (context_k {cfg.context_k}) needs the "
+                             "segments' contexts (contexts=, or data= with context tracks)")
+        require_context(data, f"a run with context_k {cfg.context_k}", "rollout: the data set")
+        contexts = segment_contexts(data, segments, cfg.dt, cfg.max_steps + 1)
+    if len(contexts) != len(segments):
+        raise ValueError(f"rollout: {len(contexts)} contexts for {len(segments)} segments")
+    return list(contexts)
 
 
 def replay(segments: Sequence[Segment], repeats: int = 5) -> Rollouts:

@@ -33,6 +33,8 @@ class Rollouts:
     seeds: np.ndarray  # (M,) episode seeds (replay: -1)
     population: Population | None
     variant: str
+    context_collided: np.ndarray | None = None  # (M,) bool: the vehicle hit a replayed road user
+    # (runs with context only; None without)
 
     @property
     def n(self) -> int:
