@@ -10,6 +10,8 @@ API (stable; ``fitting/fit.py`` builds on it)
 - ``rollout(policy, variant, population, segments, repeats=5, seed=0, ...) -> Rollouts``:
   simulate ``repeats`` rollouts per segment with the population fixed, all in one
   :class:`pedmujoco.sim.batch.BatchSim`, with one batched ``policy.act`` per step.
+  A run with context (``context_k > 0``) replays each segment's own context road users
+  (``contexts=``, or made from ``data``; ``Rollouts.context_collided``).
 - ``replay(segments, repeats)``: the real data as if it were a model (ADE = FDE = 0).
 - ``fitting.evaluation.objective.Objective(policy, data, repeats=5, seed=0, seg_s=2.0)``:
   ``objective(population)``

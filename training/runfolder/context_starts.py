@@ -9,13 +9,16 @@ without context never reaches. The order, per episode generator ``rng``:
 1. runs without context (``context_k`` 0): ``draw_episode(rng, sampler, n_steps)``, the draws
    of before, nothing else;
 2. runs with context: ``u = rng.random()``; ``u < share`` starts from a data segment;
-3. a segment start: ``k = rng.integers(len(segments))``, the segment (uniform over every
-   2 s segment start of every pair, the states the KDE is fitted to), then
+3. a segment start: ``k = rng.integers(len(segments))``, the segment (uniform over the 2 s
+   segment starts of every pair the KDE could sample, ``keep``: not those with the
+   pedestrian already past the lane centre or outside the action ranges), then
    ``draw_episode(rng, sampler, n_steps, start=segment's start, n_context_peds=...)``, whose
    context noise comes last as ever; a KDE start: ``draw_episode(rng, sampler, n_steps)``.
 """
 
 from __future__ import annotations
+
+from collections.abc import Callable
 
 import numpy as np
 
@@ -27,7 +30,7 @@ from pedmujoco.sim.config import EpisodeDraws, draw_episode
 from pedmujoco.sim.context import context_noise_count
 from pedmujoco.task.variants import Variant
 from pedmujoco.world.context import ContextReplay
-from pedmujoco.world.start_states import StartSampler
+from pedmujoco.world.start_states import StartSampler, StartState
 
 
 class ContextStarts:
@@ -36,10 +39,15 @@ class ContextStarts:
     Replays are made on first use and kept (a DUT segment's replay of 61 steps and ~60
     tracks is about 150 kB; the 267 segments of DUT's 89 pairs at most 40 MB)."""
 
-    def __init__(self, data: InteractionSet, share: float, dt: float, n_steps: int) -> None:
+    def __init__(self, data: InteractionSet, share: float, dt: float, n_steps: int,
+                 keep: Callable[[StartState], bool] | None = None) -> None:
         self.share = float(share)
         self.dt, self.n_steps = float(dt), int(n_steps)
-        self.segments = segments(data, SEGMENT_S)
+        every = segments(data, SEGMENT_S)
+        self.segments = [s for s in every if keep is None or keep(s.start_state())]
+        self.dropped = len(every) - len(self.segments)  # starts the KDE never samples either
+        if not self.segments:
+            raise ValueError(f"none of the {len(every)} segment starts is a start state training samples")
         self._pairs = {p.pair_id: p for p in data.pairs}
         self._replays: dict[int, ContextReplay] = {}
 

@@ -151,6 +151,11 @@ def training_site(cfg: TrainConfig, resumed: ScenarioExtent | None = None) -> Si
             "extent": "given" if given is not None else "derived", "fixed_features": kde.fixed}
     starts = None
     if cfg.context_k:  # the segments' contexts live in meta.json's hash too (its context record)
-        starts = ContextStarts(s, cfg.context_share, sim_cfg.dt, sim_cfg.max_steps + 1)
+        try:  # from the segment starts the KDE could sample (not a pedestrian already across)
+            starts = ContextStarts(s, cfg.context_share, sim_cfg.dt, sim_cfg.max_steps + 1,
+                                   keep=PhysicalBounds.from_extent(extent).valid)
+        except ValueError as e:
+            raise RunError(f"--data {path}: no segment to start an episode with context from: {e}") from e
         info["context_segments"] = len(starts)
+        info["context_segments_dropped"] = starts.dropped
     return Site(sim_cfg, kde, info, starts)
