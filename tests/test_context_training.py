@@ -227,3 +227,28 @@ def test_a_resumed_run_with_context_is_the_uninterrupted_one(tmp_path: Path, v2:
     resume_run(part, {"steps": 192}).run()
     for x, y in zip(_weights(whole), _weights(part), strict=True):
         np.testing.assert_array_equal(x, y)
+
+
+def test_reserving_the_context_storage_changes_no_rollout(context_run: Path,
+                                                          monkeypatch: pytest.MonkeyPatch) -> None:
+    """rollout reserves the largest replay's storage at once; grown per episode instead, the
+    rollouts are the same to the bit."""
+    from pedmujoco.sim.context import ContextBank
+
+    pairs = []
+    for k, p in enumerate(_pairs()):  # 0, 1 or 2 more pedestrians standing on the pavement
+        c = p.context
+        n, extra = len(p.t), k % 3
+        ids = np.r_[c.track_id, np.repeat(600 + np.arange(extra), n)]
+        more = lambda a, v, m=extra * n: np.r_[a, np.full(m, v)]  # noqa: E731
+        pairs.append(dataclasses.replace(p, context=ContextTracks(
+            ids, more(c.kind, KIND_PED), np.r_[c.t, np.tile(c.t, extra)], more(c.x, 3.0), more(c.y, -6.0),
+            more(c.speed, 0.0), more(c.heading, 0.0))))
+    pol, data = load_run(context_run), make_set(pairs, "synthetic", 0.1)
+    segs = full_segments(data)
+    a = rollout(pol, "VMC", Population.midpoint(), segs, repeats=2, seed=4, data=data)
+    monkeypatch.setattr(ContextBank, "reserve", lambda self, m, mp: None)
+    b = rollout(pol, "VMC", Population.midpoint(), segs, repeats=2, seed=4, data=data)
+    for name in ("ped_x", "ped_y", "veh_x", "veh_speed"):
+        np.testing.assert_array_equal(getattr(a.states, name), getattr(b.states, name))
+    np.testing.assert_array_equal(a.context_collided, b.context_collided)

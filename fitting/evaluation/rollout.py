@@ -175,6 +175,9 @@ def rollout(
     if ep_contexts is None:
         reset_many(sim, np.arange(m), draws)  # = reset_one for each, bit for bit, in one call
     else:
+        if sim.context is not None:  # the storage of the largest replay once, not grown per episode
+            sim.context.reserve(max(c.n_tracks for c in ep_contexts if c is not None),
+                                max(c.n_peds for c in ep_contexts if c is not None))
         reset_many(sim, np.arange(m), draws, ep_contexts)
 
     t = horizon + 1

@@ -125,6 +125,12 @@ class ContextBank:
             self.belief = belief
         self.m, self.mp = m, mp
 
+    def reserve(self, m: int, mp: int) -> None:
+        """Storage for at least ``m`` tracks, ``mp`` of them pedestrians, at once (a batch of many
+        replays grown to each larger one in turn copies its arrays every time)."""
+        if m > self.m or mp > self.mp:
+            self._allocate(max(m, self.m), max(mp, self.mp))
+
     # --- reset ---------------------------------------------------------------------
     def load(self, i: int, replay: ContextReplay | None, d: EpisodeDraws, veh_x: float, veh_y: float,
              nu_veh: float) -> None:
