@@ -252,3 +252,16 @@ def test_reserving_the_context_storage_changes_no_rollout(context_run: Path,
     for name in ("ped_x", "ped_y", "veh_x", "veh_speed"):
         np.testing.assert_array_equal(getattr(a.states, name), getattr(b.states, name))
     np.testing.assert_array_equal(a.context_collided, b.context_collided)
+
+
+def test_a_run_with_context_refuses_a_scene_without_context_bodies() -> None:
+    """The trap the trainer fell into: a scene built without the context bodies would let the
+    vehicle drive through every replayed road user; the bank refuses it."""
+    import dataclasses as dc
+
+    from pedmujoco.sim.batch import SimConfig
+    from pedmujoco.world.scene import CrossingScene
+
+    cfg = dc.replace(SimConfig(), context_k=2)
+    with pytest.raises(ValueError, match="needs a scene with context bodies"):
+        BatchSim(1, get_variant("VMC"), cfg, CrossingScene(cfg.geometry, cfg.dims))

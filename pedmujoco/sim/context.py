@@ -87,6 +87,8 @@ class ContextBank:
     belief: BatchKalman  # (N * Mp * 2) one-axis beliefs, x and y of each track (Kalman variants)
 
     def __init__(self, n: int, variant: Variant, cfg: SimConfig, scene: CrossingScene) -> None:
+        if scene.context_slots < 1:  # else nothing would ever collide with the replayed bodies
+            raise ValueError("a run with context needs a scene with context bodies (context_slots(cfg))")
         self.n, self.k, self.variant, self.cfg, self.scene = n, cfg.context_k, variant, cfg, scene
         self.n_steps = cfg.max_steps + 1
         self.slot_features: list[Feature] = context_slot_features(variant, cfg.extent, 1)
@@ -126,8 +128,7 @@ class ContextBank:
         self.m, self.mp = m, mp
 
     def reserve(self, m: int, mp: int) -> None:
-        """Storage for at least ``m`` tracks, ``mp`` of them pedestrians, at once (a batch of many
-        replays grown to each larger one in turn copies its arrays every time)."""
+        """Storage for ``m`` tracks, ``mp`` of them pedestrians, at once (not grown replay by replay)."""
         if m > self.m or mp > self.mp:
             self._allocate(max(m, self.m), max(mp, self.mp))
 
