@@ -265,3 +265,24 @@ def test_a_run_with_context_refuses_a_scene_without_context_bodies() -> None:
     cfg = dc.replace(SimConfig(), context_k=2)
     with pytest.raises(ValueError, match="needs a scene with context bodies"):
         BatchSim(1, get_variant("VMC"), cfg, CrossingScene(cfg.geometry, cfg.dims))
+
+
+def test_the_export_of_a_run_with_context_takes_the_drivers_context_slots(context_run: Path,
+                                                                        tmp_path: Path) -> None:
+    """The exported driver reads its K slots too and acts as the loaded run does."""
+    import warnings
+
+    from training.export import export_run
+
+    out = export_run(context_run, tmp_path / "exported")
+    side = json.loads((out / "vehicle.json").read_text())
+    names = [f["name"] for f in side["observation"]]
+    assert names[-1].startswith("ctx2_") and {f["kind"] for f in side["observation"]
+                                               if f["name"].startswith("ctx")} == {"context"}
+    pol = load_run(context_run)
+    obs = np.random.default_rng(0).uniform(0, 1, (16, len(names))).astype(np.float32)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        got = torch.jit.load(str(out / "vehicle.pt"))(torch.from_numpy(obs)).detach().numpy()
+    want = pol.act(np.zeros((16, len(pol.features("pedestrian"))), np.float32), obs)[1]
+    np.testing.assert_allclose(got, want, atol=1e-5, rtol=0)

@@ -46,7 +46,7 @@ from torch import nn
 
 from pedmujoco.envs.env import PED, VEH, action_spaces
 from pedmujoco.humans.params import ALL_PARAM_NAMES, PARAM_RANGES, Population
-from pedmujoco.task.observations import Feature, pedestrian_features, vehicle_features
+from pedmujoco.task.observations import Feature
 from pedmujoco.task.scoring import scoring_population
 from pedmujoco.task.variants import Variant, get_variant
 from pedmujoco.tools.atomic import current_umask
@@ -136,6 +136,8 @@ def feature_kind(name: str) -> str:
         return "parameter"  # this agent's own non-policy parameter, constant over an episode
     if name.startswith(("mu_", "sigma_")):
         return "population"  # the other agent's population (mu, sigma), constant
+    if name.startswith("ctx"):
+        return "context"  # a listed context pedestrian (runs with context): 0 where the slot is empty
     if name.endswith(("_est", "_var")):
         return "belief"  # perceived state of the other agent (mean or variance)
     if name == "t":
@@ -156,8 +158,7 @@ def feature_default(name: str, population: Population) -> float | None:
 
 def sidecar(agent: str, variant: Variant, policy: SACJointPolicy, population: Population,
             population_source: str, files: dict[str, str], zip_sha256: str) -> dict[str, Any]:
-    ext = policy.sim_config.extent  # the run's observation ranges
-    feats = pedestrian_features(variant, ext) if agent == PED else vehicle_features(variant, ext)
+    feats = policy.features(agent)  # the run's observation ranges (the driver's context slots too)
     space = action_spaces(variant, policy.sim_config)[agent]
     actions = ACTIONS[agent][: int(space.shape[0])]
     cfg = policy.config
@@ -254,8 +255,7 @@ def export_run(run_dir: str | Path, out: str | Path, population: Population | No
 def _write_agent(folder: Path, agent: str, policy: SACJointPolicy, population: Population,
                  source: str) -> None:
     v = policy.variant
-    ext = policy.sim_config.extent  # the run's observation ranges
-    feats = pedestrian_features(v, ext) if agent == PED else vehicle_features(v, ext)
+    feats = policy.features(agent)  # the run's observation ranges (the driver's context slots too)
     module = physical_actor(policy.models[agent], feats)
     files = {"torchscript": f"{agent}.pt", "torch_export": f"{agent}.pt2", "sidecar": f"{agent}.json"}
     with warnings.catch_warnings():  # torch 2.13 deprecates TorchScript; we write both formats

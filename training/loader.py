@@ -18,7 +18,7 @@ from stable_baselines3 import SAC
 from pedmujoco.envs.env import PED, VEH
 from pedmujoco.envs.policy import ConstantPolicy, JointPolicy, RandomPolicy
 from pedmujoco.sim.batch import SimConfig
-from pedmujoco.task.observations import context_features, pedestrian_features, vehicle_features
+from pedmujoco.task.observations import Feature, context_features, pedestrian_features, vehicle_features
 from pedmujoco.task.variants import Variant, get_variant
 from training.bc.folder import is_bc_dir, load_bc
 from training.runfolder.run_dir import CHECKPOINT, RunError, read_run_config, sim_config_from_run
@@ -30,6 +30,14 @@ def _width(space: gym.spaces.Space) -> int:
     if not shape:
         raise ValueError(f"expected a 1-D Box space, got {space}")
     return int(shape[0])
+
+def run_features(agent: str, variant: Variant, sim_cfg: SimConfig) -> list[Feature]:
+    """The observation table of ``agent`` in a run simulated in ``sim_cfg``."""
+    ext = sim_cfg.extent
+    if agent == PED:
+        return pedestrian_features(variant, ext)
+    return vehicle_features(variant, ext) + context_features(variant, ext, sim_cfg.context_k)
+
 
 class SACJointPolicy:
     """Both SB3 SAC actors of one run, behind the ``pedmujoco.envs.policy.JointPolicy`` protocol."""
@@ -47,6 +55,11 @@ class SACJointPolicy:
     def geometry(self):  # type: ignore[no-untyped-def]
         """The site the policies were trained on (a data set's, or the default)."""
         return self.sim_config.geometry
+
+    def features(self, agent: str) -> list[Feature]:
+        """``agent``'s observation table in this run: at its extent, the driver's with its
+        ``context_k`` context slots (what ``BatchSim`` normalises with)."""
+        return run_features(agent, self.variant, self.sim_config)
 
     def _act(self, agent: str, obs: np.ndarray, deterministic: bool) -> np.ndarray:
         m = self.models[agent]
@@ -88,9 +101,7 @@ def load_run(run_dir: str | Path, variant: str | Variant | None = None,
     sim_cfg = sim_config_from_run(d, str(run_dir / "config.json"))
     folder = run_dir / CHECKPOINT if checkpoint else run_dir
     models = {}
-    expected = {PED: len(pedestrian_features(run_variant)),
-                VEH: len(vehicle_features(run_variant) + context_features(run_variant, sim_cfg.extent,
-                                                                          sim_cfg.context_k))}
+    expected = {a: len(run_features(a, run_variant, sim_cfg)) for a in (PED, VEH)}
     for agent in (PED, VEH):
         path = folder / f"{agent}.zip"
         if not path.is_file():
