@@ -121,6 +121,32 @@ def test_a_parked_context_vehicle_in_the_lane_is_hit() -> None:
     assert infos[-1].veh_terms["collision"][0] == CFG.reward.collision
 
 
+def crossing_through(x: float) -> ContextReplay:
+    """A context pedestrian walking across the lane at 1 m/s along ``x`` (m), from y = -3 m."""
+    t = np.arange(T) * CFG.dt
+    pos = np.stack([np.full(T, x), -3.0 + t], axis=1)[:, None, :]
+    return ContextReplay.make([KIND_PED], pos, CFG.dt, np.ones((T, 1), dtype=bool))
+
+
+@pytest.mark.parametrize("speed, path_x, hit", [(0.0, 3.5, False), (0.05, 3.5, False), (0.5, 3.5, True),
+                                                (0.5, 6.5, False)])
+def test_only_a_vehicle_driving_into_a_context_pedestrian_hits_it(speed: float, path_x: float,
+                                                                   hit: bool) -> None:
+    # The pedestrian walks across the lane through the body of a vehicle at x = 5 (front at
+    # 2.75 m), in its front half (x = 3.5) or its rear half (6.5): a vehicle that stands was
+    # walked into, one that creeps at 0.5 m/s hits it in front and is walked into behind.
+    start = StartState(ped_x=-15.0, ped_y=-6.0, ped_speed=0.0, ped_heading=0.0, veh_x=5.0, veh_speed=speed)
+    sim = BatchSim(1, get_variant("NC"), CFG)
+    ctx = crossing_through(path_x)
+    sim.reset_one(0, draw_episode(np.random.default_rng(0), EmbeddedStartSampler(), CFG.max_steps,
+                                  start=start, n_context_peds=ctx.n_peds), ctx)
+    ped_action = np.zeros((1, len(sim.action_bounds.ped_low)))
+    infos = [sim.step(ped_action, np.zeros((1, 1))) for _ in range(60) if not sim.ended[0]]
+    assert sim.context is not None and bool(sim.context.collided[0]) is hit
+    assert any(i.veh_terms["collision"][0] == CFG.reward.collision for i in infos) is hit
+    assert sim.veh.x[0] == pytest.approx(5.0 - speed * sim.t[0], abs=1e-6)  # it kept its speed
+
+
 def test_the_env_counts_a_context_collision_in_the_infos() -> None:
     env = CrossingEnv("NC", config=CFG)
     env.reset(seed=1, options={"start_state": START, "context": standing([(5.0, 0.0)])})

@@ -35,6 +35,11 @@ _MIN_SD = 1e-3  # m, the floor of pedmujoco.sim.perceive on the observation nois
 _BROADPHASE_MARGIN = 0.05  # m: the reach below is already a bound no contact lies beyond
 _FAR = 1e9  # m: the broad phase's position of a track that does not exist at a step
 CONTEXT_SLOTS = 8  # context bodies of each kind in the scene per mj_collision (more: more rounds)
+#: m/s: a vehicle slower than this stands. A replayed road user cannot react, so one that walks
+#: into a standing car, or into the rear half of a creeping one (the logged car was elsewhere),
+#: is no collision of the driver's: a hit is a moving vehicle's contact with a body ahead of its
+#: centre, the half it drives into (docs/environment.md "Context road users").
+REST_SPEED_MPS = 0.1
 
 
 def _layout(n: int, t: int, m: int, mp: int) -> dict[str, tuple[tuple[int, ...], type]]:
@@ -172,13 +177,16 @@ class ContextBank:
 
     # --- collisions ------------------------------------------------------------------
     def collide(self, steps: np.ndarray, veh: VehState, live: np.ndarray) -> np.ndarray:
-        """(N,) bool: MuJoCo finds the vehicle touching a context body at this step (``live``)."""
+        """(N,) bool: MuJoCo finds the vehicle touching a context body at this step (``live``),
+        while it moves (``REST_SPEED_MPS``), with the body's centre ahead of the vehicle's."""
         out = np.zeros(self.n, dtype=bool)
         veh_x, veh_y = veh.x, veh.y
         if not self.m:
             return out
+        live = live & (np.abs(veh.speed) >= REST_SPEED_MPS)
         x, y = self.x[self._rows, steps], self.y[self._rows, steps]  # (N, M) m, _FAR if absent
         near = (np.abs(x - veh_x[:, None]) < self.reach_x) & (np.abs(y - veh_y[:, None]) < self.reach_y)
+        near &= x < veh_x[:, None]  # ahead: the vehicle drives towards -x
         if not any_true(near):  # the common case: every body metres from the vehicle
             return out
         for i in np.flatnonzero(near.any(axis=1) & live):
