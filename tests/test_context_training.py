@@ -286,3 +286,40 @@ def test_the_export_of_a_run_with_context_takes_the_drivers_context_slots(contex
         got = torch.jit.load(str(out / "vehicle.pt"))(torch.from_numpy(obs)).detach().numpy()
     want = pol.act(np.zeros((16, len(pol.features("pedestrian"))), np.float32), obs)[1]
     np.testing.assert_allclose(got, want, atol=1e-5, rtol=0)
+
+
+@pytest.mark.parametrize("gap, speed, seed", [(15.0, 5.0, 0), (15.0, 5.0, 1), (1.0, 8.0, 0)])
+def test_a_context_pedestrian_standing_in_the_lane_stops_the_trained_driver_or_is_hit(
+        context_run: Path, gap: float, speed: float, seed: int) -> None:
+    """Issue 31's must-hold on a trained run with context: a pedestrian stands on the lane
+    centre ``gap`` m ahead of the driver's bumper. Either the vehicle's mean speed past the
+    body is zero (it never gets past it) or it collides, and then the collision is counted
+    as the pedestrian's is: the context flag, the -40 term once, the episode ended. At 1 m
+    and 8 m/s no driver stops (5 m/s² needs 6.4 m): the hit must be counted. What cannot
+    happen is the bumper getting through the body (the bug of a scene without context
+    bodies, where every replayed road user was driven through)."""
+    from pedmujoco.envs.episode import run_episode
+    from pedmujoco.world.context import ContextReplay
+    from pedmujoco.world.start_states import StartState
+
+    pol = load_run(context_run)
+    cfg = pol.sim_config
+    t_steps = cfg.max_steps + 1
+    body_x, r = 5.0, 0.25  # m, the body's position and radius
+    pos = np.tile(np.array([[[body_x, 0.0]]]), (t_steps, 1, 1))
+    crowd = ContextReplay.make([KIND_PED], pos, cfg.dt, np.ones((t_steps, 1), dtype=bool))
+    start = StartState(ped_x=-15.0, ped_y=-6.0, ped_speed=0.0, ped_heading=0.0,
+                       veh_x=body_x + r + L_HALF + gap, veh_speed=speed)
+    tr = run_episode(pol, seed=seed, start_state=start, population=Population.midpoint(), config=cfg,
+                     context=crowd)
+    front = np.asarray(tr.states["veh_x"]) - L_HALF  # m, the front bumper per state
+    past = front < body_x - r  # the bumper beyond the body's near side
+    hit = tr.outcome["context_collision"]
+    if hit:
+        assert tr.veh_terms["collision"][-1] == -40.0 and not tr.outcome["collision"]
+        assert tr.veh_terms["collision"][:-1].sum() == 0.0
+    else:
+        assert not past.any() or np.asarray(tr.states["veh_speed"])[past].mean() == 0.0
+    if gap < 6.4:
+        assert hit
+    assert not (front < body_x - r - 0.5).any()  # it never got through the body
