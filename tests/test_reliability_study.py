@@ -168,6 +168,64 @@ def test_truncated_task_json_and_table_json_are_named_and_run_again(smoke: Smoke
     assert not list((s / "tasks").glob("*.partial"))
 
 
+def test_a_finished_training_without_its_policies_is_named_and_runs_again(
+        smoke: SmokeStudy, finished: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A study folder copied back without a training's zip (seen after a machine's shutdown):
+    the plan names the file and counts the task as not finished; a run turns it back into an
+    unfinished task (``.partial``, whose training then starts afresh), not a fit that fails."""
+    from fitting.study import store as study_store
+
+    s = _copy(finished, tmp_path / "S")
+    train_id = next(p.name for p in sorted((s / "tasks").iterdir()) if p.name.startswith("train-"))
+    zip_file = s / "tasks" / train_id / "vehicle.zip"
+    zip_file.unlink()
+    assert main([*_argv(smoke, s), "--plan"]) == 0
+    out = capsys.readouterr()
+    assert f"{zip_file}: missing" in out.err and "1 still to run" in out.out, out
+    study_store.repair(s / "tasks", [train_id], write=True)
+    assert (s / "tasks" / f"{train_id}.partial" / "pedestrian.zip").is_file()
+    assert not (s / "tasks" / train_id).exists()
+
+
+def test_a_training_whose_checkpoints_lack_a_file_starts_again(data: Path, tmp_path: Path,
+                                                               monkeypatch: pytest.MonkeyPatch) -> None:
+    """Its checkpoint's state but not its buffers came back: every retry of the resume failed
+    naming the file; the study's task starts the run from step 0 instead (a note says so)."""
+    from fitting.study import store as study_store
+    from fitting.study import tasks as study_tasks
+    from fitting.study.profiles import profile_defaults
+    from training.runfolder.checkpoint import NoWholeCheckpoint
+
+    class Fake:
+        env_steps = 600
+
+        def run(self) -> str:
+            return "steps"
+
+        def grad_steps(self) -> int:
+            return 400
+
+    def resume_run(work: Path) -> Fake:
+        raise NoWholeCheckpoint(f"--resume {work}: no whole checkpoint (pedestrian_buffer.pkl: missing)")
+
+    started: list[list[str]] = []
+
+    def start_run(cfg: Any, work: Path) -> Fake:
+        started.append(sorted(p.name for p in work.iterdir()))
+        return Fake()
+
+    monkeypatch.setattr(study_tasks, "resume_run", resume_run)
+    monkeypatch.setattr(study_tasks, "start_run", start_run)
+    tasks = tmp_path / "tasks"
+    ck = tasks / "train-NC-s0.partial" / "checkpoint"
+    ck.mkdir(parents=True)
+    (ck / "state.pkl").write_bytes(b"state")
+    s = {"variant": "NC", "seed": 0, "data": str(data), "train": profile_defaults("smoke")["train"]}
+    doc = study_store.execute(str(tasks), "train-NC-s0", "train", s)
+    assert started == [[]]  # from an emptied folder
+    assert doc["result"]["resumed"] is False and doc["result"]["env_steps"] == 600
+
+
 def test_report_only_with_a_task_missing_names_it(smoke: SmokeStudy, finished: Path, tmp_path: Path,
                                                    capsys: pytest.CaptureFixture[str]) -> None:
     """``rm -rf S/tasks/evaluate-other-s0`` of a study marked done: the report is written

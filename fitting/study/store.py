@@ -28,6 +28,11 @@ PARTIAL = ".partial"
 #: went with it (issue 30, item 19).
 ATTEMPTS = ".attempts"
 OLD_ATTEMPTS = "attempts.txt"  # inside the .partial folder, before issue 30
+#: Files a finished task of a kind holds besides its JSON, which its dependants load: a study
+#: folder copied back after a machine's shutdown once came with finished trainings but without
+#: their policies' zips, and the fits on them would have failed hours later.
+OUTPUTS: dict[str, tuple[str, ...]] = {"train": ("pedestrian.zip", "vehicle.zip"),
+                                       "bc": ("bc_state.pt",)}
 
 
 def final_dir(tasks: Path, task_id: str) -> Path:
@@ -61,8 +66,9 @@ def finished(tasks: Path, task_id: str) -> dict[str, Any] | None:
 def damage(tasks: Path, task_id: str) -> list[str]:
     """What is wrong with a published task's folder: its ``task.json`` or any other JSON
     file in it (a result, a table, scores: what the report and the dependants read) that
-    does not parse, each named with its path. Empty when the task is whole or was never
-    published. A truncated JSON object never parses, so a cut-off file is always found."""
+    does not parse, or a file of ``OUTPUTS`` of its kind that is missing, each named with its
+    path. Empty when the task is whole or was never published. A truncated JSON object never
+    parses, so a cut-off file is always found."""
     d = final_dir(tasks, task_id)
     if not d.is_dir():
         return []
@@ -75,8 +81,11 @@ def damage(tasks: Path, task_id: str) -> list[str]:
         except ValueError as e:
             out.append(str(e))
             continue
-        if f.name == TASK_JSON and f.parent == d and not all(k in doc for k in ("wall_s", "cpu_s")):
-            out.append(f"{f}: unreadable (no wall_s / cpu_s)")
+        if f.name == TASK_JSON and f.parent == d:
+            if not all(k in doc for k in ("wall_s", "cpu_s")):
+                out.append(f"{f}: unreadable (no wall_s / cpu_s)")
+            out += [f"{d / name}: missing" for name in OUTPUTS.get(str(doc.get("kind")), ())
+                    if not (d / name).is_file()]
     return out
 
 

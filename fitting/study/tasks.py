@@ -17,6 +17,7 @@ from __future__ import annotations
 import csv
 import json
 import shutil
+import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -37,7 +38,7 @@ from pedmujoco.task.variants import get_variant
 from pedmujoco.tools.atomic import atomic_write_bytes, atomic_write_json
 from training.bc.folder import save_bc
 from training.bc.pipeline import BCConfig, fit_bc, losses_csv, plot_losses
-from training.runfolder.checkpoint import has_checkpoint
+from training.runfolder.checkpoint import NoWholeCheckpoint, has_checkpoint
 from training.runfolder.run_dir import CHECKPOINT
 from training.sac.launch import resume_run, start_run
 
@@ -61,8 +62,10 @@ def train_task(work: Path, s: dict[str, Any]) -> dict[str, Any]:
     """SAC training of one (variant, seed) on the data's start states and site.
 
     Resumes from ``work/checkpoint`` when an earlier attempt left one; otherwise starts
-    afresh (a folder without a checkpoint holds nothing worth keeping). A ``_hr`` model's
-    weight is the sweep's pick, read from its sweep.json now (its settings say so)."""
+    afresh (a folder without a checkpoint holds nothing worth keeping, nor does one whose
+    checkpoints lack a file: a study folder copied back after a shutdown once came without
+    the replay buffers, and every retry failed on them). A ``_hr`` model's weight is the
+    sweep's pick, read from its sweep.json now (its settings say so)."""
     chosen = None
     if s.get("hr_lambda") == hr.CHOSEN:
         doc = json.loads((Path(s["hr_sweep"]) / hr.SWEEP_JSON).read_text(encoding="utf-8"))
@@ -70,8 +73,12 @@ def train_task(work: Path, s: dict[str, Any]) -> dict[str, Any]:
     cfg = train_config(s, chosen)
     has_ckpt = has_checkpoint(work)
     if has_ckpt:
-        tr = resume_run(work)
-    else:
+        try:
+            tr = resume_run(work)
+        except NoWholeCheckpoint as e:
+            print(f"note: {e}; the study starts this run again from step 0", file=sys.stderr)
+            has_ckpt = False
+    if not has_ckpt:
         for p in list(work.iterdir()):
             shutil.rmtree(p) if p.is_dir() else p.unlink()
         tr = start_run(cfg, work)

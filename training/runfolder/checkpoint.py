@@ -32,6 +32,11 @@ class CheckpointUnreadable(RunError):
     """A checkpoint file is missing, truncated or not ours; the message names the file."""
 
 
+class NoWholeCheckpoint(RunError):
+    """A run folder holds checkpoints, but not one whose every file reads (a study starts
+    such a run again from step 0: what it would resume is gone)."""
+
+
 class Trainer(Protocol):
     """What a checkpoint saves and restores of ``training.sac.trainer.Trainer`` (the loop state)."""
 
@@ -186,7 +191,7 @@ def load_checkpoint(tr: Trainer) -> None:
         _restore(tr, models, st)
         return
     if problems:
-        raise RunError(f"--resume {tr.out}: no whole checkpoint ({'; '.join(problems)}). Delete "
+        raise NoWholeCheckpoint(f"--resume {tr.out}: no whole checkpoint ({'; '.join(problems)}). Delete "
                        f"{tr.out / CHECKPOINT} and {tr.out / CHECKPOINT}.old to restart the run from step 0")
     raise RunError(f"--resume {tr.out}: no checkpoint in it (checkpoint/{STATE_FILE})")
 
