@@ -304,3 +304,23 @@ def test_a_replay_shorter_than_the_episode_is_absent_after_its_end():
     np.testing.assert_allclose(rows.pos[1, 0], [-8.0, 4.5])
     tr = run_episode(ConstantPolicy("NC"), seed=1, context=short)
     assert tr.context.valid[:10, 0].all() and not tr.context.valid[10:, 0].any()
+
+
+def test_the_views_command_replays_the_pairs_crowd_unless_told_not_to(tmp_path: Path) -> None:
+    """``python -m training.views ... --data v2.csv --pair ID``: the pair's context pedestrian,
+    standing on the lane centre 1.75 m ahead of a vehicle that keeps its 5-10 m/s (the
+    constant demo policy), is in the episode and is hit; ``--no-context`` replays the pair alone."""
+    import test_context_training as ctx_pairs
+
+    from data.canonical.load import make_set, write_set
+    from training.views import build_parser, episodes_from_args
+
+    data = tmp_path / "crowd.csv"
+    write_set(make_set(ctx_pairs._pairs(), "synthetic", 0.1), data)
+    argv = ["record", "--demo-policy", "constant", "--variant", "NC", "--data", str(data), "--pair", "p3",
+            "--rrd", str(tmp_path / "o.rrd")]
+    with_crowd = episodes_from_args(build_parser().parse_args(argv))[0]
+    alone = episodes_from_args(build_parser().parse_args([*argv, "--no-context"]))[0]
+    assert with_crowd.context is not None and with_crowd.context.n_peds == 1
+    assert with_crowd.outcome["context_collision"] and with_crowd.n_steps < alone.n_steps
+    assert alone.context is None and "context_collision" not in alone.outcome

@@ -8,9 +8,9 @@ it (docs/architecture.md). The library functions stay in the core and take a
 
 CLI::
 
-    python -m training.views render --run RUN_DIR [--data PATH --pair ID | --seed S] \
+    python -m training.views render --run RUN_DIR [--data PATH --pair ID [--no-context] | --seed S] \
         [--views top,pedestrian,driver] --out EPISODE.mp4   (or --frames DIR)
-    python -m training.views record --run RUN_DIR [--data PATH --pair ID | --seed S] \
+    python -m training.views record --run RUN_DIR [--data PATH --pair ID [--no-context] | --seed S] \
         [--rollouts N] [--frames] --rrd OUT.rrd
 """
 
@@ -22,7 +22,9 @@ from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
 
+from data.canonical.format import Pair
 from data.canonical.load import load_set
+from data.derived.segment_context import segment_replay
 from pedmujoco.envs.episode import EpisodeTrace, run_episode
 from pedmujoco.envs.policy import JointPolicy
 from pedmujoco.sim.batch import SimConfig
@@ -33,7 +35,6 @@ from pedmujoco.views.record import record_rollouts
 from pedmujoco.views.render import VIEWS, EpisodeRenderer, parse_views, render_episode
 from pedmujoco.world.geometry import SiteGeometry
 from pedmujoco.world.scene import CrossingScene
-from pedmujoco.world.start_states import StartState
 from training.loader import load_policy
 
 
@@ -45,7 +46,10 @@ def add_episode_arguments(p: argparse.ArgumentParser) -> None:
                      help="no trained run: a ConstantPolicy (walk straight, keep speed) or RandomPolicy")
     p.add_argument("--variant", default=None, help="variant for --demo-policy (default VMC)")
     p.add_argument("--data", type=Path, help="canonical data set (CSV); with --pair, the start state")
-    p.add_argument("--pair", help="pair_id in --data whose first sample is the start state")
+    p.add_argument("--pair", help="pair_id in --data whose first sample is the start state; a set "
+                   "with context (format v2) replays the pair's other road users too")
+    p.add_argument("--no-context", action="store_true",
+                   help="with --data --pair: replay the pair alone, without its context tracks")
     p.add_argument("--seed", type=int, default=None,
                    help="episode seed (population, parameters, noise; start state if no --data). "
                         "Default 0")
@@ -61,18 +65,19 @@ def policy_from_args(args: argparse.Namespace) -> JointPolicy:
                        seed=args.seed if args.seed is not None else 0)
 
 
-def start_state_from_args(args: argparse.Namespace) -> tuple[StartState | None, SiteGeometry | None]:
-    """The start state of ``--data PATH --pair ID`` (its first sample) and the data set's site."""
+def pair_from_args(args: argparse.Namespace) -> tuple[Pair | None, SiteGeometry | None]:
+    """The pair of ``--data PATH --pair ID`` (its context dropped with ``--no-context``) and
+    the data set's site."""
     if (args.data is None) != (args.pair is None):
         raise SystemExit("--data and --pair go together")
     if args.data is None:
         return None, None
     try:
-        s = load_set(args.data)
+        s = load_set(args.data, context=not args.no_context)
         pair = s.by_id(args.pair)
     except (KeyError, ValueError, OSError) as e:
         raise SystemExit(f"--data {args.data} --pair {args.pair}: {e}") from e
-    return pair.start_state(), s.site
+    return pair, s.site
 
 
 def episodes_from_args(args: argparse.Namespace, n: int = 1) -> list[EpisodeTrace]:
@@ -85,12 +90,18 @@ def episodes_from_args(args: argparse.Namespace, n: int = 1) -> list[EpisodeTrac
     policy = policy_from_args(args)
     if args.run is None and args.variant is not None and policy.variant.name != args.variant:
         raise SystemExit(f"--variant {args.variant} does not match the policy")
-    start, site = start_state_from_args(args)
+    pair, site = pair_from_args(args)
     config = getattr(policy, "sim_config", None)
     if config is None:
         config = SimConfig(dt=policy.dt) if site is None else replace(SimConfig(dt=policy.dt), geometry=site)
+    start = None if pair is None else pair.start_state()
+    # The pair's crowd from its start (data.derived.segment_context, as training and fitting
+    # replay it): shown and colliding; observed only by a driver trained with context_k > 0.
+    crowd = None if pair is None or pair.context is None else segment_replay(pair, 0, config.dt,
+                                                                              config.max_steps + 1)
     seed = args.seed if args.seed is not None else 0
-    return [run_episode(policy, seed=seed + i, start_state=start, config=config) for i in range(n)]
+    return [run_episode(policy, seed=seed + i, start_state=start, config=config, context=crowd)
+            for i in range(n)]
 
 
 def _add_render_parser(sub: argparse._SubParsersAction) -> None:
