@@ -22,6 +22,7 @@ import numpy as np
 from pedmujoco.humans.perception import BatchKalman
 from pedmujoco.humans.vision import position_noise_sd
 from pedmujoco.sim.config import EpisodeDraws, SimConfig
+from pedmujoco.sim.context_contacts import contact_reach, vehicle_hits
 from pedmujoco.task.observations import Feature, context_features, context_slot_features
 from pedmujoco.task.variants import Variant
 from pedmujoco.tools.numeric import ONE, ZERO, any_true, clip
@@ -32,14 +33,8 @@ from pedmujoco.world.scene import CrossingScene
 from pedmujoco.world.state import VehState
 
 _MIN_SD = 1e-3  # m, the floor of pedmujoco.sim.perceive on the observation noise
-_BROADPHASE_MARGIN = 0.05  # m: the reach below is already a bound no contact lies beyond
 _FAR = 1e9  # m: the broad phase's position of a track that does not exist at a step
 CONTEXT_SLOTS = 8  # context bodies of each kind in the scene per mj_collision (more: more rounds)
-#: m/s: a vehicle slower than this stands. A replayed road user cannot react, so one that walks
-#: into a standing car, or into the rear half of a creeping one (the logged car was elsewhere),
-#: is no collision of the driver's: a hit is a moving vehicle's contact with a body ahead of its
-#: centre, the half it drives into (docs/environment.md "Context road users").
-REST_SPEED_MPS = 0.1
 
 
 def _layout(n: int, t: int, m: int, mp: int) -> dict[str, tuple[tuple[int, ...], type]]:
@@ -101,11 +96,7 @@ class ContextBank:
         self._low = np.array([f.low for f in self.slot_features])
         self._inv_span = 1.0 / np.array([f.high - f.low for f in self.slot_features])
         d = cfg.dims
-        half_diag = np.hypot(d.veh_length, d.veh_width) / 2  # m, a context vehicle at any yaw
-        # m, per kind (ped, veh): centre distance beyond which no contact is possible, per axis
-        self._reach = _BROADPHASE_MARGIN + np.array(
-            [[d.veh_length / 2 + d.ped_radius, d.veh_width / 2 + d.ped_radius],
-             [d.veh_length / 2 + half_diag, d.veh_width / 2 + half_diag]])
+        self._reach = contact_reach(d)  # (kind, axis) m
         self._eye_height = d.driver_eye_height
         self._rows, self._slot = np.arange(n), np.arange(self.k)
         self.collided = np.zeros(n, dtype=bool)  # latch: the vehicle hit a context body
@@ -177,24 +168,12 @@ class ContextBank:
 
     # --- collisions ------------------------------------------------------------------
     def collide(self, steps: np.ndarray, veh: VehState, live: np.ndarray) -> np.ndarray:
-        """(N,) bool: MuJoCo finds the vehicle touching a context body at this step (``live``),
-        while it moves (``REST_SPEED_MPS``), with the body's centre ahead of the vehicle's."""
-        out = np.zeros(self.n, dtype=bool)
-        veh_x, veh_y = veh.x, veh.y
+        """(N,) bool: the vehicle hits a context body at this step (``context_contacts``)."""
         if not self.m:
-            return out
-        live = live & (np.abs(veh.speed) >= REST_SPEED_MPS)
+            return np.zeros(self.n, dtype=bool)
         x, y = self.x[self._rows, steps], self.y[self._rows, steps]  # (N, M) m, _FAR if absent
-        near = (np.abs(x - veh_x[:, None]) < self.reach_x) & (np.abs(y - veh_y[:, None]) < self.reach_y)
-        near &= x < veh_x[:, None]  # ahead: the vehicle drives towards -x
-        if not any_true(near):  # the common case: every body metres from the vehicle
-            return out
-        for i in np.flatnonzero(near.any(axis=1) & live):
-            cols = np.flatnonzero(near[i])
-            hits = self.scene.context_contacts(float(veh_x[i]), float(veh_y[i]), self.kind[i, cols],
-                                               x[i, cols], y[i, cols], self.heading[i, steps[i], cols])
-            out[i] = bool(hits.any())
-        return out
+        return vehicle_hits(self.scene, veh, live, steps, self.kind, x, y, self.heading, self.reach_x,
+                            self.reach_y)
 
     # --- perception -------------------------------------------------------------------
     def perceive(self, steps: np.ndarray, veh_x: np.ndarray, veh_y: np.ndarray, nu_veh: np.ndarray) -> None:
