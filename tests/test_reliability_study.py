@@ -187,6 +187,17 @@ def test_a_finished_training_without_its_policies_is_named_and_runs_again(
     assert not (s / "tasks" / train_id).exists()
 
 
+class _FakeTrainer:
+    """What a study's train task reads of a finished ``Trainer``, without training."""
+    env_steps = 600
+
+    def run(self) -> str:
+        return "steps"
+
+    def grad_steps(self) -> int:
+        return 400
+
+
 def test_a_training_whose_checkpoints_lack_a_file_starts_again(data: Path, tmp_path: Path,
                                                                monkeypatch: pytest.MonkeyPatch) -> None:
     """Its checkpoint's state but not its buffers came back: every retry of the resume failed
@@ -196,23 +207,14 @@ def test_a_training_whose_checkpoints_lack_a_file_starts_again(data: Path, tmp_p
     from fitting.study.profiles import profile_defaults
     from training.runfolder.checkpoint import NoWholeCheckpoint
 
-    class Fake:
-        env_steps = 600
-
-        def run(self) -> str:
-            return "steps"
-
-        def grad_steps(self) -> int:
-            return 400
-
-    def resume_run(work: Path) -> Fake:
+    def resume_run(work: Path) -> _FakeTrainer:
         raise NoWholeCheckpoint(f"--resume {work}: no whole checkpoint (pedestrian_buffer.pkl: missing)")
 
     started: list[list[str]] = []
 
-    def start_run(cfg: Any, work: Path) -> Fake:
+    def start_run(cfg: Any, work: Path) -> _FakeTrainer:
         started.append(sorted(p.name for p in work.iterdir()))
-        return Fake()
+        return _FakeTrainer()
 
     monkeypatch.setattr(study_tasks, "resume_run", resume_run)
     monkeypatch.setattr(study_tasks, "start_run", start_run)
@@ -419,23 +421,14 @@ def test_attempts_of_a_train_task_count_every_start(data: Path, tmp_path: Path,
     from fitting.study import tasks as study_tasks
     from fitting.study.profiles import profile_defaults
 
-    class Fake:
-        env_steps = 600
-
-        def run(self) -> str:
-            return "steps"
-
-        def grad_steps(self) -> int:
-            return 400
-
     calls: list[int] = []
 
-    def start_run(cfg: Any, work: Path) -> Fake:
+    def start_run(cfg: Any, work: Path) -> _FakeTrainer:
         calls.append(1)
         (work / "progress.csv").write_text("step\n")
         if len(calls) == 1:
             raise RuntimeError("the worker died")
-        return Fake()
+        return _FakeTrainer()
 
     monkeypatch.setattr(study_tasks, "start_run", start_run)
     tasks = tmp_path / "tasks"
