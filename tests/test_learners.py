@@ -168,7 +168,8 @@ def test_runs_saved_before_the_settings_keep_how_they_trained() -> None:
     old = TrainConfig.from_dict(d)
     assert {k: getattr(old, k) for k in LEGACY} == LEGACY == {
         "learner_processes": 1, "learner_rng": "shared", "adam": "loop",
-        "time_preference": "discounted"}  # issue 27: runs before it maximised the discounted return
+        "time_preference": "discounted",  # issue 27: runs before it maximised the discounted return
+        "warmup": "box"}  # runs before 2026-12-24 drew their warm-up over the whole Box
     with pytest.raises(ValueError, match="learner_rng 'own'"):
         TrainConfig(learner_processes=2, learner_rng="shared")
     with pytest.raises(ValueError, match="--adam"):

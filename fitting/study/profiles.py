@@ -33,9 +33,12 @@ _TRAIN: dict[str, dict[str, Any]] = {
     # spelled out so that a study folder made with others (the discounted return and 150k
     # steps before issue 27; two of 512 and tau 0.02 in the DUT study of 2026-12-18) is
     # refused by name, not mixed.
+    # The warm-up drawn about a physical 0 (training.sac.warmup): from CQUT's start states
+    # the whole Box's braking bias left NC's driver standing at 300k steps; the neutral one
+    # reached 95 % in 50k (docs/training.md "Warm-up actions").
     "quick": {"preset": "fast", "steps": 300_000, "stop_success": 0.95, "eval_episodes": 100,
               "checkpoint_every": 25_000, "batch_size": 256, "gradient_steps": 4, "tau": 0.005,
-              "time_preference": QUICK_TIME_PREFERENCE},
+              "time_preference": QUICK_TIME_PREFERENCE, "warmup": "neutral"},
     # Seconds: tiny nets, a few hundred steps, a checkpoint half-way so restarts resume.
     "smoke": {"preset": "fast", "steps": 600, "n_envs": 8, "net_arch": [16, 16], "batch_size": 32,
               "buffer_size": 2_000, "learning_starts": 200, "gradient_steps": 1, "eval_every": 600,

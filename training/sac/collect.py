@@ -30,6 +30,7 @@ from training.sac.hr_targets import BCTargets
 from training.sac.learners import Learner
 from training.sac.tb_log import TensorBoardLog
 from training.sac.timers import Timers
+from training.sac.warmup import draw_warmup, warmup_bounds
 from training.settings.config import TrainConfig
 from training.settings.time_preference import step_rewards, truncation_is_terminal
 
@@ -105,9 +106,9 @@ class Collection:
         bc = self.hr.targets(sim) if self.hr is not None else None
         scaled: dict[str, np.ndarray] = {}
         for a in AGENTS:
-            dim = self.spaces[a][1].shape[0]
             if self.env_steps < cfg.learning_starts:
-                scaled[a] = self.warmup_rng.uniform(-1.0, 1.0, (cfg.n_envs, dim))
+                bounds = warmup_bounds(self.spaces[a][1], cfg.warmup)
+                scaled[a] = draw_warmup(self.warmup_rng, bounds, cfg.n_envs)
             else:
                 scaled[a] = self._scaled_actions(a, self.obs[a], deterministic=False)
         t1 = time.perf_counter()

@@ -20,19 +20,15 @@ from pedmujoco.sim.config import INITIAL_BELIEFS
 from pedmujoco.task.variants import VARIANTS, get_variant
 from pedmujoco.tools.settings_cli import add_fields, field_docs
 from training.settings.context import CONTEXT_SETTINGS, CONTEXT_SHARE, check_context
+from training.settings.presets import BEFORE_ISSUE_16, LEGACY, PRESETS  # noqa: F401 - their home was here
 from training.settings.time_preference import check_time_preference
 
 ADAMS = ("fused", "foreach", "loop")
 """The values of ``TrainConfig.adam``."""
+WARMUPS = ("box", "neutral")  # the values of TrainConfig.warmup
 LEARNER_RNGS = ("own", "shared")
 """The values of ``TrainConfig.learner_rng`` (training.sac.learner_rng)."""
-LEGACY: dict[str, Any] = {"learner_processes": 1, "learner_rng": "shared", "adam": "loop",
-                          "time_preference": "discounted"}
-"""How runs saved without these settings trained (so they resume as they ran); also the
-defaults before issue 16 with ``BEFORE_ISSUE_16``'s schedule."""
-BEFORE_ISSUE_16: dict[str, Any] = {**LEGACY, "batch_size": 256, "gradient_steps": 4, "tau": 0.005}
-"""The defaults when issue 16 was filed (``bench/train_speed.py compare``): ``LEGACY``, four
-gradient steps of 256 per call and the tau of then (both always saved in config.json)."""
+
 DEVICES = ("cpu", "cuda", "auto")
 """The values of ``TrainConfig.device`` (training.runfolder.agents.resolve_device maps them to torch's)."""
 
@@ -70,6 +66,9 @@ class TrainConfig:
     """Replay-buffer capacity per agent, transitions."""
     learning_starts: int = 5_000
     """Joint environment steps of uniform random actions before the first gradient step."""
+    warmup: str = "neutral"
+    """Their range (training.sac.warmup): 'neutral' = symmetric about 0 where the Box spans 0
+    (the driver's [-3, 3] m/s^2); 'box' = the whole Box (runs before, --preset paper)."""
     train_every: int = 1
     """Batched simulator steps between two training calls (train every n_envs*train_every env steps)."""
     gradient_steps: int = 2
@@ -179,7 +178,7 @@ class TrainConfig:
         if self.learner_processes not in (1, 2):
             raise ValueError(f"setting learner_processes (--learner-processes) must be 1 or 2, got "
                              f"{self.learner_processes!r}")
-        for name, known in (("learner_rng", LEARNER_RNGS), ("adam", ADAMS)):
+        for name, known in (("learner_rng", LEARNER_RNGS), ("adam", ADAMS), ("warmup", WARMUPS)):
             if getattr(self, name) not in known:
                 raise ValueError(f"setting {name} (--{name.replace('_', '-')}) must be one of "
                                  f"{', '.join(known)}, got {getattr(self, name)!r}")
@@ -235,14 +234,6 @@ class TrainConfig:
         return cls(**d)
 
 
-PRESETS: dict[str, dict[str, Any]] = {
-    # Paper, Table "Hyperparameters for the RL algorithm".
-    "paper": {"net_arch": (256, 128, 64), "learning_rate": 1e-3, "gamma": 0.995, "batch_size": 8192,
-              "gradient_steps": 4, "device": "auto",  # 4: the schedule it had before issue 16
-              "tau": 0.005,  # not in the paper's table: RLlib's SAC default, which the paper used
-              "time_preference": "discounted"},  # the paper's discounted return
-    "fast": {},
-}
 
 
 def build_parser(prog: str = "python -m training.sac") -> argparse.ArgumentParser:
