@@ -67,8 +67,8 @@ class TrainConfig:
     learning_starts: int = 5_000
     """Joint environment steps of uniform random actions before the first gradient step."""
     warmup: str = "neutral"
-    """Their range (training.sac.warmup): 'neutral' = symmetric about 0 where the Box spans 0
-    (the driver's [-3, 3] m/s^2); 'box' = the whole Box (runs before, --preset paper)."""
+    """The warm-up actions' range (training.sac.warmup): 'neutral' = symmetric about 0 where
+    the Box spans 0 (the driver's [-3, 3] m/s^2); 'box' = the Box (runs before, --preset paper)."""
     train_every: int = 1
     """Batched simulator steps between two training calls (train every n_envs*train_every env steps)."""
     gradient_steps: int = 2
