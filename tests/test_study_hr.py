@@ -42,8 +42,12 @@ OTHER = (("other", "/d/other.csv", "b" * 64),)
 
 
 def _settings(profile: str, variants: tuple[str, ...] = PAPER4, hr_: dict[str, Any] | None = None,
-              evals: tuple[tuple[str, str, str], ...] = OTHER) -> StudySettings:
+              evals: tuple[tuple[str, str, str], ...] = OTHER, before_warmup: bool = False) -> StudySettings:
+    """``before_warmup``: the quick profile's training settings as they were before its
+    ``warmup`` entry (2026-12-24, a later and deliberate change of the profile)."""
     d = profile_defaults(profile)
+    if before_warmup:
+        d["train"] = {k: v for k, v in d["train"].items() if k != "warmup"}
     return StudySettings(data="/d/main.csv", data_sha256="a" * 64, profile=profile, variants=variants,
                          seeds=tuple(d["seeds"]), folds=d["folds"], iters=d["iters"], initial=d["initial"],
                          repeats=d["repeats"], eval_repeats=d["eval_repeats"],
@@ -71,11 +75,15 @@ def _hr_plan(bc: dict[str, str] | None = None) -> dict[str, Task]:
 
 def test_without_hr_models_the_plan_and_the_settings_are_the_ones_before_the_sweep() -> None:
     for profile, (plan_sha, settings_sha) in TODAY.items():
-        st = _settings(profile)
+        st = _settings(profile, before_warmup=True)
         tasks = plan(st, TASKS)
         assert _digest([list(t) for t in tasks]) == plan_sha, profile
         assert _digest(st.to_dict()) == settings_sha, profile
         assert "hr" not in st.to_dict()
+        # Today's profile differs from that only by the warm-up it names (quick only).
+        now = _settings(profile)
+        assert {k: v for k, v in now.train.items() if k != "warmup"} == st.train
+        assert now.train.get("warmup") == ("neutral" if profile == "quick" else None)
         assert list(count_by_stage(tasks)) == ["train", "bc", "fit", "evaluate", "cv"]  # study.json's counts
 
 
