@@ -21,6 +21,7 @@ from typing import Any
 
 from data.canonical.format import meta_path
 from data.canonical.load import load_set
+from data.derived.segment_context import NoContextError, require_context
 from fitting.study.hr_settings import hr_settings
 from fitting.study.hr_sweep import base_variant, is_hr
 from fitting.study.plan import train_config
@@ -91,7 +92,8 @@ def settings_from_args(a: argparse.Namespace) -> StudySettings:
     except ValueError as e:
         raise StudyError(str(e)) from None
     for opt, lo in (("folds", 2), ("iters", 1), ("initial", 1), ("repeats", 1), ("cpus", 1),
-                    ("train_steps", 1), ("train_batch_size", 1), ("train_gradient_steps", 1)):
+                    ("train_steps", 1), ("train_batch_size", 1), ("train_gradient_steps", 1),
+                    ("train_context_k", 0)):
         _at_least(getattr(a, opt), lo, f"--{opt.replace('_', '-')}")
     if a.seeds is not None:
         d["seeds"] = _int_list(a.seeds, "--seeds")
@@ -122,6 +124,12 @@ def settings_from_args(a: argparse.Namespace) -> StudySettings:
         d["train"][key] = value
     if a.initial_belief is not None:  # only when given: a study without it keeps its settings
         d["train"]["initial_belief"] = a.initial_belief
+    if getattr(a, "train_context_share", None) is not None and not getattr(a, "train_context_k", None):
+        raise StudyError("--train-context-share: needs --train-context-k K > 0 (a share of episodes "
+                         "with context means nothing without context)")
+    for opt, key in (("train_context_k", "context_k"), ("train_context_share", "context_share")):
+        if getattr(a, opt, None) is not None:  # only when given, as above (issue 31)
+            d["train"][key] = getattr(a, opt)
     if not 1 <= d["initial"] <= d["iters"]:
         raise StudyError(f"--initial must be in [1, --iters={d['iters']}], got {d['initial']}")
     n_pairs = len(load_set(data).pairs)
@@ -134,12 +142,15 @@ def settings_from_args(a: argparse.Namespace) -> StudySettings:
                           "train": d["train"], **reg})
         except (ValueError, TypeError) as e:
             raise StudyError(f"the study's training settings (--profile {a.profile}, --train-*): {e}") from e
+    context_k = int(d["train"].get("context_k", 0))
+    _require_context(context_k, data, "--data")
     evals = []
     for item in a.eval_data:
         name, sep, path = item.partition("=")
         if not sep or not name.isidentifier() or name == "data":
             raise StudyError(f"--eval-data {item!r}: expected NAME=PATH with NAME a word other than 'data'")
         p = _csv_path(path, f"--eval-data {name}:")
+        _require_context(context_k, p, f"--eval-data {name}")
         evals.append((name, str(p), sha256(p)))
     if len({e[0] for e in evals}) != len(evals):
         raise StudyError("--eval-data: repeated NAME")
@@ -244,6 +255,18 @@ def check_address(address: str) -> None:
         raise StudyError(f"--ray-address {address}: something listens there, but it is not a Ray head "
                          f"node ({why}); give the port of the head's GCS (`ray start --head "
                          "--port=PORT`, 6379 by default); nothing was written")
+
+
+def _require_context(context_k: int, path: Path, option: str) -> None:
+    """With ``--train-context-k K > 0`` every run observes context pedestrians, so its fits
+    and evaluations roll out each pair's own crowd: a set without context tracks cannot be
+    scored by them, and is refused now rather than hours later in its evaluation task."""
+    if not context_k:
+        return
+    try:
+        require_context(load_set(path), f"--train-context-k {context_k}", f"{option} {path}")
+    except NoContextError as e:
+        raise StudyError(str(e)) from None
 
 
 def check_input(a: argparse.Namespace) -> tuple[StudySettings, dict[str, Any] | None]:

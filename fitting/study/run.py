@@ -4,6 +4,7 @@
         [--folds 3] [--profile paper|quick|smoke] [--train-steps N] [--iters 500]
         [--train-batch-size N] [--train-gradient-steps N] [--train-tau X]
         [--train-time-preference P] [--train-stop-success X]
+        [--train-context-k K] [--train-context-share X]
         [--initial 100] [--repeats 5] [--eval-data NAME=PATH ...]
         [--hr-lambdas 0,0.01,...] [--hr-sweep-variant VMC] [--hr-bc PATH]
         [--ray-address ADDR] [--cpus N] --out DIR
@@ -188,6 +189,13 @@ def build_parser() -> argparse.ArgumentParser:
                     help="the pedestrian's belief at an episode's start in training, hence in the "
                          "fits and evaluations of those runs (training.settings.config.TrainConfig."
                          "initial_belief; default: its default, 'fixation')")
+    ap.add_argument("--train-context-k", type=int, default=None,
+                    help="every training run's driver observes the K nearest context pedestrians ahead "
+                         "(training.settings.config.TrainConfig.context_k; needs --data and every "
+                         "--eval-data with context tracks, format v2; default 0: no context)")
+    ap.add_argument("--train-context-share", type=float, default=None,
+                    help="with --train-context-k: the share of training episodes started from a data "
+                         "segment with its context (default: TrainConfig's, 0.5)")
     ap.add_argument("--hr-lambdas", default=None,
                     help="with _hr models in --variants: the human regulariser's weights swept on the "
                          "validation folds, 0 among them (default: the profile's, quick 0,0.01,0.03,0.1,0.3)")
