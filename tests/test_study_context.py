@@ -65,7 +65,8 @@ def test_the_context_options_reach_every_training_run_and_a_study_without_them_k
     assert len(cfgs) == 2 and all(c.context_k == 3 and c.context_share == 0.25 for c in cfgs)
     plain = _settings(crowd)
     assert not {"context_k", "context_share"} & set(plain.train)  # older study folders stay the same study
-    assert all(train_config(t.settings).context_k == 0 for t in plan(plain, Path("tasks")) if t.kind == "train")
+    plain_trains = [t for t in plan(plain, Path("tasks")) if t.kind == "train"]
+    assert all(train_config(t.settings).context_k == 0 for t in plain_trains)
 
 
 def test_a_set_without_context_is_refused_by_its_option(sets: tuple[Path, Path]) -> None:
