@@ -59,10 +59,12 @@ def _settings(data: Path, *extra: str):  # type: ignore[no-untyped-def]
 def test_the_context_options_reach_every_training_run_and_a_study_without_them_keeps_its_settings(
         sets: tuple[Path, Path]) -> None:
     crowd, _ = sets
-    st = _settings(crowd, "--train-context-k", "3", "--train-context-share", "0.25")
+    st = _settings(crowd, "--train-context-k", "3", "--train-context-share", "0.25",
+                   "--train-context-obstacles", "0.2")
     trains = [t for t in plan(st, Path("tasks")) if t.kind == "train"]
     cfgs = [train_config(t.settings) for t in trains]  # what train_task builds
     assert len(cfgs) == 2 and all(c.context_k == 3 and c.context_share == 0.25 for c in cfgs)
+    assert all(c.context_obstacles == 0.2 for c in cfgs)
     plain = _settings(crowd)
     assert not {"context_k", "context_share"} & set(plain.train)  # older study folders stay the same study
     plain_trains = [t for t in plan(plain, Path("tasks")) if t.kind == "train"]
@@ -79,6 +81,10 @@ def test_a_set_without_context_is_refused_by_its_option(sets: tuple[Path, Path])
         _settings(crowd, "--train-context-k", "2", "--eval-data", f"other={plain}")
     with pytest.raises(StudyError, match="--train-context-share: needs --train-context-k"):
         _settings(crowd, "--train-context-share", "0.5")  # a share without K means nothing
+    with pytest.raises(StudyError, match="--train-context-obstacles: needs --train-context-k"):
+        _settings(crowd, "--train-context-obstacles", "0.2")
+    with pytest.raises(StudyError, match=r"context_obstacles .* must be in \[0, 1\]"):
+        _settings(crowd, "--train-context-k", "2", "--train-context-obstacles", "2")
     _settings(plain, "--eval-data", f"other={crowd}")  # without context any set is fine
 
 

@@ -124,10 +124,12 @@ def settings_from_args(a: argparse.Namespace) -> StudySettings:
         d["train"][key] = value
     if a.initial_belief is not None:  # only when given: a study without it keeps its settings
         d["train"]["initial_belief"] = a.initial_belief
-    if getattr(a, "train_context_share", None) is not None and not getattr(a, "train_context_k", None):
-        raise StudyError("--train-context-share: needs --train-context-k K > 0 (a share of episodes "
-                         "with context means nothing without context)")
-    for opt, key in (("train_context_k", "context_k"), ("train_context_share", "context_share")):
+    for opt in ("train_context_share", "train_context_obstacles"):
+        if getattr(a, opt, None) is not None and not getattr(a, "train_context_k", None):
+            raise StudyError(f"--{opt.replace('_', '-')}: needs --train-context-k K > 0 (a share of "
+                             "episodes with context means nothing without context)")
+    for opt, key in (("train_context_k", "context_k"), ("train_context_share", "context_share"),
+                     ("train_context_obstacles", "context_obstacles")):
         if getattr(a, opt, None) is not None:  # only when given, as above (issue 31)
             d["train"][key] = getattr(a, opt)
     if not 1 <= d["initial"] <= d["iters"]:

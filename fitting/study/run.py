@@ -4,7 +4,7 @@
         [--folds 3] [--profile paper|quick|smoke] [--train-steps N] [--iters 500]
         [--train-batch-size N] [--train-gradient-steps N] [--train-tau X]
         [--train-time-preference P] [--train-stop-success X]
-        [--train-context-k K] [--train-context-share X]
+        [--train-context-k K] [--train-context-share X] [--train-context-obstacles X]
         [--initial 100] [--repeats 5] [--eval-data NAME=PATH ...]
         [--hr-lambdas 0,0.01,...] [--hr-sweep-variant VMC] [--hr-bc PATH]
         [--ray-address ADDR] [--cpus N] --out DIR
@@ -196,6 +196,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--train-context-share", type=float, default=None,
                     help="with --train-context-k: the share of training episodes started from a data "
                          "segment with its context (default: TrainConfig's, 0.5)")
+    ap.add_argument("--train-context-obstacles", type=float, default=None,
+                    help="with --train-context-k: the share of the empty-road episodes given a synthetic "
+                         "pedestrian standing in the lane (TrainConfig.context_obstacles; default 0)")
     ap.add_argument("--hr-lambdas", default=None,
                     help="with _hr models in --variants: the human regulariser's weights swept on the "
                          "validation folds, 0 among them (default: the profile's, quick 0,0.01,0.03,0.1,0.3)")

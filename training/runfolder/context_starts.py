@@ -13,7 +13,11 @@ without context never reaches. The order, per episode generator ``rng``:
    segment starts of every pair the KDE could sample, ``keep``: not those with the
    pedestrian already past the lane centre or outside the action ranges), then
    ``draw_episode(rng, sampler, n_steps, start=segment's start, n_context_peds=...)``, whose
-   context noise comes last as ever; a KDE start: ``draw_episode(rng, sampler, n_steps)``.
+   context noise comes last as ever; a KDE start: ``draw_episode(rng, sampler, n_steps)``,
+   unless the run puts a pedestrian in the lane of some of them (``obstacles > 0``, only then
+   drawn): ``rng.random() < obstacles`` gives the KDE start one
+   (``training.runfolder.lane_obstacle``, its draws next), then ``draw_episode(rng, sampler,
+   n_steps, n_context_peds=...)``.
 """
 
 from __future__ import annotations
@@ -31,6 +35,7 @@ from pedmujoco.sim.context import context_noise_count
 from pedmujoco.task.variants import Variant
 from pedmujoco.world.context import ContextReplay
 from pedmujoco.world.start_states import StartSampler, StartState
+from training.runfolder.lane_obstacle import lane_obstacle
 
 
 class ContextStarts:
@@ -40,8 +45,10 @@ class ContextStarts:
     tracks is about 150 kB; the 267 segments of DUT's 89 pairs at most 40 MB)."""
 
     def __init__(self, data: InteractionSet, share: float, dt: float, n_steps: int,
-                 keep: Callable[[StartState], bool] | None = None) -> None:
+                 keep: Callable[[StartState], bool] | None = None, obstacles: float = 0.0) -> None:
         self.share = float(share)
+        self.obstacles = float(obstacles)  # the share of KDE starts with a pedestrian in the lane
+        self.geometry = data.site
         self.dt, self.n_steps = float(dt), int(n_steps)
         every = segments(data, SEGMENT_S)
         self.segments = [s for s in every if keep is None or keep(s.start_state())]
@@ -65,8 +72,13 @@ class ContextStarts:
 def episode_start(rng: np.random.Generator, sampler: StartSampler, variant: Variant, n_steps: int,
                   context: ContextStarts | None) -> tuple[EpisodeDraws, ContextReplay | None]:
     """One episode's draws and context (None: an empty road), in the module doc's order."""
-    if context is None or not rng.random() < context.share:
+    if context is None:
         return draw_episode(rng, sampler, n_steps), None
+    if not rng.random() < context.share:
+        if not (context.obstacles and rng.random() < context.obstacles):
+            return draw_episode(rng, sampler, n_steps), None
+        crowd = lane_obstacle(rng, context.dt, context.n_steps, context.geometry)
+        return draw_episode(rng, sampler, n_steps, n_context_peds=context_noise_count(variant, crowd)), crowd
     k = int(rng.integers(len(context)))
     replay = context.replay(k)
     return draw_episode(rng, sampler, n_steps, start=context.segments[k].start_state(),

@@ -153,7 +153,8 @@ def training_site(cfg: TrainConfig, resumed: ScenarioExtent | None = None) -> Si
     if cfg.context_k:  # the segments' contexts live in meta.json's hash too (its context record)
         try:  # from the segment starts the KDE could sample (not a pedestrian already across)
             starts = ContextStarts(s, cfg.context_share, sim_cfg.dt, sim_cfg.max_steps + 1,
-                                   keep=PhysicalBounds.from_extent(extent).valid)
+                                   keep=PhysicalBounds.from_extent(extent).valid,
+                                   obstacles=cfg.context_obstacles)
         except ValueError as e:
             raise RunError(f"--data {path}: no segment to start an episode with context from: {e}") from e
         info["context_segments"] = len(starts)

@@ -157,6 +157,10 @@ class TrainConfig:
     context_share: float = CONTEXT_SHARE
     """With context_k > 0: the share of episodes started from a data segment with its context
     replayed, the others from the KDE on an empty road (0.5: as many of each)."""
+    context_obstacles: float = 0.0
+    """With context_k > 0: the share of those empty-road episodes given one synthetic pedestrian
+    who crosses the lane near the crossing and stands in it for up to 12 s
+    (training.runfolder.lane_obstacle: the case the data's crowd never teaches); 0 = none."""
 
     def __post_init__(self) -> None:
         get_variant(self.variant)  # raises with the known names
@@ -206,7 +210,7 @@ class TrainConfig:
             raise ValueError("setting hr_lambda (--hr-lambda) > 0 needs a BC folder (--hr-bc PATH)")
         if not (math.isfinite(self.hr_bc_sd) and self.hr_bc_sd > 0):
             raise ValueError(f"setting hr_bc_sd (--hr-bc-sd) must be a number > 0, got {self.hr_bc_sd!r}")
-        check_context(self.context_k, self.context_share, self.data)
+        check_context(self.context_k, self.context_share, self.data, self.context_obstacles)
         if self.ent_coef != "auto" and not self.ent_coef.startswith("auto_"):
             try:
                 float(self.ent_coef)

@@ -14,13 +14,21 @@ import numbers
 CONTEXT_SHARE = 0.5
 """``TrainConfig.context_share``'s default: as many episodes on the data's crowded road as on
 the empty one (docs/training.md "Training with context")."""
-CONTEXT_SETTINGS = ("context_k", "context_share")
+CONTEXT_SETTINGS = ("context_k", "context_share", "context_obstacles")
 """The settings written to config.json only when ``context_k > 0``."""
 
 
-def check_context(k: object, share: float, data: str) -> None:
-    """``context_k`` an integer >= 0; ``context_share`` in [0, 1] and left at its default
-    without context (it would mean nothing); ``context_k > 0`` only with ``--data``."""
+def check_context(k: object, share: float, data: str, obstacles: float = 0.0) -> None:
+    """``context_k`` an integer >= 0; ``context_share`` and ``context_obstacles`` in [0, 1] and
+    left at their defaults without context (they would mean nothing); ``context_k > 0`` only
+    with ``--data``."""
+    if not (isinstance(obstacles, numbers.Real) and math.isfinite(obstacles) and 0.0 <= obstacles <= 1.0):
+        raise ValueError(f"setting context_obstacles (--context-obstacles) must be in [0, 1], "
+                         f"got {obstacles!r}")
+    if obstacles and not k:
+        raise ValueError("setting context_obstacles (--context-obstacles) needs context_k > 0 "
+                         "(--context-k K): without context the driver cannot see the pedestrian put "
+                         "in its lane")
     if isinstance(k, bool) or not isinstance(k, numbers.Integral) or k < 0:
         raise ValueError(f"setting context_k (--context-k) must be an integer >= 0, got {k!r}")
     if not (isinstance(share, numbers.Real) and math.isfinite(share) and 0.0 <= share <= 1.0):
