@@ -5,7 +5,8 @@
 The test of issue 31's must-hold (tests/test_context_training.py) runs on a tiny run that
 brakes everywhere; this asks a trained one. One pedestrian of the replayed crowd stands on
 the lane centre ``gap`` m ahead of the vehicle's front bumper for the whole episode, the
-run's own pedestrian far from the crossing (15 m up the pavement); the vehicle starts at
+run's own pedestrian already across (at its goal on the far pavement, so that the driver has
+nobody else to yield to: a pedestrian still to cross makes it wait first); the vehicle starts at
 ``speed``. Per cell, over seeded episodes at the paper's midpoint population: the share in
 which the vehicle hit the body (a counted context collision), the share in which it stopped
 short of it (front bumper never past the body's near side), the closest the bumper came
@@ -28,6 +29,7 @@ from training.loader import load_run
 
 BODY_X, BODY_R = 5.0, 0.25  # m, the standing pedestrian's position on the lane centre, its radius
 MAX_BRAKE = 5.0  # m/s^2, the driver's strongest braking
+PED_ACROSS_Y = 6.0  # m, the run's own pedestrian on the far pavement: at its goal from the start
 
 
 def _floats(text: str) -> list[float]:
@@ -41,7 +43,7 @@ def cell(pol: object, gap: float, speed: float, episodes: int, with_body: bool) 
     t_steps = cfg.max_steps + 1
     pos = np.tile(np.array([[[BODY_X, 0.0]]]), (t_steps, 1, 1))
     crowd = ContextReplay.make([KIND_PED], pos, cfg.dt, np.full((t_steps, 1), with_body))
-    start = StartState(ped_x=-15.0, ped_y=-6.0, ped_speed=0.0, ped_heading=0.0,
+    start = StartState(ped_x=-15.0, ped_y=PED_ACROSS_Y, ped_speed=0.0, ped_heading=0.0,
                        veh_x=BODY_X + BODY_R + half + gap, veh_speed=speed)
     hit, stopped, closest, speed_there = [], [], [], []
     for seed in range(episodes):
