@@ -137,3 +137,32 @@ def test_a_run_with_obstacles_trains_and_its_driver_meets_them(v2: Path, tmp_pat
     in_lane = (ctx.pos[:, 0, 1] >= g.lane_near_y) & (ctx.pos[:, 0, 1] <= g.lane_far_y)
     assert in_lane.any()
     assert sim.context is not None and sim.context.x[0, 0, 0] == ctx.pos[0, 0, 0]
+
+
+# --------------------------------------------------------------------------- trained drivers
+
+MODELS = Path(__file__).resolve().parents[1] / "models"
+
+
+@pytest.mark.parametrize("gap,speed", [(8.0, 6.0), (15.0, 4.0), (25.0, 2.0)])
+def test_a_trained_driver_stops_for_a_pedestrian_standing_in_its_lane_once_it_has_met_one(
+        gap: float, speed: float) -> None:
+    """Issue 31's must-hold on converged drivers (bench/context_stop.py): a context pedestrian
+    stands on the lane centre ``gap`` m ahead, with room to stop from ``speed``. The DUT
+    context run trained with ``--context-obstacles 0.5`` stops short of it, at rest, in every
+    episode, and drives on past the same spot when nobody stands there (so it is not braking
+    everywhere); the study's context run, trained on DUT's crowd alone, hits it every time, the
+    hit counted (which is why the option exists)."""
+    import sys
+
+    sys.path.insert(0, str(MODELS.parent / "bench"))
+    import context_stop
+
+    from training.loader import load_run
+
+    taught = load_run(MODELS / "context_obstacles" / "VMC")
+    w = context_stop.cell(taught, gap, speed, 4, with_body=True)
+    assert w["hit"] == 0.0 and w["stopped"] == 1.0 and w["speed_mps"] == 0.0
+    assert context_stop.cell(taught, gap, speed, 4, with_body=False)["closest_m"] < -5.0  # drove on
+    untaught = load_run(MODELS / "dut_context" / "VMC")
+    assert context_stop.cell(untaught, gap, speed, 4, with_body=True)["hit"] == 1.0
