@@ -160,7 +160,7 @@ def test_a_trained_driver_stops_for_a_pedestrian_standing_in_its_lane_once_it_ha
 
     from training.loader import load_run
 
-    taught = load_run(MODELS / "context_obstacles" / "VMC")
+    taught = load_run(MODELS / "dut_context_obstacles" / "VMC")
     w = context_stop.cell(taught, gap, speed, 4, with_body=True)
     assert w["hit"] == 0.0 and w["stopped"] == 1.0 and w["speed_mps"] == 0.0
     assert context_stop.cell(taught, gap, speed, 4, with_body=False)["closest_m"] < -5.0  # drove on
