@@ -10,6 +10,7 @@ asks for it.
 
 from __future__ import annotations
 
+import dataclasses
 import subprocess
 import sys
 from collections.abc import Callable, Mapping, Sequence
@@ -153,6 +154,30 @@ def write_pairs(path: Path, pairs: Sequence[Pair], source: str = "synthetic", dt
     """``pairs`` as a canonical CSV (with its meta.json) at ``path``; returns ``path``."""
     write_set(make_set(pairs, source, pairs[0].dt if dt is None else dt, site, **make), path)
     return path
+
+
+def standing_context_pairs(n: int, seed: int, gap: float, veh_speed: tuple[float, float],
+                           veh_x: tuple[float, float], ped_x: tuple[float, float],
+                           ped_y: tuple[float, float]) -> list[Pair]:
+    """``n`` pairs of 2 s (one segment each, dt 0.1 s), drawn in this order per pair from
+    ``default_rng(seed)``: the vehicle's speed (m/s) and start x (m), its own pedestrian's x and
+    y (m, walking at 1.3 m/s); and one context pedestrian standing on the lane centre ``gap`` m
+    ahead of the vehicle's front bumper for the whole pair (the context tests' crowd)."""
+    from data.canonical.context import KIND_PED, ContextTracks
+
+    half_length = 2.25  # m, half the vehicle's length (AgentDims)
+    rng = np.random.default_rng(seed)
+    out = []
+    for k in range(n):
+        v, x0 = rng.uniform(*veh_speed), rng.uniform(*veh_x)
+        px, py = rng.uniform(*ped_x), rng.uniform(*ped_y)
+        p = synthetic_pair(f"p{k}", 21, 0.1, x0, v, 0.0, px, py, 1.3, meta=pair_meta("c0", k, 100 + k))
+        t = np.round(p.t, 9)
+        c = ContextTracks(track_id=np.full(len(t), 500 + k), kind=np.full(len(t), KIND_PED), t=t,
+                          x=np.full(len(t), x0 - half_length - gap), y=np.zeros(len(t)),
+                          speed=np.zeros(len(t)), heading=np.zeros(len(t)))
+        out.append(dataclasses.replace(p, context=c))
+    return out
 
 
 def random_crossing(pair_id: str, g: np.random.Generator, n: int = 41, dt: float = 0.1) -> Pair:

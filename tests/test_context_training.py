@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from conftest import pair_meta, synthetic_pair, tiny_config
+from conftest import standing_context_pairs, tiny_config
 
 from data.canonical.context import KIND_PED, ContextTracks
 from data.canonical.load import load_set, make_set, write_set
@@ -37,18 +37,7 @@ def _pairs() -> list:
     """12 pairs of 2 s (one segment each): a vehicle at 5-10 m/s, 12-25 m out; its own
     pedestrian 3-5 m behind the near kerb; one context pedestrian standing on the lane centre
     ``GAP`` m ahead of the vehicle's bumper, where no vehicle at those speeds can stop."""
-    rng = np.random.default_rng(0)
-    out = []
-    for k in range(12):
-        v, x0 = rng.uniform(5.0, 10.0), rng.uniform(12.0, 25.0)
-        px, py = rng.uniform(-4.0, 4.0), rng.uniform(-5.0, -3.0)
-        p = synthetic_pair(f"p{k}", 21, 0.1, x0, v, 0.0, px, py, 1.3, meta=pair_meta("c0", k, 100 + k))
-        t = np.round(p.t, 9)
-        c = ContextTracks(track_id=np.full(len(t), 500 + k), kind=np.full(len(t), KIND_PED), t=t,
-                          x=np.full(len(t), x0 - L_HALF - GAP), y=np.zeros(len(t)),
-                          speed=np.zeros(len(t)), heading=np.zeros(len(t)))
-        out.append(dataclasses.replace(p, context=c))
-    return out
+    return standing_context_pairs(12, 0, GAP, (5.0, 10.0), (12.0, 25.0), (-4.0, 4.0), (-5.0, -3.0))
 
 
 @pytest.fixture(scope="module")

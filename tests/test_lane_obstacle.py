@@ -121,8 +121,9 @@ def test_the_setting_is_checked_saved_with_context_only_and_an_older_run_loads_w
 
 def test_a_run_with_obstacles_trains_and_its_driver_meets_them(v2: Path, tmp_path: Path) -> None:
     """A tiny run whose every episode is an empty-road one with the pedestrian in the lane:
-    it trains, records the setting, and the simulator holds the pedestrian where its replay
-    puts it in the lane ahead of the vehicle at some step."""
+    it trains and records the setting, a site rebuilt from the saved settings gives an
+    episode the pedestrian, in the lane at some step, and the simulator holds it where its
+    replay puts it."""
     run = train(tiny_config(steps=96, data=str(v2), context_k=2, context_share=0.0, context_obstacles=1.0),
                 tmp_path / "run")
     settings = json.loads((run / "config.json").read_text())["settings"]

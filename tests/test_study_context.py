@@ -5,15 +5,12 @@ anything starts, and a study without the option keeps its settings (and so its f
 
 from __future__ import annotations
 
-import dataclasses
 import json
 from pathlib import Path
 
-import numpy as np
 import pytest
-from conftest import pair_meta, synthetic_pair, tiny_config
+from conftest import standing_context_pairs, tiny_config
 
-from data.canonical.context import KIND_PED, ContextTracks
 from data.canonical.load import load_set, make_set, write_set
 from fitting.study.checks import StudyError, settings_from_args
 from fitting.study.plan import plan, train_config
@@ -21,25 +18,13 @@ from fitting.study.run import build_parser
 from fitting.study.tasks import evaluate_task
 from training.sac.launch import train
 
-L_HALF = 2.25  # m, half the vehicle's length (AgentDims)
 GAP = 1.0  # m, bumper to the standing context pedestrian: below any stopping distance from 5 m/s
 
 
 def _pairs(n: int = 6) -> list:
     """Pairs of 2 s, the vehicle at 5-8 m/s, a context pedestrian standing on the lane centre
     ``GAP`` m ahead of its bumper for the whole pair (braking at 5 m/s^2 from 5 m/s takes 2.5 m)."""
-    rng = np.random.default_rng(1)
-    out = []
-    for k in range(n):
-        v, x0 = rng.uniform(5.0, 8.0), rng.uniform(12.0, 20.0)
-        p = synthetic_pair(f"p{k}", 21, 0.1, x0, v, 0.0, rng.uniform(-3.0, 3.0), -4.0, 1.3,
-                           meta=pair_meta("c0", k, 100 + k))
-        t = np.round(p.t, 9)
-        c = ContextTracks(track_id=np.full(len(t), 500 + k), kind=np.full(len(t), KIND_PED), t=t,
-                          x=np.full(len(t), x0 - L_HALF - GAP), y=np.zeros(len(t)),
-                          speed=np.zeros(len(t)), heading=np.zeros(len(t)))
-        out.append(dataclasses.replace(p, context=c))
-    return out
+    return standing_context_pairs(n, 1, GAP, (5.0, 8.0), (12.0, 20.0), (-3.0, 3.0), (-4.0, -4.0))
 
 
 @pytest.fixture(scope="module")

@@ -310,13 +310,14 @@ def test_the_views_command_replays_the_pairs_crowd_unless_told_not_to(tmp_path: 
     """``python -m training.views ... --data v2.csv --pair ID``: the pair's context pedestrian,
     standing on the lane centre 1.75 m ahead of a vehicle that keeps its 5-10 m/s (the
     constant demo policy), is in the episode and is hit; ``--no-context`` replays the pair alone."""
-    import test_context_training as ctx_pairs
+    from conftest import standing_context_pairs
 
     from data.canonical.load import make_set, write_set
     from training.views import build_parser, episodes_from_args
 
     data = tmp_path / "crowd.csv"
-    write_set(make_set(ctx_pairs._pairs(), "synthetic", 0.1), data)
+    pairs = standing_context_pairs(12, 0, 1.75, (5.0, 10.0), (12.0, 25.0), (-4.0, 4.0), (-5.0, -3.0))
+    write_set(make_set(pairs, "synthetic", 0.1), data)
     argv = ["record", "--demo-policy", "constant", "--variant", "NC", "--data", str(data), "--pair", "p3",
             "--rrd", str(tmp_path / "o.rrd")]
     with_crowd = episodes_from_args(build_parser().parse_args(argv))[0]

@@ -134,7 +134,8 @@ def settings_from_args(a: argparse.Namespace) -> StudySettings:
             d["train"][key] = getattr(a, opt)
     if not 1 <= d["initial"] <= d["iters"]:
         raise StudyError(f"--initial must be in [1, --iters={d['iters']}], got {d['initial']}")
-    n_pairs = len(load_set(data).pairs)
+    main_set = load_set(data)
+    n_pairs = len(main_set.pairs)
     if not 2 <= d["folds"] <= n_pairs:
         raise StudyError(f"--folds must be in [2, {n_pairs}] (pairs in {a.data}), got {d['folds']}")
     for v in variants:  # every training run the study will start, checked as training.sac.run would
@@ -145,14 +146,16 @@ def settings_from_args(a: argparse.Namespace) -> StudySettings:
         except (ValueError, TypeError) as e:
             raise StudyError(f"the study's training settings (--profile {a.profile}, --train-*): {e}") from e
     context_k = int(d["train"].get("context_k", 0))
-    _require_context(context_k, data, "--data")
+    if context_k:
+        _require_context(context_k, main_set, f"--data {data}")
     evals = []
     for item in a.eval_data:
         name, sep, path = item.partition("=")
         if not sep or not name.isidentifier() or name == "data":
             raise StudyError(f"--eval-data {item!r}: expected NAME=PATH with NAME a word other than 'data'")
         p = _csv_path(path, f"--eval-data {name}:")
-        _require_context(context_k, p, f"--eval-data {name}")
+        if context_k:
+            _require_context(context_k, load_set(p), f"--eval-data {name} {p}")
         evals.append((name, str(p), sha256(p)))
     if len({e[0] for e in evals}) != len(evals):
         raise StudyError("--eval-data: repeated NAME")
@@ -259,14 +262,13 @@ def check_address(address: str) -> None:
                          "--port=PORT`, 6379 by default); nothing was written")
 
 
-def _require_context(context_k: int, path: Path, option: str) -> None:
+def _require_context(context_k: int, data: Any, where: str) -> None:
     """With ``--train-context-k K > 0`` every run observes context pedestrians, so its fits
-    and evaluations roll out each pair's own crowd: a set without context tracks cannot be
-    scored by them, and is refused now rather than hours later in its evaluation task."""
-    if not context_k:
-        return
+    and evaluations roll out each pair's own crowd: a set without context tracks (``data``,
+    loaded from ``where``) cannot be scored by them, and is refused now rather than hours
+    later in its evaluation task."""
     try:
-        require_context(load_set(path), f"--train-context-k {context_k}", f"{option} {path}")
+        require_context(data, f"--train-context-k {context_k}", where)
     except NoContextError as e:
         raise StudyError(str(e)) from None
 

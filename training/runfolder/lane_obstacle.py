@@ -36,11 +36,11 @@ def lane_obstacle(rng: np.random.Generator, dt: float, n_steps: int, g: SiteGeom
     t0 = rng.uniform(*START_RANGE)
     y_stop = rng.uniform(g.lane_near_y, g.lane_far_y)
     dwell = rng.uniform(0.0, DWELL_MAX_S)
-    y_from = side * (g.kerb_far_y + KERB_OFFSET if side > 0 else -g.kerb_near_y + KERB_OFFSET)
-    y_to = -side * (g.kerb_far_y + KERB_OFFSET if side < 0 else -g.kerb_near_y + KERB_OFFSET)
+    near, far = g.kerb_near_y - KERB_OFFSET, g.kerb_far_y + KERB_OFFSET  # m, where it starts or ends
+    y_from, y_to = (near, far) if side < 0 else (far, near)
     t = np.arange(n_steps) * dt  # s
     to_stop = abs(y_stop - y_from) / speed  # s, kerb to the stopping point
     walked = np.clip(t - t0, 0.0, to_stop) + np.clip(t - t0 - to_stop - dwell, 0.0, None)  # s walking
-    y = y_from - side * np.minimum(walked * speed, abs(y_to - y_from))
+    y = y_from - side * np.minimum(walked * speed, far - near)
     pos = np.stack([np.full(n_steps, x0), y], axis=1)[:, None, :]
     return ContextReplay.make([KIND_PED], pos, dt)
